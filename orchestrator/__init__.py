@@ -1,0 +1,1 @@
+"""Loads scenarios, launches and supervises the processes, owns the command line."""

@@ -1,0 +1,59 @@
+"""`swarm reference`: the whole swarm in one process, written like a run."""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from swarmcore.formation import gain_condition_margin
+from swarmcore.metrics import RobotMetrics
+from swarmcore.scenario import Scenario, scenario_to_toml
+from swarmcore.simulation import Trajectory, formation_references, sample_times, simulate
+from orchestrator.summary import summary_dict, trajectory_metrics, write_json
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True, slots=True)
+class ReferenceResult:
+    scenario: Scenario
+    trajectory: Trajectory
+    metrics: list[RobotMetrics]
+    summary: dict[str, Any]
+    wall_s: float  # [s] time spent simulating
+    out: Path | None
+
+
+def gain_condition_warning(scenario: Scenario) -> str | None:
+    """Theorem 1's K_r >= lambda_max(d(c^-1)/dt c), checked along the reference; a message if violated."""
+    if scenario.control.mode != "sync":
+        return None
+    margin = gain_condition_margin(formation_references(scenario))
+    k, i = np.unravel_index(np.argmax(margin), margin.shape)
+    worst = float(margin[k, i])
+    if worst <= scenario.control.k_r:
+        return None
+    t = float(sample_times(scenario)[k])
+    return (f"Theorem 1 gain condition violated: K_r = {scenario.control.k_r:g} < {worst:.4g} "
+            f"for robot {i + 1} at t = {t:.3f} s (convergence is not guaranteed)")
+
+
+def run_reference(scenario: Scenario, *, out: Path | None = None) -> ReferenceResult:
+    """Simulate in-process; with ``out``, write summary.json and scenario.toml there."""
+    if (warning := gain_condition_warning(scenario)) is not None:
+        log.warning("%s", warning)
+    start = time.perf_counter()
+    trajectory = simulate(scenario)
+    wall_s = time.perf_counter() - start
+    metrics = trajectory_metrics(scenario, trajectory)
+    summary = summary_dict(scenario, metrics, timing={"wall_s": wall_s,
+                                                      "ticks_per_s": scenario.swarm.ticks / wall_s})
+    if out is not None:
+        (out / "scenario.toml").write_text(scenario_to_toml(scenario), encoding="utf-8")
+        write_json(out / "summary.json", summary)
+    return ReferenceResult(scenario, trajectory, metrics, summary, wall_s, out)

@@ -1,0 +1,42 @@
+"""summary.json: the per-robot metrics of a run, shared by reference and distributed runs."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+from swarmcore.metrics import RobotMetrics, robot_metrics
+from swarmcore.scenario import Scenario
+from swarmcore.simulation import Trajectory, controller_references, formation_references
+
+
+def trajectory_metrics(scenario: Scenario, trajectory: Trajectory) -> list[RobotMetrics]:
+    """Metrics of NOTES.md step 5 for a trajectory of this scenario."""
+    formation = formation_references(scenario)
+    return robot_metrics(q=trajectory.q, v=trajectory.v,
+                         controller=controller_references(scenario, formation), formation=formation)
+
+
+def summary_dict(scenario: Scenario, metrics: list[RobotMetrics], **extra: Any) -> dict[str, Any]:
+    """The summary.json document: the reference schema plus any ``extra`` top-level keys."""
+    doc: dict[str, Any] = {
+        "robots": scenario.swarm.robots,
+        "ticks": scenario.swarm.ticks,
+        "dt": scenario.swarm.dt,
+        "mode": scenario.control.mode,
+        "per_robot": [
+            {**asdict(m), "final_position": list(m.final_position), "final_velocity": list(m.final_velocity)}
+            for m in metrics
+        ],
+    }
+    doc.update(extra)
+    return doc
+
+
+def write_json(path: Path, doc: dict[str, Any]) -> None:
+    """Write atomically: a reader never sees half a file."""
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
+    tmp.replace(path)

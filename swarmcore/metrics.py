@@ -1,0 +1,63 @@
+"""Per-robot error metrics of a trajectory (NOTES.md step 5)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from swarmcore.control import position_error, sync_error, weighted_error
+from swarmcore.formation import Reference
+
+
+@dataclass(frozen=True, slots=True)
+class RobotMetrics:
+    index: int  # 1..n
+    max_sync_error: float  # [-] max_k |eps_i| with the controller's c_i
+    max_formation_error: float  # [-] max_k |eps_i| with the formation's c_i
+    max_position_error: float  # [m] max_k |e_i|
+    final_position_error: float  # [m] |e_i| at k = K
+    final_position: tuple[float, float]  # [m]
+    final_velocity: tuple[float, float]  # [m/s]
+
+
+@dataclass(frozen=True, slots=True)
+class ErrorSeries:
+    """Norms over time, each of shape (K+1, n)."""
+
+    position: np.ndarray  # |e_i| [m]
+    sync: np.ndarray  # |eps_i| with the controller's c_i
+    formation: np.ndarray  # |eps_i| with the formation's c_i
+
+
+def ring_sync_error(*, c: np.ndarray, e: np.ndarray) -> np.ndarray:
+    """eps_i = c_i e_i - c_{i+1} e_{i+1} over a ring (eq. 6); robots on axis -2."""
+    w = weighted_error(c=c, e=e)
+    return sync_error(w=w, w_next=np.roll(w, -1, axis=-2))
+
+
+def error_series(*, q: np.ndarray, controller: Reference, formation: Reference) -> ErrorSeries:
+    """Position, sync and formation error norms at every sample k = 0..K."""
+    e = position_error(q_d=formation.q_d, q=q)
+    return ErrorSeries(
+        position=np.linalg.norm(e, axis=-1),
+        sync=np.linalg.norm(ring_sync_error(c=controller.c, e=e), axis=-1),
+        formation=np.linalg.norm(ring_sync_error(c=formation.c, e=e), axis=-1),
+    )
+
+
+def robot_metrics(*, q: np.ndarray, v: np.ndarray, controller: Reference, formation: Reference) -> list[RobotMetrics]:
+    """Max and final errors per robot; ``q``, ``v`` of shape (K+1, n, 2)."""
+    s = error_series(q=q, controller=controller, formation=formation)
+    return [
+        RobotMetrics(
+            index=i + 1,
+            max_sync_error=float(s.sync[:, i].max()),
+            max_formation_error=float(s.formation[:, i].max()),
+            max_position_error=float(s.position[:, i].max()),
+            final_position_error=float(s.position[-1, i]),
+            final_position=(float(q[-1, i, 0]), float(q[-1, i, 1])),
+            final_velocity=(float(v[-1, i, 0]), float(v[-1, i, 1])),
+        )
+        for i in range(q.shape[1])
+    ]

@@ -1,0 +1,346 @@
+"""Scenario files: TOML loaded with ``tomllib`` into frozen, validated dataclasses.
+
+Every invalid file raises :class:`~swarmcore.errors.ConfigError` with one line
+naming the key, the value and what is allowed. See ``docs/scenarios.md``.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Callable
+
+from swarmcore.control import Gains
+from swarmcore.errors import ConfigError
+from swarmcore.formation import Circle, Ellipse, Formation, Stage, Superellipse, robots_on_axis
+
+SHAPES = ("ellipse", "circle", "superellipse")
+MODES = ("sync", "nonsync")
+INITIAL_VELOCITIES = ("rest", "desired")
+
+
+@dataclass(frozen=True, slots=True)
+class SwarmConfig:
+    robots: int  # n >= 3, numbered 1..n
+    dt: float  # [s] sampling period
+    duration: float  # [s] simulated time
+    seed: int = 0
+
+    @property
+    def ticks(self) -> int:
+        """K: the number of steps; samples are k = 0..K."""
+        return round(self.duration / self.dt)
+
+
+@dataclass(frozen=True, slots=True)
+class SwitchConfig:
+    """A later formation switch: from ``at`` on, move towards this curve and radii."""
+
+    at: float  # [s]
+    shape: str
+    a: float  # [m]
+    b: float  # [m]
+    exponent: float = 4.0  # superellipse only
+
+
+@dataclass(frozen=True, slots=True)
+class FormationConfig:
+    shape: str = "ellipse"
+    a0: float = 4.0  # [m]
+    af: float = 2.0
+    b0: float = 2.0
+    bf: float = 3.0
+    rate: float = 1.0  # [1/s]
+    angle_offset: float = 9.0  # [deg]
+    coupling_scale: float = 0.1
+    exponent: float = 4.0  # superellipse only
+    switches: tuple[SwitchConfig, ...] = ()
+
+
+@dataclass(frozen=True, slots=True)
+class ControlConfig:
+    mode: str = "sync"
+    lam: float = 20.0  # "lambda" in the file
+    k_r: float = 100.0
+    k_eps: float = 1.0
+    beta: float = 0.5
+
+
+@dataclass(frozen=True, slots=True)
+class InitialConfig:
+    position_noise: float = 0.0  # [m]
+    velocity: str = "rest"
+
+
+@dataclass(frozen=True, slots=True)
+class Disturbance:
+    """An extra acceleration on one robot over [start, start + duration)."""
+
+    robot: int
+    start: float  # [s]
+    duration: float  # [s]
+    force: tuple[float, float]  # [m/s^2] (unit mass)
+
+
+@dataclass(frozen=True, slots=True)
+class Scenario:
+    swarm: SwarmConfig
+    formation: FormationConfig = field(default_factory=FormationConfig)
+    control: ControlConfig = field(default_factory=ControlConfig)
+    initial: InitialConfig = field(default_factory=InitialConfig)
+    disturbances: tuple[Disturbance, ...] = ()
+    name: str = "scenario"
+
+    def with_mode(self, mode: str) -> Scenario:
+        return replace(self, control=replace(self.control, mode=mode))
+
+    def gains(self) -> Gains:
+        """The controller's gains; the non-synchronous baseline has beta = K_eps = 0 (Sec. IV)."""
+        c = self.control
+        if c.mode == "nonsync":
+            return Gains(lam=c.lam, k_r=c.k_r, k_eps=0.0, beta=0.0)
+        return Gains(lam=c.lam, k_r=c.k_r, k_eps=c.k_eps, beta=c.beta)
+
+    def formation_model(self) -> Formation:
+        f = self.formation
+        stages = [
+            Stage(at=0.0, curve=_curve(f.shape, f.exponent), a=f.a0, b=f.b0),
+            Stage(at=0.0, curve=_curve(f.shape, f.exponent), a=f.af, b=f.bf),
+        ]
+        stages += [Stage(at=s.at, curve=_curve(s.shape, s.exponent), a=s.a, b=s.b) for s in f.switches]
+        return Formation(
+            stages=tuple(stages), rate=f.rate, angle_offset_deg=f.angle_offset,
+            coupling_scale=f.coupling_scale, robots=self.swarm.robots,
+        )
+
+
+def _curve(shape: str, exponent: float):
+    if shape == "ellipse":
+        return Ellipse()
+    if shape == "circle":
+        return Circle()
+    return Superellipse(exponent=exponent)
+
+
+# ---------------------------------------------------------------- validation
+
+Check = Callable[[Any], str | None]  # returns what is allowed when the value is wrong
+
+
+def _positive(x: Any) -> str | None:
+    return None if x > 0 else "must be > 0"
+
+
+def _non_negative(x: Any) -> str | None:
+    return None if x >= 0 else "must be >= 0"
+
+
+def _one_of(choices: tuple[str, ...]) -> Check:
+    return lambda x: None if x in choices else "must be one of " + ", ".join(f'"{c}"' for c in choices)
+
+
+class _Table:
+    """Reads one TOML table strictly: known keys, right types, checked values."""
+
+    def __init__(self, raw: Any, *, name: str, source: str) -> None:
+        self.name, self.source = name, source
+        if not isinstance(raw, dict):
+            self.fail(None, raw, "must be a table")
+        self.raw = dict(raw)
+        self.seen: set[str] = set()
+
+    def fail(self, key: str | None, value: Any, allowed: str) -> None:
+        where = f"[{self.name}]" + (f" {key}" if key else "")
+        raise ConfigError(f"{self.source}: {where} = {_show(value)}: {allowed}")
+
+    def get(self, key: str, kind: type, default: Any = ..., check: Check | None = None) -> Any:
+        self.seen.add(key)
+        if key not in self.raw:
+            if default is ...:
+                raise ConfigError(f"{self.source}: [{self.name}] {key} is missing: it is required")
+            return default
+        value = self.raw[key]
+        if kind is bool:
+            ok = isinstance(value, bool)
+        elif kind is float:
+            ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+            value = float(value) if ok else value
+        else:
+            ok = isinstance(value, kind) and not isinstance(value, bool)
+        if not ok:
+            self.fail(key, value, f"must be {_KIND_NAMES[kind]}")
+        if kind is float and not math.isfinite(value):
+            self.fail(key, value, "must be a finite number")
+        if check is not None and (allowed := check(value)) is not None:
+            self.fail(key, value, allowed)
+        return value
+
+    def done(self) -> None:
+        unknown = sorted(set(self.raw) - self.seen)
+        if unknown:
+            key = unknown[0]
+            allowed = ", ".join(sorted(self.seen))
+            raise ConfigError(f"{self.source}: [{self.name}] unknown key {key!r}: allowed keys are {allowed}")
+
+
+_KIND_NAMES = {int: "an integer", float: "a number", str: "a string", bool: "true or false", list: "an array"}
+
+
+def _show(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return f'"{value}"'
+    if isinstance(value, dict):
+        return "{...}"
+    return repr(value)
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario file."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such scenario file") from None
+    except (IsADirectoryError, PermissionError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: cannot read the scenario file ({exc.__class__.__name__})") from None
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    return parse_scenario(raw, source=str(path), name=path.stem)
+
+
+def parse_scenario(raw: dict[str, Any], *, source: str = "scenario", name: str = "scenario") -> Scenario:
+    """Validate an already-parsed TOML document."""
+    known = {"swarm", "formation", "control", "initial", "disturbances"}
+    for key in raw:
+        if key not in known:
+            raise ConfigError(f"{source}: unknown table [{key}]: allowed tables are " + ", ".join(sorted(known)))
+    if "swarm" not in raw:
+        raise ConfigError(f"{source}: [swarm] is missing: it is required (robots, dt, duration)")
+    swarm = _swarm(_Table(raw["swarm"], name="swarm", source=source))
+    formation = _formation(_Table(raw.get("formation", {}), name="formation", source=source), source)
+    control = _control(_Table(raw.get("control", {}), name="control", source=source))
+    initial = _initial(_Table(raw.get("initial", {}), name="initial", source=source))
+    disturbances = _disturbances(raw.get("disturbances", []), source, swarm)
+    on_axis = robots_on_axis(robots=swarm.robots, angle_offset_deg=formation.angle_offset)
+    if on_axis:
+        raise ConfigError(
+            f"{source}: [formation] angle_offset = {formation.angle_offset!r}: robot {on_axis[0]} lies on an axis "
+            "(c_i is singular there); choose an offset that is not a multiple of 360/n or 90 degrees"
+        )
+    return Scenario(swarm=swarm, formation=formation, control=control, initial=initial,
+                    disturbances=disturbances, name=name)
+
+
+def _swarm(t: _Table) -> SwarmConfig:
+    robots = t.get("robots", int, check=lambda n: None if n >= 3 else "must be an integer >= 3")
+    dt = t.get("dt", float, check=_positive)
+    duration = t.get("duration", float, check=_positive)
+    seed = t.get("seed", int, 0, check=_non_negative)
+    t.done()
+    steps = duration / dt
+    if abs(steps - round(steps)) > 1e-6 * max(1.0, steps):
+        t.fail("duration", duration, f"must be a whole number of steps of dt = {dt!r} (got {steps:.6g} steps)")
+    return SwarmConfig(robots=robots, dt=dt, duration=duration, seed=seed)
+
+
+def _formation(t: _Table, source: str) -> FormationConfig:
+    d = FormationConfig()
+    shape = t.get("shape", str, d.shape, check=_one_of(SHAPES))
+    a0 = t.get("a0", float, d.a0, check=_positive)
+    af = t.get("af", float, d.af, check=_positive)
+    if shape == "circle":
+        b0 = t.get("b0", float, a0, check=lambda b: None if b == a0 else "a circle needs b0 = a0 (or omit b0)")
+        bf = t.get("bf", float, af, check=lambda b: None if b == af else "a circle needs bf = af (or omit bf)")
+    else:
+        b0 = t.get("b0", float, d.b0, check=_positive)
+        bf = t.get("bf", float, d.bf, check=_positive)
+    rate = t.get("rate", float, d.rate, check=_positive)
+    angle_offset = t.get("angle_offset", float, d.angle_offset)
+    coupling_scale = t.get("coupling_scale", float, d.coupling_scale, check=_positive)
+    exponent = t.get("exponent", float, d.exponent, check=lambda p: None if p >= 1 else "must be >= 1")
+    raw_switches = t.get("switch", list, [])
+    t.done()
+    switches = []
+    last_at = 0.0
+    for k, raw in enumerate(raw_switches, start=1):
+        s = _Table(raw, name=f"formation.switch #{k}", source=source)
+        at = s.get("at", float, check=lambda x: None if x > last_at else f"must be > {last_at!r} (switches in time order)")
+        sh = s.get("shape", str, shape, check=_one_of(SHAPES))
+        a = s.get("a", float, check=_positive)
+        b = s.get("b", float, a if sh == "circle" else ..., check=_positive)
+        if sh == "circle" and b != a:
+            s.fail("b", b, "a circle needs b = a (or omit b)")
+        p = s.get("exponent", float, exponent, check=lambda p: None if p >= 1 else "must be >= 1")
+        s.done()
+        switches.append(SwitchConfig(at=at, shape=sh, a=a, b=b, exponent=p))
+        last_at = at
+    return FormationConfig(shape=shape, a0=a0, af=af, b0=b0, bf=bf, rate=rate, angle_offset=angle_offset,
+                           coupling_scale=coupling_scale, exponent=exponent, switches=tuple(switches))
+
+
+def _control(t: _Table) -> ControlConfig:
+    d = ControlConfig()
+    c = ControlConfig(
+        mode=t.get("mode", str, d.mode, check=_one_of(MODES)),
+        lam=t.get("lambda", float, d.lam, check=_positive),
+        k_r=t.get("k_r", float, d.k_r, check=_positive),
+        k_eps=t.get("k_eps", float, d.k_eps, check=_positive),
+        beta=t.get("beta", float, d.beta, check=_positive),
+    )
+    t.done()
+    return c
+
+
+def _initial(t: _Table) -> InitialConfig:
+    d = InitialConfig()
+    c = InitialConfig(
+        position_noise=t.get("position_noise", float, d.position_noise, check=_non_negative),
+        velocity=t.get("velocity", str, d.velocity, check=_one_of(INITIAL_VELOCITIES)),
+    )
+    t.done()
+    return c
+
+
+def _disturbances(raw: Any, source: str, swarm: SwarmConfig) -> tuple[Disturbance, ...]:
+    if not isinstance(raw, list):
+        raise ConfigError(f"{source}: disturbances must be an array of tables ([[disturbances]])")
+    out = []
+    for k, item in enumerate(raw, start=1):
+        t = _Table(item, name=f"disturbances #{k}", source=source)
+        robot = t.get("robot", int, check=lambda i: None if 1 <= i <= swarm.robots else f"must be a robot index 1..{swarm.robots}")
+        start = t.get("start", float, check=_non_negative)
+        duration = t.get("duration", float, check=_positive)
+        force = t.get("force", list)
+        if len(force) != 2 or not all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in force):
+            t.fail("force", force, "must be two finite numbers [fx, fy] in m/s^2")
+        t.done()
+        out.append(Disturbance(robot=robot, start=start, duration=duration, force=(float(force[0]), float(force[1]))))
+    return tuple(out)
+
+
+# ---------------------------------------------------------------- writing
+
+def scenario_to_toml(scenario: Scenario) -> str:
+    """The resolved scenario (every default filled in) as a TOML document that loads back equal."""
+    s, f, c, i = scenario.swarm, scenario.formation, scenario.control, scenario.initial
+    lines = ["# resolved scenario written by swarm-sync", "[swarm]",
+             f"robots = {s.robots}", f"dt = {s.dt!r}", f"duration = {s.duration!r}", f"seed = {s.seed}", "",
+             "[formation]", f'shape = "{f.shape}"', f"a0 = {f.a0!r}", f"af = {f.af!r}", f"b0 = {f.b0!r}",
+             f"bf = {f.bf!r}", f"rate = {f.rate!r}", f"angle_offset = {f.angle_offset!r}",
+             f"coupling_scale = {f.coupling_scale!r}", f"exponent = {f.exponent!r}", ""]
+    for sw in f.switches:
+        lines += ["[[formation.switch]]", f"at = {sw.at!r}", f'shape = "{sw.shape}"', f"a = {sw.a!r}",
+                  f"b = {sw.b!r}", f"exponent = {sw.exponent!r}", ""]
+    lines += ["[control]", f'mode = "{c.mode}"', f"lambda = {c.lam!r}", f"k_r = {c.k_r!r}",
+              f"k_eps = {c.k_eps!r}", f"beta = {c.beta!r}", "",
+              "[initial]", f"position_noise = {i.position_noise!r}", f'velocity = "{i.velocity}"', ""]
+    for d in scenario.disturbances:
+        lines += ["[[disturbances]]", f"robot = {d.robot}", f"start = {d.start!r}", f"duration = {d.duration!r}",
+                  f"force = [{d.force[0]!r}, {d.force[1]!r}]", ""]
+    return "\n".join(lines)

@@ -1,0 +1,84 @@
+"""The whole swarm in one process: the reference every distributed run must equal.
+
+The loop calls exactly the functions an agent calls (:func:`local_errors`,
+:func:`robot_control`, :func:`integral_step`) and the plant's :func:`zoh_step`,
+vectorised over robots, with the ring neighbours taken by ``np.roll``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from swarmcore.control import NeighbourErrors, integral_step, local_errors, robot_control
+from swarmcore.dynamics import zoh_step
+from swarmcore.formation import Reference, formation_reference, identity_coupling
+from swarmcore.scenario import Disturbance, Scenario
+
+
+@dataclass(frozen=True, slots=True)
+class Trajectory:
+    """States at k = 0..K and controls at k = 0..K-1."""
+
+    q: np.ndarray  # [m] (K+1, n, 2)
+    v: np.ndarray  # [m/s] (K+1, n, 2)
+    tau: np.ndarray  # [m/s^2] (K, n, 2)
+
+
+def sample_times(scenario: Scenario) -> np.ndarray:
+    """t_k = k dt for k = 0..K [s]."""
+    return np.arange(scenario.swarm.ticks + 1) * scenario.swarm.dt
+
+
+def formation_references(scenario: Scenario, index: np.ndarray | None = None) -> Reference:
+    """The formation's desired motion and c_i for robots ``index`` (default all) at every t_k."""
+    idx = np.arange(1, scenario.swarm.robots + 1) if index is None else np.asarray(index)
+    return formation_reference(formation=scenario.formation_model(), t=sample_times(scenario), index=idx)
+
+
+def controller_references(scenario: Scenario, formation: Reference) -> Reference:
+    """What the controller uses: the formation's c_i (sync) or c_i = 1 (nonsync)."""
+    return formation if scenario.control.mode == "sync" else identity_coupling(formation)
+
+
+def initial_state(scenario: Scenario, formation: Reference) -> tuple[np.ndarray, np.ndarray]:
+    """NOTES.md step 0: q_i(0) = q_i^d(0) + noise * G[i-1]; v_i(0) = 0 or dq_i^d/dt(0)."""
+    n = scenario.swarm.robots
+    g = np.random.default_rng(scenario.swarm.seed).standard_normal((n, 2))
+    q0 = formation.q_d[0] + scenario.initial.position_noise * g
+    v0 = formation.dq_d[0].copy() if scenario.initial.velocity == "desired" else np.zeros((n, 2))
+    return q0, v0
+
+
+def disturbance_acceleration(*, disturbances: tuple[Disturbance, ...], t: float, robots: int) -> np.ndarray:
+    """External acceleration on every robot at time ``t`` [m/s^2], shape (n, 2)."""
+    out = np.zeros((robots, 2))
+    for d in disturbances:
+        if d.start <= t < d.start + d.duration:
+            out[d.robot - 1] += d.force
+    return out
+
+
+def simulate(scenario: Scenario) -> Trajectory:
+    """Run the scenario in-process (vectorised numpy)."""
+    n, K, dt = scenario.swarm.robots, scenario.swarm.ticks, scenario.swarm.dt
+    formation = formation_references(scenario)
+    controller = controller_references(scenario, formation)
+    gains = scenario.gains()
+    q = np.empty((K + 1, n, 2))
+    v = np.empty((K + 1, n, 2))
+    tau = np.empty((K, n, 2))
+    q[0], v[0] = initial_state(scenario, formation)
+    integral = np.zeros((n, 2))
+    for k in range(K):
+        ref = controller.sample(k)
+        own = local_errors(ref=ref, q=q[k], v=v[k], integral=integral, beta=gains.beta)
+        prev = NeighbourErrors(w=np.roll(own.w, 1, axis=0), dw=np.roll(own.dw, 1, axis=0))
+        nxt = NeighbourErrors(w=np.roll(own.w, -1, axis=0), dw=np.roll(own.dw, -1, axis=0))
+        out = robot_control(ref=ref, v=v[k], own=own, prev=prev, next=nxt, gains=gains)
+        integral = integral_step(integral=integral, eps=out.eps, eps_prev=out.eps_prev, dt=dt)
+        tau[k] = out.tau
+        push = disturbance_acceleration(disturbances=scenario.disturbances, t=k * dt, robots=n) if scenario.disturbances else 0.0
+        q[k + 1], v[k + 1] = zoh_step(q=q[k], v=v[k], tau=out.tau + push, dt=dt)
+    return Trajectory(q=q, v=v, tau=tau)
