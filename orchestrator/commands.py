@@ -1,9 +1,53 @@
-"""Subcommands of the distributed runtime (filled in by the runtime modules)."""
+"""Subcommands of the distributed runtime: run, agent, plant."""
 
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 
 def add_runtime_commands(sub: argparse._SubParsersAction) -> None:
-    return None
+    from agents.__main__ import add_agent_args
+    from plant.__main__ import add_plant_args
+
+    p = sub.add_parser("run", help="run a scenario distributed: a plant and one process per robot")
+    p.add_argument("scenario", type=Path)
+    p.add_argument("--out", type=Path, default=None, help="run directory (default: runs/<scenario>-<time>)")
+    p.add_argument("--force", action="store_true", help="allow writing into an existing non-empty --out")
+    p.add_argument("--port", type=int, default=None, help="loopback port to listen on (default: a free one)")
+    p.add_argument("--tick-deadline", type=float, default=5.0, metavar="S",
+                   help="fail if one tick's controls take longer than this [s] (default 5)")
+    p.add_argument("--no-progress", action="store_true", help="no progress output")
+    p.set_defaults(handler=_cmd_run)
+
+    p = sub.add_parser("agent", help="run one robot's controller process (normally started by `swarm run`)")
+    add_agent_args(p)
+    p.set_defaults(handler=lambda args: __import__("agents.__main__").__main__.main_with(args))
+
+    p = sub.add_parser("plant", help="run the plant process (normally started by `swarm run`)")
+    add_plant_args(p)
+    p.set_defaults(handler=lambda args: __import__("plant.__main__").__main__.main_with(args))
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from orchestrator.runner import RunInterrupted, run
+    from swarmcore.errors import ConfigError
+
+    if args.port is not None and not 1 <= args.port <= 65535:
+        raise ConfigError(f"--port {args.port}: must be 1..65535")
+    if args.tick_deadline <= 0:
+        raise ConfigError(f"--tick-deadline {args.tick_deadline!r}: must be > 0")
+    try:
+        result = run(args.scenario, out=args.out, force=args.force, port=args.port,
+                     progress=not args.no_progress, tick_deadline_s=args.tick_deadline)
+    except RunInterrupted as exc:
+        import sys
+        print(f"swarm: {exc}", file=sys.stderr)
+        return 128 + exc.signum
+    t = result.summary["timing"]
+    worst = max(m.final_position_error for m in result.metrics)
+    print(f"run {result.run_id}: {result.scenario.swarm.robots} robots, {result.scenario.swarm.ticks} ticks, "
+          f"{t['ticks_per_s']:.0f} ticks/s (RTF {t['real_time_factor']:.2f}), launch to tick 0 "
+          f"{t['launch_to_tick0_s']:.2f} s; max final position error {worst:.3e} m")
+    print(f"wrote {result.summary_path}")
+    return 0

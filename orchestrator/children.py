@@ -1,0 +1,95 @@
+"""Child processes: spawned (never forked into), logged, reaped with their resource usage."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from swarmcore.process import SUPERVISOR_ENV
+
+
+@dataclass
+class Child:
+    name: str
+    popen: subprocess.Popen
+    log_path: Path
+    started: float = field(default_factory=time.monotonic)
+    returncode: int | None = None
+    peak_rss_kb: int | None = None  # ru_maxrss of the reaped process [KiB]
+
+    @property
+    def pid(self) -> int:
+        return self.popen.pid
+
+    def poll(self) -> int | None:
+        """Reap without blocking; keeps the exit status and the peak memory."""
+        if self.returncode is None:
+            try:
+                pid, status, usage = os.wait4(self.pid, os.WNOHANG)
+            except ChildProcessError:
+                pid, status, usage = self.pid, 0, None
+            if pid == self.pid:
+                self.returncode = os.waitstatus_to_exitcode(status)
+                self.peak_rss_kb = usage.ru_maxrss if usage is not None else None
+                self.popen.returncode = self.returncode
+        return self.returncode
+
+    def signal(self, signum: int) -> None:
+        if self.poll() is None:
+            try:
+                os.kill(self.pid, signum)
+            except ProcessLookupError:
+                pass
+
+    def last_log_lines(self, count: int = 5) -> list[str]:
+        try:
+            return self.log_path.read_text(errors="replace").strip().splitlines()[-count:]
+        except OSError:
+            return []
+
+
+class ChildGroup:
+    """Every process of one run; stops all of them, and reaps each one."""
+
+    def __init__(self, log_dir: Path) -> None:
+        self.log_dir = log_dir
+        self.children: dict[str, Child] = {}
+
+    def spawn(self, name: str, argv: list[str]) -> Child:
+        log_path = self.log_dir / f"{name}.log"
+        env = {**os.environ, SUPERVISOR_ENV: str(os.getpid()), "PYTHONUNBUFFERED": "1"}
+        with open(log_path, "ab") as log_file:
+            popen = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=log_file, stderr=subprocess.STDOUT,
+                                     env=env, start_new_session=True, close_fds=True)
+        child = Child(name=name, popen=popen, log_path=log_path)
+        self.children[name] = child
+        return child
+
+    def poll(self) -> list[Child]:
+        """Children that have exited (all of them, not only new ones)."""
+        return [c for c in self.children.values() if c.poll() is not None]
+
+    def running(self) -> list[Child]:
+        return [c for c in self.children.values() if c.poll() is None]
+
+    def wait(self, timeout_s: float) -> bool:
+        """Wait for every child to exit on its own; True if they all did."""
+        deadline = time.monotonic() + timeout_s
+        while self.running():
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(0.01)  # polling reaped processes, not synchronizing with them
+        return True
+
+    def stop_all(self, grace_s: float = 1.5) -> None:
+        """SIGTERM every child, then SIGKILL whatever is left after ``grace_s``."""
+        for c in self.running():
+            c.signal(signal.SIGTERM)
+        if not self.wait(grace_s):
+            for c in self.running():
+                c.signal(signal.SIGKILL)
+            self.wait(5.0)

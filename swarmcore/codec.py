@@ -1,0 +1,113 @@
+"""Binary wire messages: one layout per kind, encoded and validated here only.
+
+Layout (little-endian): a 16-byte header ``magic "SW" | version u8 | kind u8 |
+index u16 | run tag u32 | tick u32 | reserved u16`` followed by the kind's
+float64 fields. The run tag is CRC-32 of the run id, so a message replayed from
+another run is rejected even if it lands on this run's key. See docs/protocol.md.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+import zlib
+from dataclasses import dataclass
+from enum import IntEnum
+
+import numpy as np
+
+MAGIC = b"SW"
+VERSION = 1
+_HEADER = struct.Struct("<2sBBHIIH")
+
+
+class Kind(IntEnum):
+    STATE = 1
+    COUPLED = 2
+    CONTROL = 3
+
+
+class DecodeError(ValueError):
+    """A message that must not be used; ``reason`` is a short counter name."""
+
+    def __init__(self, reason: str, detail: str = "") -> None:
+        super().__init__(f"{reason}: {detail}" if detail else reason)
+        self.reason = reason
+
+
+@dataclass(frozen=True, slots=True)
+class StateMsg:
+    """Plant -> agent i: the robot's state at tick k."""
+
+    index: int
+    tick: int
+    q: np.ndarray  # [m] (2,)
+    v: np.ndarray  # [m/s] (2,)
+
+
+@dataclass(frozen=True, slots=True)
+class CoupledMsg:
+    """Agent i -> its neighbours: w_i, dw_i/dt and the coupled error E_i of eq. (7) at tick k."""
+
+    index: int
+    tick: int
+    w: np.ndarray
+    dw: np.ndarray
+    E: np.ndarray
+
+
+@dataclass(frozen=True, slots=True)
+class ControlMsg:
+    """Agent i -> plant: tau_i of eq. (11) at tick k and the sync error eps_i it used."""
+
+    index: int
+    tick: int
+    tau: np.ndarray  # [m/s^2]
+    eps: np.ndarray
+
+
+_FIELDS = {Kind.STATE: ("q", "v"), Kind.COUPLED: ("w", "dw", "E"), Kind.CONTROL: ("tau", "eps")}
+_TYPES = {Kind.STATE: StateMsg, Kind.COUPLED: CoupledMsg, Kind.CONTROL: ControlMsg}
+_KIND_OF = {StateMsg: Kind.STATE, CoupledMsg: Kind.COUPLED, ControlMsg: Kind.CONTROL}
+_BODY = {k: struct.Struct(f"<{2 * len(f)}d") for k, f in _FIELDS.items()}
+SIZES = {k: _HEADER.size + _BODY[k].size for k in Kind}
+MAX_TICK = 2**32 - 1
+
+
+def run_tag(run: str) -> int:
+    """The 32-bit tag of a run id carried in every header."""
+    return zlib.crc32(run.encode("utf-8"))
+
+
+def encode(msg: StateMsg | CoupledMsg | ControlMsg, *, tag: int) -> bytes:
+    kind = _KIND_OF[type(msg)]
+    values = []
+    for name in _FIELDS[kind]:
+        values.extend(getattr(msg, name).reshape(2).tolist())
+    return _HEADER.pack(MAGIC, VERSION, kind, msg.index, tag, msg.tick, 0) + _BODY[kind].pack(*values)
+
+
+def decode(data: bytes, *, kind: Kind, index: int, tag: int) -> StateMsg | CoupledMsg | ControlMsg:
+    """Decode and validate a message expected to be ``kind`` from robot ``index`` of run ``tag``.
+
+    Raises :class:`DecodeError` with a reason: size, magic, version, kind, index, run, nonfinite.
+    """
+    if len(data) != SIZES[kind]:
+        raise DecodeError("size", f"{len(data)} bytes, expected {SIZES[kind]}")
+    magic, version, got_kind, got_index, got_tag, tick, _ = _HEADER.unpack_from(data)
+    if magic != MAGIC:
+        raise DecodeError("magic")
+    if version != VERSION:
+        raise DecodeError("version", f"{version}, expected {VERSION}")
+    if got_kind != kind:
+        raise DecodeError("kind", f"{got_kind}, expected {int(kind)}")
+    if got_index != index:
+        raise DecodeError("index", f"{got_index} on the key of robot {index}")
+    if got_tag != tag:
+        raise DecodeError("run", "message of another run")
+    body = _BODY[kind].unpack_from(data, _HEADER.size)
+    if not all(map(math.isfinite, body)):
+        raise DecodeError("nonfinite")
+    names = _FIELDS[kind]
+    arrays = {name: np.array(body[2 * j: 2 * j + 2]) for j, name in enumerate(names)}
+    return _TYPES[kind](index=got_index, tick=tick, **arrays)

@@ -1,0 +1,48 @@
+"""The common shape of a process entry point: flags, logging, signals, exit codes."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import threading
+from collections.abc import Callable
+
+from swarmcore.errors import ConfigError, SwarmError
+from swarmcore.keys import valid_run_id
+from swarmcore.process import exit_with_parent, stop_on_signals
+from swarmcore.transport import Transport, add_transport_args, transport_from_args
+
+EXIT_SIGNAL = {2: 130, 15: 143}  # SIGINT, SIGTERM
+
+
+def add_process_args(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--run", required=True, help="run id (printed by the orchestrator)")
+    parser.add_argument("--spec-timeout", type=float, default=30.0, metavar="S",
+                        help="how long to wait for the orchestrator and the peers [s] (default 30)")
+    add_transport_args(parser)
+
+
+def serve(args: argparse.Namespace, name: str, body: Callable[[Transport, threading.Event], int]) -> int:
+    """Run ``body`` as a process: one-line errors, signals -> clean stop, exit 130/143 on signal."""
+    logging.basicConfig(level=logging.INFO, format=f"%(asctime)s {name} %(levelname)s %(name)s: %(message)s",
+                        stream=sys.stderr)
+    try:
+        if not valid_run_id(args.run):
+            raise ConfigError(f"--run {args.run!r}: must be 1-64 letters, digits, '-' or '_'")
+        if args.spec_timeout <= 0:
+            raise ConfigError(f"--spec-timeout {args.spec_timeout!r}: must be > 0")
+        transport = transport_from_args(args)
+        exit_with_parent()
+        stop = threading.Event()
+        received = stop_on_signals(stop)
+        status = body(transport, stop)
+        if "signal" in received:
+            return EXIT_SIGNAL.get(received["signal"], 1)
+        return status
+    except ConfigError as exc:
+        print(f"{name}: error: {exc}", file=sys.stderr)
+        return 2
+    except SwarmError as exc:
+        print(f"{name}: error: {exc}", file=sys.stderr)
+        return 1

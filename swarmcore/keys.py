@@ -1,0 +1,90 @@
+"""The Zenoh key space: every key any process uses is built (and parsed) here.
+
+``swarm/<run>/robot/<i>/state``     plant -> agent i          :class:`~swarmcore.codec.StateMsg`
+``swarm/<run>/robot/<i>/coupled``   agent i -> agents i-1,i+1 :class:`~swarmcore.codec.CoupledMsg`
+``swarm/<run>/robot/<i>/control``   agent i -> plant          :class:`~swarmcore.codec.ControlMsg`
+``swarm/<run>/alive/<role>[/<i>]``  liveliness tokens (role: orchestrator, plant, agent)
+``swarm/<run>/ready/agent/<i>``     liveliness: agent i sees its neighbours and the plant
+``swarm/<run>/config/<role>[/<i>]`` queryable at the orchestrator: a process's spec (JSON)
+``swarm/<run>/progress``            plant -> orchestrator: tick progress
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+ROLES = ("orchestrator", "plant", "agent")
+_RUN_ID = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
+
+
+def valid_run_id(run: str) -> bool:
+    """Run ids are one key chunk: letters, digits, '-' and '_' (no '/', '*', '$')."""
+    return bool(_RUN_ID.match(run))
+
+
+@dataclass(frozen=True, slots=True)
+class Keys:
+    """All keys of one run."""
+
+    run: str
+
+    @property
+    def root(self) -> str:
+        return f"swarm/{self.run}"
+
+    def state(self, i: int) -> str:
+        return f"{self.root}/robot/{i}/state"
+
+    def coupled(self, i: int) -> str:
+        return f"{self.root}/robot/{i}/coupled"
+
+    def control(self, i: int) -> str:
+        return f"{self.root}/robot/{i}/control"
+
+    def all_controls(self) -> str:
+        return f"{self.root}/robot/*/control"
+
+    def alive(self, role: str, i: int | None = None) -> str:
+        return f"{self.root}/alive/{role}" + ("" if i is None else f"/{i}")
+
+    def all_alive(self) -> str:
+        return f"{self.root}/alive/**"
+
+    def ready(self, i: int) -> str:
+        return f"{self.root}/ready/agent/{i}"
+
+    def all_ready(self) -> str:
+        return f"{self.root}/ready/agent/*"
+
+    def config(self, role: str, i: int | None = None) -> str:
+        return f"{self.root}/config/{role}" + ("" if i is None else f"/{i}")
+
+    def all_config(self) -> str:
+        return f"{self.root}/config/**"
+
+    def progress(self) -> str:
+        return f"{self.root}/progress"
+
+    def robot_index(self, key: str) -> int | None:
+        """The robot index in ``swarm/<run>/robot/<i>/...`` or ``.../alive/agent/<i>``; None otherwise."""
+        parts = key.split("/")
+        if len(parts) >= 4 and parts[0] == "swarm" and parts[1] == self.run and parts[2] in ("robot", "alive", "ready", "config"):
+            tail = parts[3] if parts[2] == "robot" else (parts[4] if len(parts) > 4 and parts[3] == "agent" else None)
+            if tail is not None and tail.isdigit():
+                return int(tail)
+        return None
+
+    def role_of_alive(self, key: str) -> tuple[str, int | None] | None:
+        """(role, index) of a liveliness key of this run; None for another key."""
+        parts = key.split("/")
+        if len(parts) < 4 or parts[:3] != ["swarm", self.run, "alive"] or parts[3] not in ROLES:
+            return None
+        if len(parts) == 5 and parts[4].isdigit():
+            return parts[3], int(parts[4])
+        return (parts[3], None) if len(parts) == 4 else None
+
+
+def ring_neighbours(i: int, robots: int) -> tuple[int, int]:
+    """(i-1, i+1) on the ring 1..n: robot 1's previous is n, robot n's next is 1."""
+    return (robots if i == 1 else i - 1), (1 if i == robots else i + 1)

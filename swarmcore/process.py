@@ -1,0 +1,65 @@
+"""Process plumbing shared by agent and plant: signals, parent death, spec fetch."""
+
+from __future__ import annotations
+
+import ctypes
+import logging
+import os
+import signal
+import threading
+import time
+from collections.abc import Callable
+from typing import TypeVar
+
+from swarmcore.errors import ConfigError, RunError
+from swarmcore.liveliness import Presence
+
+log = logging.getLogger(__name__)
+T = TypeVar("T")
+SUPERVISOR_ENV = "SWARM_SUPERVISOR_PID"
+_PR_SET_PDEATHSIG = 1
+
+
+def exit_with_parent() -> None:
+    """If started by an orchestrator, die (SIGTERM) when it dies: no orphan survives it."""
+    supervisor = os.environ.get(SUPERVISOR_ENV)
+    if not supervisor:
+        return
+    try:
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+    except OSError:
+        log.debug("prctl unavailable; relying on liveliness to notice the orchestrator's death")
+    if str(os.getppid()) != supervisor:  # the parent died before prctl took effect
+        os.kill(os.getpid(), signal.SIGTERM)
+
+
+def stop_on_signals(stop: threading.Event) -> dict[int, int]:
+    """SIGINT/SIGTERM set ``stop``; returns a dict that records which signal arrived."""
+    received: dict[int, int] = {}
+
+    def handler(signum, _frame):
+        received.setdefault("signal", signum)
+        stop.set()
+
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, handler)
+    return received
+
+
+def fetch_spec(session, *, key: str, presence: Presence, parse: Callable[[bytes], T],
+               timeout_s: float, stop: threading.Event) -> T:
+    """Ask the orchestrator's queryable for this process's spec, once it is alive."""
+    deadline = time.monotonic() + timeout_s
+    while not stop.is_set():
+        left = deadline - time.monotonic()
+        if left <= 0:
+            break
+        if presence.wait_for({("orchestrator", None)}, timeout=left, stop=stop):
+            break
+        for reply in session.get(key, timeout=min(2.0, max(left, 0.1))):
+            if reply.ok is not None:
+                return parse(reply.ok.payload.to_bytes())
+            if reply.err is not None:
+                raise ConfigError(reply.err.payload.to_bytes().decode("utf-8", "replace"))
+    raise RunError(f"no spec at {key} within {timeout_s:g} s: is the orchestrator of this run reachable?")

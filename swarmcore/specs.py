@@ -1,0 +1,73 @@
+"""What the orchestrator tells each process at start-up (served as JSON over Zenoh).
+
+An agent learns only what robot i needs: the formation, the gains and the
+clock; the plant learns the initial states and the disturbances. Neither sees
+the scenario file.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass
+from typing import Any
+
+from swarmcore.errors import ConfigError
+from swarmcore.scenario import Scenario, parse_scenario
+
+SPEC_VERSION = 1
+
+
+@dataclass(frozen=True, slots=True)
+class AgentSpec:
+    index: int  # 1..n
+    scenario: dict[str, Any]  # [swarm], [formation], [control] of the resolved scenario
+
+    def to_json(self) -> bytes:
+        return json.dumps({"version": SPEC_VERSION, **asdict(self)}).encode()
+
+    @staticmethod
+    def from_json(data: bytes) -> AgentSpec:
+        doc = _load(data, "agent")
+        return AgentSpec(index=int(doc["index"]), scenario=doc["scenario"])
+
+    def model(self) -> Scenario:
+        return parse_scenario(self.scenario, source=f"agent {self.index} spec")
+
+
+@dataclass(frozen=True, slots=True)
+class PlantSpec:
+    robots: int
+    dt: float  # [s]
+    ticks: int  # K
+    q0: list[list[float]]  # [m] (n, 2)
+    v0: list[list[float]]  # [m/s] (n, 2)
+    disturbances: list[dict[str, Any]]
+    tick_deadline_s: float  # [s] longest wait for one tick's controls before giving up on a robot
+
+    def to_json(self) -> bytes:
+        return json.dumps({"version": SPEC_VERSION, **asdict(self)}).encode()
+
+    @staticmethod
+    def from_json(data: bytes) -> PlantSpec:
+        doc = _load(data, "plant")
+        return PlantSpec(**doc)
+
+
+def _load(data: bytes, what: str) -> dict[str, Any]:
+    try:
+        doc = json.loads(data)
+    except (ValueError, UnicodeDecodeError):
+        raise ConfigError(f"{what} spec: not JSON") from None
+    if not isinstance(doc, dict) or doc.pop("version", None) != SPEC_VERSION:
+        raise ConfigError(f"{what} spec: wrong or missing version (this build speaks {SPEC_VERSION})")
+    return doc
+
+
+def scenario_sections(scenario: Scenario, *sections: str) -> dict[str, Any]:
+    """Selected tables of the resolved scenario as a TOML-shaped dict."""
+    import tomllib
+
+    from swarmcore.scenario import scenario_to_toml
+
+    doc = tomllib.loads(scenario_to_toml(scenario))
+    return {k: doc[k] for k in sections if k in doc}
