@@ -1,0 +1,142 @@
+"""Real processes, real Zenoh on loopback: the distributed run equals the reference."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from orchestrator import run
+from orchestrator.reference import run_reference
+from swarmcore.errors import RunError
+from swarmcore.scenario import load_scenario
+from tests.conftest import ROOT, small_scenario_text
+from tests.procs import children_of, cmdline, is_running, kill_all, wait_until
+
+pytestmark = pytest.mark.integration
+
+
+def write(tmp_path, name, text):
+    path = tmp_path / f"{name}.toml"
+    path.write_text(text)
+    return path
+
+
+def assert_same_metrics(a: dict, b: dict) -> None:
+    for ra, rb in zip(a["per_robot"], b["per_robot"], strict=True):
+        for key, value in ra.items():
+            assert np.allclose(value, rb[key], rtol=0, atol=1e-9), (ra["index"], key)
+
+
+@pytest.mark.parametrize("mode", ["sync", "nonsync"])
+def test_distributed_equals_reference(tmp_path, mode):
+    path = write(tmp_path, f"small-{mode}", small_scenario_text(robots=5, duration=0.5, mode=mode))
+    result = run(path, out=tmp_path / "run", progress=False)
+    ref = run_reference(load_scenario(path))
+    assert np.allclose(result.trajectory.q, ref.trajectory.q, rtol=0, atol=1e-9)
+    assert np.allclose(result.trajectory.v, ref.trajectory.v, rtol=0, atol=1e-9)
+    assert_same_metrics(result.summary, ref.summary)
+    on_disk = json.loads(result.summary_path.read_text())
+    assert on_disk["events"] and on_disk["timing"]["ticks_per_s"] > 0
+    assert {e["kind"] for e in on_disk["events"]} >= {"launch", "start", "stop"}
+    assert (result.out / "scenario.toml").exists()
+    assert sorted(p.name for p in result.log_dir.iterdir()) == ["agent-1.log", "agent-2.log", "agent-3.log",
+                                                               "agent-4.log", "agent-5.log", "plant.log"]
+
+
+def start_cli(tmp_path, scenario, out, *extra):
+    return subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "run", str(scenario), "--out", str(out),
+                             "--no-progress", *extra], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+
+
+def started(out):
+    log = out / "logs" / "plant.log"
+    return log.exists() and "tick 0" in log.read_text()
+
+
+def wait_exit(proc, timeout=30):
+    try:
+        return proc.communicate(timeout=timeout)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+
+
+def test_no_orphans_after_a_normal_run(tmp_path):
+    path = write(tmp_path, "small", small_scenario_text(robots=4, duration=0.3))
+    proc = start_cli(tmp_path, path, tmp_path / "run")
+    wait_until(lambda: len(children_of(proc.pid)) == 5, 20, "5 children")
+    kids = children_of(proc.pid)
+    out, err = wait_exit(proc)
+    assert proc.returncode == 0, err
+    assert not [k for k in kids if is_running(k)]
+
+
+@pytest.mark.parametrize("signum,status", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_signal_to_orchestrator_stops_every_child(tmp_path, signum, status):
+    path = write(tmp_path, "long", small_scenario_text(robots=4, duration=60.0))
+    proc = start_cli(tmp_path, path, tmp_path / "run")
+    try:
+        wait_until(lambda: started(tmp_path / "run"), 30, "tick 0")
+        kids = children_of(proc.pid)
+        assert len(kids) == 5
+        proc.send_signal(signum)
+        out, err = wait_exit(proc, timeout=10)
+        assert proc.returncode == status, err
+        wait_until(lambda: not [k for k in kids if is_running(k)], 2.0, "children to stop")
+        assert "interrupted" in err and "Traceback" not in err
+        assert not (tmp_path / "run" / "summary.json").exists()
+    finally:
+        kill_all(children_of(proc.pid))
+        proc.kill()
+        proc.communicate()
+
+
+def test_child_crash_is_reported_and_cleaned_up(tmp_path):
+    path = write(tmp_path, "long", small_scenario_text(robots=4, duration=60.0))
+    proc = start_cli(tmp_path, path, tmp_path / "run")
+    try:
+        wait_until(lambda: started(tmp_path / "run"), 30, "tick 0")
+        kids = children_of(proc.pid)
+        victim = next(k for k in kids if "--index 3" in cmdline(k))
+        os.kill(victim, signal.SIGKILL)
+        out, err = wait_exit(proc, timeout=15)
+        assert proc.returncode == 1
+        assert "agent-3" in err and "-9" in err and len(err.strip().splitlines()) <= 2
+        wait_until(lambda: not [k for k in kids if is_running(k)], 2.0, "children to stop")
+        assert (tmp_path / "run" / "FAILED").exists() and not (tmp_path / "run" / "summary.json").exists()
+    finally:
+        kill_all(children_of(proc.pid))
+        proc.kill()
+        proc.communicate()
+
+
+def test_orchestrator_killed_takes_children_with_it(tmp_path):
+    path = write(tmp_path, "long", small_scenario_text(robots=3, duration=60.0))
+    proc = start_cli(tmp_path, path, tmp_path / "run")
+    try:
+        wait_until(lambda: started(tmp_path / "run"), 30, "tick 0")
+        kids = children_of(proc.pid)
+        proc.kill()
+        proc.communicate()
+        wait_until(lambda: not [k for k in kids if is_running(k)], 3.0, "children to exit with their parent")
+    finally:
+        kill_all(kids)
+
+
+def test_two_concurrent_runs_do_not_interfere(tmp_path):
+    a = write(tmp_path, "a", small_scenario_text(robots=4, duration=0.4, mode="sync"))
+    b = write(tmp_path, "b", small_scenario_text(robots=5, duration=0.4, mode="nonsync"))
+    pa, pb = start_cli(tmp_path, a, tmp_path / "ra"), start_cli(tmp_path, b, tmp_path / "rb")
+    for proc in (pa, pb):
+        _, err = wait_exit(proc, timeout=60)
+        assert proc.returncode == 0, err
+    for path, out in ((a, "ra"), (b, "rb")):
+        summary = json.loads((tmp_path / out / "summary.json").read_text())
+        assert_same_metrics(summary, run_reference(load_scenario(path)).summary)
