@@ -3,15 +3,28 @@
 At tick k the agent gets its state from the plant, publishes w_i, dw_i/dt and
 E_i to its neighbours, and once it holds both neighbours' values for tick k it
 computes tau_i with the shared control functions and steps its integral.
+
+The shared functions are element-wise, so the agent calls them once per axis
+with plain floats: the same IEEE operations as the vectorised reference (the
+results are bit-identical), at a fraction of numpy's per-call cost on 2-vectors.
 """
 
 from __future__ import annotations
 
-import numpy as np
-
 from swarmcore.codec import ControlMsg, CoupledMsg, StateMsg
-from swarmcore.control import Gains, LocalErrors, NeighbourErrors, integral_step, local_errors, robot_control
+from swarmcore.control import (
+    Gains, LocalErrors, NeighbourErrors, ReferenceSample, integral_step, local_errors, robot_control,
+)
 from swarmcore.formation import Reference
+
+AXES = (0, 1)
+
+
+def per_axis_samples(reference: Reference) -> list[tuple[ReferenceSample, ReferenceSample]]:
+    """The reference of one robot, as float samples per tick and axis."""
+    fields = [f[:, 0, :].tolist() for f in (reference.q_d, reference.dq_d, reference.ddq_d,
+                                            reference.c, reference.dc, reference.ddc)]
+    return [tuple(ReferenceSample(*(f[k][a] for f in fields)) for a in AXES) for k in range(len(fields[0]))]
 
 
 class AgentCore:
@@ -19,33 +32,35 @@ class AgentCore:
 
     def __init__(self, *, index: int, prev: int, next: int, reference: Reference, gains: Gains, dt: float) -> None:
         self.index, self.prev, self.next = index, prev, next
-        self.reference = reference  # (K+1, 1, 2): this robot only
+        self.samples = per_axis_samples(reference)  # [tick][axis]
         self.gains, self.dt = gains, dt
-        self.integral = np.zeros((1, 2))
+        self.integral = [0.0, 0.0]
         self.tick: int | None = None  # tick of the state being worked on
-        self.v: np.ndarray | None = None
-        self.own: LocalErrors | None = None
-        self.heard: dict[int, dict[int, NeighbourErrors]] = {prev: {}, next: {}}
+        self.v: tuple[float, float] = (0.0, 0.0)
+        self.own: tuple[LocalErrors, LocalErrors] | None = None
+        self.heard: dict[int, dict[int, CoupledMsg]] = {prev: {}, next: {}}
         self.last_control_tick = -1
 
     @property
     def ticks(self) -> int:
-        return self.reference.q_d.shape[0] - 1
+        return len(self.samples) - 1
 
     def on_state(self, msg: StateMsg) -> CoupledMsg | None:
         """A new state from the plant: returns the coupled message to publish (None if stale)."""
         if msg.tick <= self.last_control_tick or msg.tick >= self.ticks or msg.tick == self.tick:
             return None
-        self.tick, self.v = msg.tick, msg.v.reshape(1, 2)
-        ref = self.reference.sample(msg.tick)
-        self.own = local_errors(ref=ref, q=msg.q.reshape(1, 2), v=self.v, integral=self.integral,
-                                beta=self.gains.beta)
-        return CoupledMsg(index=self.index, tick=msg.tick, w=self.own.w, dw=self.own.dw, E=self.own.E)
+        self.tick, self.v = msg.tick, msg.v
+        refs = self.samples[msg.tick]
+        own = tuple(local_errors(ref=refs[a], q=msg.q[a], v=msg.v[a], integral=self.integral[a],
+                                 beta=self.gains.beta) for a in AXES)
+        self.own = own
+        return CoupledMsg(index=self.index, tick=msg.tick, w=(own[0].w, own[1].w), dw=(own[0].dw, own[1].dw),
+                          E=(own[0].E, own[1].E))
 
     def on_coupled(self, msg: CoupledMsg) -> None:
         """A neighbour's coupled message (kept until its tick is used)."""
         if msg.index in self.heard and msg.tick > self.last_control_tick:
-            self.heard[msg.index][msg.tick] = NeighbourErrors(w=msg.w.reshape(1, 2), dw=msg.dw.reshape(1, 2))
+            self.heard[msg.index][msg.tick] = msg
 
     def try_control(self) -> ControlMsg | None:
         """tau_i for the current tick once both neighbours are heard; None until then."""
@@ -55,11 +70,17 @@ class AgentCore:
         prev, nxt = self.heard[self.prev].get(k), self.heard[self.next].get(k)
         if prev is None or nxt is None:
             return None
-        out = robot_control(ref=self.reference.sample(k), v=self.v, own=self.own, prev=prev, next=nxt,
-                            gains=self.gains)
-        self.integral = integral_step(integral=self.integral, eps=out.eps, eps_prev=out.eps_prev, dt=self.dt)
+        refs = self.samples[k]
+        tau, eps = [0.0, 0.0], [0.0, 0.0]
+        for a in AXES:
+            out = robot_control(ref=refs[a], v=self.v[a], own=self.own[a],
+                                prev=NeighbourErrors(w=prev.w[a], dw=prev.dw[a]),
+                                next=NeighbourErrors(w=nxt.w[a], dw=nxt.dw[a]), gains=self.gains)
+            self.integral[a] = integral_step(integral=self.integral[a], eps=out.eps, eps_prev=out.eps_prev,
+                                             dt=self.dt)
+            tau[a], eps[a] = out.tau, out.eps
         self.last_control_tick = k
         for side in self.heard.values():
             for old in [t for t in side if t <= k]:
                 del side[old]
-        return ControlMsg(index=self.index, tick=k, tau=out.tau, eps=out.eps)
+        return ControlMsg(index=self.index, tick=k, tau=tuple(tau), eps=tuple(eps))

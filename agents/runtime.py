@@ -15,7 +15,7 @@ from swarmcore.process import fetch_spec
 from swarmcore.rejects import RejectCounter
 from swarmcore.simulation import controller_references, formation_references
 from swarmcore.specs import AgentSpec
-from swarmcore.transport import Transport, zenoh_config
+from swarmcore.transport import Transport, direct, zenoh_config
 
 log = logging.getLogger(__name__)
 
@@ -81,9 +81,9 @@ def run_agent(*, index: int, run: str, transport: Transport, stop: threading.Eve
                 if control is not None:
                     control_pub.put(encode(control, tag=tag))
 
-        subs = [session.declare_subscriber(keys.state(index), on_state)]
+        subs = [session.declare_subscriber(keys.state(index), direct(on_state))]
         for j in {prev, nxt}:
-            subs.append(session.declare_subscriber(keys.coupled(j), lambda s, j=j: on_coupled(s, j)))
+            subs.append(session.declare_subscriber(keys.coupled(j), direct(lambda s, j=j: on_coupled(s, j))))
         alive = session.liveliness().declare_token(keys.alive("agent", index))
         # Ready once the plant and both neighbours are alive: their subscribers were declared
         # before their tokens, so our first puts to them cannot be lost.

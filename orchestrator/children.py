@@ -20,6 +20,7 @@ class Child:
     started: float = field(default_factory=time.monotonic)
     returncode: int | None = None
     peak_rss_kb: int | None = None  # ru_maxrss of the reaped process [KiB]
+    cpu_s: float | None = None  # user + system CPU time of the reaped process [s]
 
     @property
     def pid(self) -> int:
@@ -35,6 +36,7 @@ class Child:
             if pid == self.pid:
                 self.returncode = os.waitstatus_to_exitcode(status)
                 self.peak_rss_kb = usage.ru_maxrss if usage is not None else None
+                self.cpu_s = usage.ru_utime + usage.ru_stime if usage is not None else None
                 self.popen.returncode = self.returncode
         return self.returncode
 

@@ -83,11 +83,53 @@ class _Events:
                                **detail})
 
 
-def free_port() -> int:
-    """A TCP port on loopback that is free right now."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+def free_ports(count: int) -> list[int]:
+    """``count`` distinct TCP ports on loopback that are free right now."""
+    sockets = []
+    try:
+        for _ in range(count):
+            s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+            sockets.append(s)
+            s.bind(("127.0.0.1", 0))
+        return [s.getsockname()[1] for s in sockets]
+    finally:
+        for s in sockets:
+            s.close()
+
+
+@dataclass(frozen=True, slots=True)
+class LocalLayout:
+    """Who listens where and who connects to whom, for a run on this machine.
+
+    Every process listens on its own loopback port; agent i connects to the
+    orchestrator, the plant and agent i+1 (so each ring link exists once), the
+    plant to the orchestrator. Gossip is off: these are all the links there are.
+    """
+
+    hub: int
+    plant: int
+    agents: tuple[int, ...]  # port of agent i at [i-1]
+
+    @staticmethod
+    def allocate(robots: int, hub: int | None = None) -> LocalLayout:
+        ports = free_ports(robots + 2)
+        return LocalLayout(hub=hub or ports[0], plant=ports[1], agents=tuple(ports[2:]))
+
+    @staticmethod
+    def endpoint(port: int) -> str:
+        return f"tcp/127.0.0.1:{port}"
+
+    def hub_transport(self) -> Transport:
+        return Transport(listen=(self.endpoint(self.hub),), gossip=False)
+
+    def plant_transport(self) -> Transport:
+        return Transport(listen=(self.endpoint(self.plant),), connect=(self.endpoint(self.hub),), gossip=False)
+
+    def agent_transport(self, i: int) -> Transport:
+        n = len(self.agents)
+        nxt = 1 if i == n else i + 1
+        connect = (self.endpoint(self.hub), self.endpoint(self.plant), self.endpoint(self.agents[nxt - 1]))
+        return Transport(listen=(self.endpoint(self.agents[i - 1]),), connect=connect, gossip=False)
 
 
 def run(scenario: Scenario | str | Path, *, out: Path | str | None = None, force: bool = False,
@@ -117,12 +159,12 @@ def run(scenario: Scenario | str | Path, *, out: Path | str | None = None, force
     log_dir = out_dir / "logs"
     log_dir.mkdir(exist_ok=True)
     run_id = secrets.token_hex(4)
-    port = port or free_port()
+    layout = LocalLayout.allocate(scenario.swarm.robots, hub=port)
     stop = threading.Event()
     received: dict[str, int] = {}
     restore = _install_signal_handlers(stop, received)
     try:
-        return _run(scenario, out_dir, log_dir, run_id, port, stop, received, progress, tick_deadline_s,
+        return _run(scenario, out_dir, log_dir, run_id, layout, stop, received, progress, tick_deadline_s,
                     startup_timeout_s)
     finally:
         restore()
@@ -152,7 +194,7 @@ def _specs(scenario: Scenario, tick_deadline_s: float) -> tuple[dict[int, bytes]
     return agents, plant.to_json()
 
 
-def _run(scenario: Scenario, out_dir: Path, log_dir: Path, run_id: str, port: int, stop: threading.Event,
+def _run(scenario: Scenario, out_dir: Path, log_dir: Path, run_id: str, layout: LocalLayout, stop: threading.Event,
          received: dict[str, int], show_progress: bool, tick_deadline_s: float,
          startup_timeout_s: float) -> RunResult:
     import zenoh
@@ -162,8 +204,6 @@ def _run(scenario: Scenario, out_dir: Path, log_dir: Path, run_id: str, port: in
     agent_specs, plant_spec = _specs(scenario, tick_deadline_s)
     events = _Events()
     view = ProgressView(ticks=K, dt=dt, enabled=show_progress)
-    hub = Transport(listen=(f"tcp/127.0.0.1:{port}",))
-    child_transport = Transport(connect=(f"tcp/127.0.0.1:{port}",)).to_args()
     children = ChildGroup(log_dir)
     failure: str | None = None
     tick0_wall: list[float] = []
@@ -197,20 +237,21 @@ def _run(scenario: Scenario, out_dir: Path, log_dir: Path, run_id: str, port: in
 
     presence = Presence(keys, on_presence)
     launch = time.time()
-    log.info("run %s: %d robots, %d ticks; listening on tcp/127.0.0.1:%d; output in %s", run_id, n, K, port,
-             out_dir)
-    with zenoh.open(zenoh_config(hub)) as session:
+    log.info("run %s: %d robots, %d ticks; listening on %s; output in %s", run_id, n, K,
+             layout.endpoint(layout.hub), out_dir)
+    with zenoh.open(zenoh_config(layout.hub_transport())) as session:
         handles = [session.declare_queryable(keys.all_config(), on_query),
                    session.declare_subscriber(keys.progress(), on_progress),
                    presence.subscribe(session)]
         handles.append(session.liveliness().declare_token(keys.alive("orchestrator")))
         try:
             py = sys.executable
-            children.spawn("plant", [py, "-m", "plant", "--run", run_id, "--out", str(out_dir),
-                                     "--spec-timeout", str(startup_timeout_s), *child_transport])
+            common = ["--run", run_id, "--spec-timeout", str(startup_timeout_s)]
+            children.spawn("plant", [py, "-m", "plant", "--out", str(out_dir), *common,
+                                     *layout.plant_transport().to_args()])
             for i in range(1, n + 1):
-                children.spawn(f"agent-{i}", [py, "-m", "agents", "--index", str(i), "--run", run_id,
-                                              "--spec-timeout", str(startup_timeout_s), *child_transport])
+                children.spawn(f"agent-{i}", [py, "-m", "agents", "--index", str(i), *common,
+                                              *layout.agent_transport(i).to_args()])
             events.add("launch", processes=n + 1)
             failure = _supervise(children, stop, view, events)
         finally:
@@ -277,6 +318,7 @@ def _finish(scenario: Scenario, out_dir: Path, run_id: str, children: ChildGroup
         "plant_peak_rss_mb": round((children.children["plant"].peak_rss_kb or 0) / 1024, 1),
         "agent_peak_rss_mb_max": max(agent_rss.values(), default=0.0),
         "agent_peak_rss_mb": agent_rss,
+        "cpu_s": {c.name: round(c.cpu_s or 0.0, 3) for c in children.children.values()},
     }
     summary = summary_dict(scenario, metrics, run_id=run_id, events=events.items, timing=timing,
                            rejected_messages=rejected)

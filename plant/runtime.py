@@ -18,7 +18,7 @@ from swarmcore.liveliness import Presence
 from swarmcore.process import fetch_spec
 from swarmcore.rejects import RejectCounter
 from swarmcore.specs import PlantSpec
-from swarmcore.transport import Transport, zenoh_config
+from swarmcore.transport import Transport, direct, zenoh_config
 
 log = logging.getLogger(__name__)
 PROGRESS = struct.Struct("<Id")  # tick, wall time of that tick [s since epoch]
@@ -71,7 +71,7 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
                     core.step()
                     publish_states()
 
-        sub = session.declare_subscriber(keys.all_controls(), on_control)
+        sub = session.declare_subscriber(keys.all_controls(), direct(on_control))
         alive = session.liveliness().declare_token(keys.alive("plant"))
         everyone = {("agent", i) for i in range(1, n + 1)}
         missing = ready.wait_for(everyone, timeout=spec_timeout_s, stop=stop)

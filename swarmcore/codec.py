@@ -14,8 +14,7 @@ import zlib
 from dataclasses import dataclass
 from enum import IntEnum
 
-import numpy as np
-
+Vec2 = tuple[float, float]  # (x, y); encode also takes any 2-sequence, e.g. a numpy row
 MAGIC = b"SW"
 VERSION = 1
 _HEADER = struct.Struct("<2sBBHIIH")
@@ -41,8 +40,8 @@ class StateMsg:
 
     index: int
     tick: int
-    q: np.ndarray  # [m] (2,)
-    v: np.ndarray  # [m/s] (2,)
+    q: Vec2  # [m]
+    v: Vec2  # [m/s]
 
 
 @dataclass(frozen=True, slots=True)
@@ -51,9 +50,9 @@ class CoupledMsg:
 
     index: int
     tick: int
-    w: np.ndarray
-    dw: np.ndarray
-    E: np.ndarray
+    w: Vec2
+    dw: Vec2
+    E: Vec2
 
 
 @dataclass(frozen=True, slots=True)
@@ -62,8 +61,8 @@ class ControlMsg:
 
     index: int
     tick: int
-    tau: np.ndarray  # [m/s^2]
-    eps: np.ndarray
+    tau: Vec2  # [m/s^2]
+    eps: Vec2
 
 
 _FIELDS = {Kind.STATE: ("q", "v"), Kind.COUPLED: ("w", "dw", "E"), Kind.CONTROL: ("tau", "eps")}
@@ -83,7 +82,8 @@ def encode(msg: StateMsg | CoupledMsg | ControlMsg, *, tag: int) -> bytes:
     kind = _KIND_OF[type(msg)]
     values = []
     for name in _FIELDS[kind]:
-        values.extend(getattr(msg, name).reshape(2).tolist())
+        x, y = getattr(msg, name)
+        values += (x, y)
     return _HEADER.pack(MAGIC, VERSION, kind, msg.index, tag, msg.tick, 0) + _BODY[kind].pack(*values)
 
 
@@ -109,5 +109,5 @@ def decode(data: bytes, *, kind: Kind, index: int, tag: int) -> StateMsg | Coupl
     if not all(map(math.isfinite, body)):
         raise DecodeError("nonfinite")
     names = _FIELDS[kind]
-    arrays = {name: np.array(body[2 * j: 2 * j + 2]) for j, name in enumerate(names)}
-    return _TYPES[kind](index=got_index, tick=tick, **arrays)
+    pairs = {name: (body[2 * j], body[2 * j + 1]) for j, name in enumerate(names)}
+    return _TYPES[kind](index=got_index, tick=tick, **pairs)

@@ -11,7 +11,7 @@ from collections.abc import Callable
 from swarmcore.errors import ConfigError, SwarmError
 from swarmcore.keys import valid_run_id
 from swarmcore.process import exit_with_parent, stop_on_signals
-from swarmcore.transport import Transport, add_transport_args, transport_from_args
+from swarmcore.transport import Transport, add_transport_args, transport_from_args, use_lean_runtime
 
 EXIT_SIGNAL = {2: 130, 15: 143}  # SIGINT, SIGTERM
 
@@ -33,6 +33,7 @@ def serve(args: argparse.Namespace, name: str, body: Callable[[Transport, thread
         if args.spec_timeout <= 0:
             raise ConfigError(f"--spec-timeout {args.spec_timeout!r}: must be > 0")
         transport = transport_from_args(args)
+        use_lean_runtime()
         exit_with_parent()
         stop = threading.Event()
         received = stop_on_signals(stop)

@@ -3,6 +3,11 @@
 Defaults work in containers and CI: peer mode, multicast scouting off (gossip
 on, so peers that know one endpoint find each other), explicit loopback
 endpoints, a short connect retry and a ~1 s lease so a hung peer is noticed.
+
+``swarm run`` on one machine goes further: it gives every process its own
+endpoint and the exact links it needs (agent i: orchestrator, plant, agent
+i+1), with gossip off. That avoids the full mesh gossip would build (n^2/2 links,
+each one more thing for 2 cores to serve) and roughly doubles the tick rate.
 """
 
 from __future__ import annotations
@@ -15,6 +20,10 @@ from pathlib import Path
 from swarmcore.errors import ConfigError
 
 MODES = ("peer", "client", "router")
+#: One Zenoh runtime thread per process (every pool handed over to ``app``): with n+2
+#: processes on a few cores, fewer threads mean fewer context switches per message.
+#: Measured on 2 cores, n = 20: ~1.5x the tick rate of Zenoh's default pools.
+LEAN_RUNTIME = "(rx: (handover: app), tx: (handover: app), net: (handover: app), acc: (handover: app), app: (worker_threads: 1))"
 LEASE_MS = 1000  # a silent (e.g. SIGSTOPped) peer is dropped after about this long
 
 
@@ -25,6 +34,7 @@ class Transport:
     listen: tuple[str, ...] = ("tcp/127.0.0.1:0",)
     config_file: Path | None = None
     multicast: bool = False
+    gossip: bool = True
 
     def to_args(self) -> list[str]:
         """The same settings as command-line flags (for starting a child process)."""
@@ -35,6 +45,8 @@ class Transport:
             args += ["--listen", e]
         if self.config_file is not None:
             args += ["--config", str(self.config_file)]
+        if not self.gossip:
+            args.append("--no-gossip")
         return args
 
 
@@ -48,6 +60,8 @@ def add_transport_args(parser: argparse.ArgumentParser) -> None:
                    help="endpoint to listen on (repeatable; default tcp/127.0.0.1:0)")
     g.add_argument("--config", type=Path, default=None, metavar="FILE",
                    help="a Zenoh JSON5 configuration file, applied before the flags above")
+    g.add_argument("--no-gossip", dest="gossip", action="store_false",
+                   help="do not discover peers through gossip: connect only to the --connect endpoints")
 
 
 def transport_from_args(args: argparse.Namespace) -> Transport:
@@ -57,7 +71,14 @@ def transport_from_args(args: argparse.Namespace) -> Transport:
     if args.config is not None and not args.config.is_file():
         raise ConfigError(f"--config {args.config}: no such Zenoh configuration file")
     return Transport(mode=args.mode, connect=tuple(args.connect),
-                     listen=tuple(args.listen) or ("tcp/127.0.0.1:0",), config_file=args.config)
+                     listen=tuple(args.listen) or ("tcp/127.0.0.1:0",), config_file=args.config, gossip=args.gossip)
+
+
+def use_lean_runtime() -> None:
+    """Default ZENOH_RUNTIME to :data:`LEAN_RUNTIME` (before the first session; a user's setting wins)."""
+    import os
+
+    os.environ.setdefault("ZENOH_RUNTIME", LEAN_RUNTIME)
 
 
 def zenoh_config(transport: Transport):
@@ -67,8 +88,19 @@ def zenoh_config(transport: Transport):
     conf = zenoh.Config.from_file(str(transport.config_file)) if transport.config_file else zenoh.Config()
     conf.insert_json5("mode", json.dumps(transport.mode))
     conf.insert_json5("scouting/multicast/enabled", json.dumps(transport.multicast))
+    conf.insert_json5("scouting/gossip/enabled", json.dumps(transport.gossip))
     conf.insert_json5("connect/endpoints", json.dumps(list(transport.connect)))
     conf.insert_json5("listen/endpoints", json.dumps(list(transport.listen)))
     conf.insert_json5("connect/retry", "{period_init_ms: 100, period_max_ms: 200}")
     conf.insert_json5("transport/link/tx/lease", str(LEASE_MS))
     return conf
+
+
+def direct(callback):
+    """A subscriber callback run on the Zenoh network thread itself (no hand-off to a Python thread).
+
+    For short, non-blocking hot-path handlers only: it saves a thread switch per message.
+    """
+    import zenoh
+
+    return zenoh.handlers.Callback(callback, indirect=False)
