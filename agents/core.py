@@ -83,4 +83,5 @@ class AgentCore:
         for side in self.heard.values():
             for old in [t for t in side if t <= k]:
                 del side[old]
-        return ControlMsg(index=self.index, tick=k, tau=tuple(tau), eps=tuple(eps))
+        E = (self.own[0].E, self.own[1].E)
+        return ControlMsg(index=self.index, tick=k, tau=tuple(tau), eps=tuple(eps), E=E)

@@ -75,13 +75,13 @@ class ChildGroup:
         """Children that have exited (all of them, not only new ones)."""
         return [c for c in self.children.values() if c.poll() is not None]
 
-    def running(self) -> list[Child]:
-        return [c for c in self.children.values() if c.poll() is None]
+    def running(self, only=None) -> list[Child]:
+        return [c for c in self.children.values() if c.poll() is None and (only is None or only(c))]
 
-    def wait(self, timeout_s: float) -> bool:
-        """Wait for every child to exit on its own; True if they all did."""
+    def wait(self, timeout_s: float, only=None) -> bool:
+        """Wait for every child (or those ``only`` selects) to exit on its own; True if they all did."""
         deadline = time.monotonic() + timeout_s
-        while self.running():
+        while self.running(only):
             if time.monotonic() >= deadline:
                 return False
             time.sleep(0.01)  # polling reaped processes, not synchronizing with them

@@ -9,6 +9,7 @@ from pathlib import Path
 def add_runtime_commands(sub: argparse._SubParsersAction) -> None:
     from agents.__main__ import add_agent_args
     from plant.__main__ import add_plant_args
+    from swarmcore.entry import add_process_args
 
     p = sub.add_parser("run", help="run a scenario distributed: a plant and one process per robot")
     p.add_argument("scenario", type=Path)
@@ -18,7 +19,14 @@ def add_runtime_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--tick-deadline", type=float, default=5.0, metavar="S",
                    help="fail if one tick's controls take longer than this [s] (default 5)")
     p.add_argument("--no-progress", action="store_true", help="no progress output")
+    p.add_argument("--no-record", action="store_true", help="do not write recording.rrd (no recorder process)")
+    p.add_argument("--viewer", nargs="+", default=["none"], metavar="MODE",
+                   help="also stream live: none (default), spawn, web, or connect URL")
     p.set_defaults(handler=_cmd_run)
+
+    p = sub.add_parser("recorder", help="run the recorder process (normally started by `swarm run`)")
+    add_process_args(p)
+    p.set_defaults(handler=lambda args: __import__("recorder.__main__").__main__.main_with(args))
 
     p = sub.add_parser("agent", help="run one robot's controller process (normally started by `swarm run`)")
     add_agent_args(p)
@@ -37,9 +45,13 @@ def _cmd_run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--port {args.port}: must be 1..65535")
     if args.tick_deadline <= 0:
         raise ConfigError(f"--tick-deadline {args.tick_deadline!r}: must be > 0")
+    mode, *rest = args.viewer
+    if (mode == "connect") != bool(rest) or len(rest) > 1:
+        raise ConfigError(f"--viewer {' '.join(args.viewer)}: use none, spawn, web, or connect URL")
     try:
         result = run(args.scenario, out=args.out, force=args.force, port=args.port,
-                     progress=not args.no_progress, tick_deadline_s=args.tick_deadline)
+                     progress=not args.no_progress, tick_deadline_s=args.tick_deadline,
+                     record=not args.no_record, viewer=mode, viewer_url=rest[0] if rest else None)
     except RunInterrupted as exc:
         import sys
         print(f"swarm: {exc}", file=sys.stderr)
@@ -49,5 +61,5 @@ def _cmd_run(args: argparse.Namespace) -> int:
     print(f"run {result.run_id}: {result.scenario.swarm.robots} robots, {result.scenario.swarm.ticks} ticks, "
           f"{t['ticks_per_s']:.0f} ticks/s (RTF {t['real_time_factor']:.2f}), launch to tick 0 "
           f"{t['launch_to_tick0_s']:.2f} s; max final position error {worst:.3e} m")
-    print(f"wrote {result.summary_path}")
+    print(f"wrote {result.summary_path}" + (f" and {result.recording_path}" if result.recording_path else ""))
     return 0

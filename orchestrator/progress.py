@@ -29,10 +29,10 @@ class ProgressView:
         elapsed = now - self.start
         rate = tick / elapsed if elapsed > 0 and tick > 0 else 0.0  # [ticks/s]
         rtf = rate * self.dt
-        eta = (self.ticks - tick) / rate if rate > 0 else float("nan")
+        eta = f"{(self.ticks - tick) / rate:.1f}s" if rate > 0 else "--"
         frac = tick / self.ticks if self.ticks else 1.0
         text = (f"tick {tick}/{self.ticks}  t={tick * self.dt:.2f}s  {rate:.0f} ticks/s  "
-                f"RTF {rtf:.2f}x  ETA {eta:.1f}s")
+                f"RTF {rtf:.2f}x  ETA {eta}")
         if self.tty:
             width = 24
             filled = int(frac * width)

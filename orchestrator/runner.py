@@ -8,10 +8,11 @@ as the in-process reference.
 
 from __future__ import annotations
 
+import json
 import logging
 import secrets
+import uuid
 import signal
-import socket
 import struct
 import sys
 import threading
@@ -23,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from orchestrator.children import Child, ChildGroup
+from orchestrator.layout import LocalLayout
 from orchestrator.outdir import default_out_dir, prepare_out_dir
 from orchestrator.progress import ProgressView
 from orchestrator.summary import summary_dict, trajectory_metrics, write_json
@@ -32,7 +34,7 @@ from swarmcore.liveliness import Presence
 from swarmcore.metrics import RobotMetrics
 from swarmcore.scenario import Scenario, load_scenario, scenario_to_toml
 from swarmcore.simulation import Trajectory, formation_references, initial_state
-from swarmcore.specs import AgentSpec, PlantSpec, scenario_sections
+from swarmcore.specs import AgentSpec, PlantSpec, RecorderSpec, scenario_sections
 from swarmcore.transport import Transport, zenoh_config
 
 log = logging.getLogger(__name__)
@@ -67,6 +69,11 @@ class RunResult:
     def log_dir(self) -> Path:
         return self.out / "logs"
 
+    @property
+    def recording_path(self) -> Path | None:
+        path = self.out / "recording.rrd"
+        return path if path.exists() else None
+
 
 @dataclass
 class _Events:
@@ -76,65 +83,22 @@ class _Events:
     items: list[dict[str, Any]] = field(default_factory=list)
     tick: int | None = None
     lock: threading.Lock = field(default_factory=threading.Lock)
+    publish: Any = None  # called with each event's JSON once the session is up
 
     def add(self, kind: str, **detail: Any) -> None:
         with self.lock:
-            self.items.append({"kind": kind, "tick": self.tick, "wall_s": round(time.monotonic() - self.t0, 6),
-                               **detail})
+            event = {"kind": kind, "tick": self.tick, "wall_s": round(time.monotonic() - self.t0, 6), **detail}
+            self.items.append(event)
+        if self.publish is not None:
+            self.publish(json.dumps(event))
 
 
-def free_ports(count: int) -> list[int]:
-    """``count`` distinct TCP ports on loopback that are free right now."""
-    sockets = []
-    try:
-        for _ in range(count):
-            s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-            sockets.append(s)
-            s.bind(("127.0.0.1", 0))
-        return [s.getsockname()[1] for s in sockets]
-    finally:
-        for s in sockets:
-            s.close()
-
-
-@dataclass(frozen=True, slots=True)
-class LocalLayout:
-    """Who listens where and who connects to whom, for a run on this machine.
-
-    Every process listens on its own loopback port; agent i connects to the
-    orchestrator, the plant and agent i+1 (so each ring link exists once), the
-    plant to the orchestrator. Gossip is off: these are all the links there are.
-    """
-
-    hub: int
-    plant: int
-    agents: tuple[int, ...]  # port of agent i at [i-1]
-
-    @staticmethod
-    def allocate(robots: int, hub: int | None = None) -> LocalLayout:
-        ports = free_ports(robots + 2)
-        return LocalLayout(hub=hub or ports[0], plant=ports[1], agents=tuple(ports[2:]))
-
-    @staticmethod
-    def endpoint(port: int) -> str:
-        return f"tcp/127.0.0.1:{port}"
-
-    def hub_transport(self) -> Transport:
-        return Transport(listen=(self.endpoint(self.hub),), gossip=False)
-
-    def plant_transport(self) -> Transport:
-        return Transport(listen=(self.endpoint(self.plant),), connect=(self.endpoint(self.hub),), gossip=False)
-
-    def agent_transport(self, i: int) -> Transport:
-        n = len(self.agents)
-        nxt = 1 if i == n else i + 1
-        connect = (self.endpoint(self.hub), self.endpoint(self.plant), self.endpoint(self.agents[nxt - 1]))
-        return Transport(listen=(self.endpoint(self.agents[i - 1]),), connect=connect, gossip=False)
+VIEWERS = ("none", "spawn", "connect", "web")
 
 
 def run(scenario: Scenario | str | Path, *, out: Path | str | None = None, force: bool = False,
-        port: int | None = None, progress: bool = True, tick_deadline_s: float = 5.0,
-        startup_timeout_s: float = 60.0) -> RunResult:
+        port: int | None = None, progress: bool = True, record: bool = True, viewer: str = "none",
+        viewer_url: str | None = None, tick_deadline_s: float = 5.0, startup_timeout_s: float = 60.0) -> RunResult:
     """Run a scenario distributed: one plant process and one process per robot.
 
     Parameters
@@ -143,29 +107,40 @@ def run(scenario: Scenario | str | Path, *, out: Path | str | None = None, force
     out : the run directory (default ``runs/<name>-<time>``); must be new or empty unless ``force``.
     port : loopback port the orchestrator listens on (default: a free one).
     progress : show progress on stderr.
+    record : write ``out/recording.rrd`` through a recorder process.
+    viewer : also stream live: "none", "spawn" (a native viewer), "connect" (to ``viewer_url``), "web".
     tick_deadline_s : longest the plant waits for one tick's controls before failing the run [s].
     startup_timeout_s : longest wait for every process to join [s].
 
     Raises
     ------
-    ConfigError : bad scenario or output directory (nothing is started).
+    ConfigError : bad scenario, option or output directory (nothing is started).
     RunInterrupted : SIGINT/SIGTERM arrived; every child was stopped.
     RunError : a process died or a deadline passed; the message names it.
     """
+    if viewer not in VIEWERS:
+        raise ConfigError(f"--viewer {viewer!r}: must be one of {', '.join(VIEWERS)}")
+    if viewer == "connect" and not viewer_url:
+        raise ConfigError("--viewer connect needs a URL, e.g. rerun+http://127.0.0.1:9876/proxy")
+    if viewer != "none" and not record:
+        raise ConfigError("--viewer needs the recorder: drop --no-record")
     if not isinstance(scenario, Scenario):
         scenario = load_scenario(scenario)
     out_dir = prepare_out_dir(Path(out) if out is not None else default_out_dir(scenario.name), force=force)
     (out_dir / "scenario.toml").write_text(scenario_to_toml(scenario), encoding="utf-8")
-    log_dir = out_dir / "logs"
-    log_dir.mkdir(exist_ok=True)
-    run_id = secrets.token_hex(4)
-    layout = LocalLayout.allocate(scenario.swarm.robots, hub=port)
+    (out_dir / "logs").mkdir(exist_ok=True)
     stop = threading.Event()
     received: dict[str, int] = {}
     restore = _install_signal_handlers(stop, received)
     try:
-        return _run(scenario, out_dir, log_dir, run_id, layout, stop, received, progress, tick_deadline_s,
-                    startup_timeout_s)
+        job = _Run(scenario=scenario, out_dir=out_dir, layout=LocalLayout.allocate(scenario.swarm.robots, hub=port),
+                   record=record, viewer=viewer, viewer_url=viewer_url, show_progress=progress,
+                   tick_deadline_s=tick_deadline_s, startup_timeout_s=startup_timeout_s, stop=stop)
+        return job.execute()
+    except RunError:
+        if "signal" in received:
+            raise RunInterrupted(received["signal"]) from None
+        raise
     finally:
         restore()
 
@@ -182,95 +157,173 @@ def _install_signal_handlers(stop: threading.Event, received: dict[str, int]):
     return lambda: [signal.signal(s, h) for s, h in previous.items()]
 
 
-def _specs(scenario: Scenario, tick_deadline_s: float) -> tuple[dict[int, bytes], bytes]:
-    sections = scenario_sections(scenario, "swarm", "formation", "control")
-    agents = {i: AgentSpec(index=i, scenario=sections).to_json() for i in range(1, scenario.swarm.robots + 1)}
-    q0, v0 = initial_state(scenario, formation_references(scenario))
-    plant = PlantSpec(robots=scenario.swarm.robots, dt=scenario.swarm.dt, ticks=scenario.swarm.ticks,
-                      q0=q0.tolist(), v0=v0.tolist(),
-                      disturbances=[{"robot": d.robot, "start": d.start, "duration": d.duration,
-                                     "force": list(d.force)} for d in scenario.disturbances],
-                      tick_deadline_s=tick_deadline_s)
-    return agents, plant.to_json()
+@dataclass
+class _Run:
+    """One distributed run, from launch to summary."""
 
+    scenario: Scenario
+    out_dir: Path
+    layout: LocalLayout
+    record: bool
+    viewer: str
+    viewer_url: str | None
+    show_progress: bool
+    tick_deadline_s: float
+    startup_timeout_s: float
+    stop: threading.Event
+    run_id: str = field(default_factory=lambda: secrets.token_hex(4))
+    events: _Events = field(default_factory=_Events)
+    tick0_wall: list[float] = field(default_factory=list)
 
-def _run(scenario: Scenario, out_dir: Path, log_dir: Path, run_id: str, layout: LocalLayout, stop: threading.Event,
-         received: dict[str, int], show_progress: bool, tick_deadline_s: float,
-         startup_timeout_s: float) -> RunResult:
-    import zenoh
+    def __post_init__(self) -> None:
+        self.keys = Keys(self.run_id)
+        self.children = ChildGroup(self.out_dir / "logs")
+        self.specs = self._specs()
 
-    keys = Keys(run_id)
-    n, K, dt = scenario.swarm.robots, scenario.swarm.ticks, scenario.swarm.dt
-    agent_specs, plant_spec = _specs(scenario, tick_deadline_s)
-    events = _Events()
-    view = ProgressView(ticks=K, dt=dt, enabled=show_progress)
-    children = ChildGroup(log_dir)
-    failure: str | None = None
-    tick0_wall: list[float] = []
+    # ------------------------------------------------------------ specs served to the processes
 
-    def on_query(query) -> None:
+    def _specs(self) -> dict[str, bytes]:
+        sc = self.scenario
+        sections = scenario_sections(sc, "swarm", "formation", "control")
+        specs = {self.keys.config("agent", i): AgentSpec(index=i, scenario=sections).to_json()
+                 for i in range(1, sc.swarm.robots + 1)}
+        q0, v0 = initial_state(sc, formation_references(sc))
+        specs[self.keys.config("plant")] = PlantSpec(
+            robots=sc.swarm.robots, dt=sc.swarm.dt, ticks=sc.swarm.ticks, q0=q0.tolist(), v0=v0.tolist(),
+            disturbances=[{"robot": d.robot, "start": d.start, "duration": d.duration, "force": list(d.force)}
+                          for d in sc.disturbances],
+            tick_deadline_s=self.tick_deadline_s, record=self.record).to_json()
+        if self.record:
+            toml = scenario_to_toml(sc)
+            specs[self.keys.config("recorder")] = RecorderSpec(
+                scenario_toml=toml, scenario=scenario_sections(sc, "swarm", "formation", "control", "initial"),
+                recording_id=str(uuid.uuid4()), application_id="swarm-sync",
+                path=str(self.out_dir / "recording.rrd"), viewer=self.viewer, viewer_url=self.viewer_url,
+                viewer_port=self.layout.viewer, web_port=self.layout.web).to_json()
+        return specs
+
+    def on_query(self, query) -> None:
         key = str(query.key_expr)
-        if key == keys.config("plant"):
-            query.reply(query.key_expr, plant_spec)
-            return
-        i = keys.robot_index(key)
-        if i is not None and i in agent_specs:
-            query.reply(query.key_expr, agent_specs[i])
+        if key in self.specs:
+            query.reply(query.key_expr, self.specs[key])
         else:
-            query.reply_err(f"no such process in run {run_id}: {key.removeprefix(keys.root + '/config/')} "
-                            f"(robots are 1..{n})")
+            query.reply_err(f"no such process in run {self.run_id}: {key.removeprefix(self.keys.root + '/config/')}"
+                            f" (robots are 1..{self.scenario.swarm.robots})")
 
-    def on_progress(sample) -> None:
+    def on_progress(self, sample) -> None:
         data = sample.payload.to_bytes()
         if len(data) == PROGRESS.size:
             tick, wall = PROGRESS.unpack(data)
-            if not tick0_wall:
-                tick0_wall.append(wall)
-                events.tick = 0
-                events.add("start")
-            events.tick = tick
+            if not self.tick0_wall:
+                self.tick0_wall.append(wall)
+                self.events.tick = 0
+                self.events.add("start")
+            self.events.tick = tick
 
-    def on_presence(member, up) -> None:
+    def on_presence(self, member, up) -> None:
         role, i = member
         if role != "orchestrator":
-            events.add("joined" if up else "left", process=role if i is None else f"{role}-{i}")
+            self.events.add("joined" if up else "left", process=role if i is None else f"{role}-{i}")
 
-    presence = Presence(keys, on_presence)
-    launch = time.time()
-    log.info("run %s: %d robots, %d ticks; listening on %s; output in %s", run_id, n, K,
-             layout.endpoint(layout.hub), out_dir)
-    with zenoh.open(zenoh_config(layout.hub_transport())) as session:
-        handles = [session.declare_queryable(keys.all_config(), on_query),
-                   session.declare_subscriber(keys.progress(), on_progress),
-                   presence.subscribe(session)]
-        handles.append(session.liveliness().declare_token(keys.alive("orchestrator")))
-        try:
-            py = sys.executable
-            common = ["--run", run_id, "--spec-timeout", str(startup_timeout_s)]
-            children.spawn("plant", [py, "-m", "plant", "--out", str(out_dir), *common,
-                                     *layout.plant_transport().to_args()])
-            for i in range(1, n + 1):
-                children.spawn(f"agent-{i}", [py, "-m", "agents", "--index", str(i), *common,
-                                              *layout.agent_transport(i).to_args()])
-            events.add("launch", processes=n + 1)
-            failure = _supervise(children, stop, view, events)
-        finally:
-            if stop.is_set() or failure is not None:
-                children.stop_all()
-            elif not children.wait(5.0):
-                stragglers = [c.name for c in children.running()]
-                log.warning("processes still running after the plant finished: %s; stopping them", stragglers)
-                children.stop_all()
-            view.close()
-            for h in handles:
-                h.undeclare()
-    if "signal" in received:
-        raise RunInterrupted(received["signal"])
-    if failure is not None:
-        (out_dir / "FAILED").write_text(failure + "\n", encoding="utf-8")
-        raise RunError(failure)
-    events.add("stop")
-    return _finish(scenario, out_dir, run_id, children, events, launch, tick0_wall)
+    # ------------------------------------------------------------ the run
+
+    def execute(self) -> RunResult:
+        import zenoh
+
+        sc, keys, layout = self.scenario, self.keys, self.layout
+        n, K = sc.swarm.robots, sc.swarm.ticks
+        view = ProgressView(ticks=K, dt=sc.swarm.dt, enabled=self.show_progress)
+        presence = Presence(keys, self.on_presence)
+        launch = time.time()
+        failure: str | None = None
+        result: RunResult | None = None
+        log.info("run %s: %d robots, %d ticks; listening on %s; output in %s", self.run_id, n, K,
+                 layout.endpoint(layout.hub), self.out_dir)
+        if self.viewer == "web":
+            log.info("web viewer: http://127.0.0.1:%d/?url=rerun%%2Bhttp://127.0.0.1:%d/proxy",
+                     layout.web, layout.viewer)
+        with zenoh.open(zenoh_config(layout.hub_transport())) as session:
+            event_pub = session.declare_publisher(keys.event())
+            handles = [session.declare_queryable(keys.all_config(), self.on_query),
+                       session.declare_subscriber(keys.progress(), self.on_progress),
+                       presence.subscribe(session), event_pub]
+            self.events.publish = event_pub.put
+            handles.append(session.liveliness().declare_token(keys.alive("orchestrator")))
+            try:
+                self._spawn_all()
+                self.events.add("launch", processes=len(self.children.children))
+                failure = _supervise(self.children, self.stop, view, self.events)
+                if failure is None and not self.stop.is_set():
+                    agents_done = self.children.wait(5.0, only=lambda c: c.name.startswith("agent-"))
+                    if not agents_done:
+                        log.warning("agents still running after the plant finished: %s; stopping them",
+                                    [c.name for c in self.children.running()])
+                    self.events.add("stop")
+                    result = self._finish(launch)
+                    if self.record:
+                        session.put(keys.summary(), json.dumps(result.summary))
+                        if not self.children.wait(30.0, only=lambda c: c.name == "recorder"):
+                            failure = "recorder did not finish writing recording.rrd within 30 s"
+                        elif self.children.children["recorder"].returncode != 0:
+                            failure = _death_message(self.children.children["recorder"])
+            finally:
+                self.events.publish = None
+                self.children.stop_all()
+                view.close()
+                for h in handles:
+                    h.undeclare()
+        if failure is not None and not self.stop.is_set():
+            (self.out_dir / "FAILED").write_text(failure + "\n", encoding="utf-8")
+            (self.out_dir / "summary.json").unlink(missing_ok=True)
+            raise RunError(failure)
+        if result is None:
+            (self.out_dir / "INTERRUPTED").write_text("stopped by a signal before the end\n", encoding="utf-8")
+            raise RunError("run stopped before the end")
+        return result
+
+    def _spawn_all(self) -> None:
+        py, layout = sys.executable, self.layout
+        common = ["--run", self.run_id, "--spec-timeout", str(self.startup_timeout_s)]
+        if self.record:
+            self.children.spawn("recorder", [py, "-m", "recorder", *common, *layout.recorder_transport().to_args()])
+        self.children.spawn("plant", [py, "-m", "plant", "--out", str(self.out_dir), *common,
+                                      *layout.plant_transport().to_args()])
+        for i in range(1, self.scenario.swarm.robots + 1):
+            self.children.spawn(f"agent-{i}", [py, "-m", "agents", "--index", str(i), *common,
+                                               *layout.agent_transport(i).to_args()])
+
+    def _finish(self, launch: float) -> RunResult:
+        sc, out_dir, children = self.scenario, self.out_dir, self.children
+        with np.load(out_dir / "trace.npz") as trace:
+            q, v, tau, tick_wall = trace["q"], trace["v"], trace["tau"], trace["tick_wall"]
+            rejected = int(trace["rejected"])
+        K = sc.swarm.ticks
+        if q.shape[0] != K + 1:
+            raise RunError(f"plant trace holds {q.shape[0] - 1} of {K} ticks")
+        trajectory = Trajectory(q=q, v=v, tau=tau)
+        metrics = trajectory_metrics(sc, trajectory)
+        wall_s = float(tick_wall[-1] - tick_wall[0])
+        ticks_per_s = K / wall_s if wall_s > 0 else float("inf")
+        agent_rss = {c.name: round((c.peak_rss_kb or 0) / 1024, 1) for c in children.children.values()
+                     if c.name.startswith("agent-")}
+        timing = {
+            "launch_to_tick0_s": round(float(tick_wall[0] - launch), 4),
+            "wall_s": round(wall_s, 4),
+            "ticks_per_s": round(ticks_per_s, 1),
+            "real_time_factor": round(ticks_per_s * sc.swarm.dt, 3),
+            "tick_ms_p50": round(float(np.median(np.diff(tick_wall))) * 1e3, 4),
+            "tick_ms_p99": round(float(np.percentile(np.diff(tick_wall), 99)) * 1e3, 4),
+            "plant_peak_rss_mb": round((children.children["plant"].peak_rss_kb or 0) / 1024, 1),
+            "agent_peak_rss_mb_max": max(agent_rss.values(), default=0.0),
+            "agent_peak_rss_mb": agent_rss,
+            "cpu_s": {c.name: round(c.cpu_s or 0.0, 3) for c in children.children.values()
+                      if c.cpu_s is not None},
+        }
+        summary = summary_dict(sc, metrics, run_id=self.run_id, events=self.events.items, timing=timing,
+                               rejected_messages=rejected)
+        write_json(out_dir / "summary.json", summary)
+        return RunResult(scenario=sc, run_id=self.run_id, out=out_dir, summary=summary, metrics=metrics,
+                         events=self.events.items, trajectory=trajectory)
 
 
 def _supervise(children: ChildGroup, stop: threading.Event, view: ProgressView, events: _Events) -> str | None:
@@ -293,35 +346,3 @@ def _supervise(children: ChildGroup, stop: threading.Event, view: ProgressView, 
 def _death_message(child: Child) -> str:
     lines = " | ".join(child.last_log_lines(3))
     return f"{child.name} (pid {child.pid}) exited with status {child.returncode}; last log lines: {lines}"
-
-
-def _finish(scenario: Scenario, out_dir: Path, run_id: str, children: ChildGroup, events: _Events,
-            launch: float, tick0_wall: list[float]) -> RunResult:
-    with np.load(out_dir / "trace.npz") as trace:
-        q, v, tau, tick_wall, rejected = trace["q"], trace["v"], trace["tau"], trace["tick_wall"], int(trace["rejected"])
-    K = scenario.swarm.ticks
-    if q.shape[0] != K + 1:
-        raise RunError(f"plant trace holds {q.shape[0] - 1} of {K} ticks")
-    trajectory = Trajectory(q=q, v=v, tau=tau)
-    metrics = trajectory_metrics(scenario, trajectory)
-    wall_s = float(tick_wall[-1] - tick_wall[0])
-    ticks_per_s = K / wall_s if wall_s > 0 else float("inf")
-    agent_rss = {c.name: round((c.peak_rss_kb or 0) / 1024, 1) for c in children.children.values()
-                 if c.name.startswith("agent-")}
-    timing = {
-        "launch_to_tick0_s": round(float(tick_wall[0] - launch), 4),
-        "wall_s": round(wall_s, 4),
-        "ticks_per_s": round(ticks_per_s, 1),
-        "real_time_factor": round(ticks_per_s * scenario.swarm.dt, 3),
-        "tick_ms_p50": round(float(np.median(np.diff(tick_wall))) * 1e3, 4),
-        "tick_ms_p99": round(float(np.percentile(np.diff(tick_wall), 99)) * 1e3, 4),
-        "plant_peak_rss_mb": round((children.children["plant"].peak_rss_kb or 0) / 1024, 1),
-        "agent_peak_rss_mb_max": max(agent_rss.values(), default=0.0),
-        "agent_peak_rss_mb": agent_rss,
-        "cpu_s": {c.name: round(c.cpu_s or 0.0, 3) for c in children.children.values()},
-    }
-    summary = summary_dict(scenario, metrics, run_id=run_id, events=events.items, timing=timing,
-                           rejected_messages=rejected)
-    write_json(out_dir / "summary.json", summary)
-    return RunResult(scenario=scenario, run_id=run_id, out=out_dir, summary=summary, metrics=metrics,
-                     events=events.items, trajectory=trajectory)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from swarmcore.codec import ControlMsg, StateMsg
+from swarmcore.codec import ControlMsg, Frame, StateMsg
 from swarmcore.dynamics import zoh_step
 from swarmcore.scenario import Disturbance
 from swarmcore.simulation import disturbance_acceleration
@@ -21,6 +21,8 @@ class PlantCore:
         self.q = np.empty((K + 1, n, 2))
         self.v = np.empty((K + 1, n, 2))
         self.tau = np.zeros((K, n, 2))
+        self.eps = np.zeros((K, n, 2))
+        self.E = np.zeros((K, n, 2))
         self.q[0], self.v[0] = np.asarray(spec.q0, dtype=float), np.asarray(spec.v0, dtype=float)
         self.disturbances = tuple(Disturbance(robot=d["robot"], start=d["start"], duration=d["duration"],
                                               force=tuple(d["force"])) for d in spec.disturbances)
@@ -41,7 +43,8 @@ class PlantCore:
         """Store a control for the current tick; True when the tick's barrier is complete."""
         if msg.tick != self.tick or self.done or msg.index not in self.live:
             return False
-        self.tau[msg.tick, msg.index - 1] = msg.tau
+        k, row = msg.tick, msg.index - 1
+        self.tau[k, row], self.eps[k, row], self.E[k, row] = msg.tau, msg.eps, msg.E
         self.received.add(msg.index)
         return self.complete
 
@@ -51,6 +54,17 @@ class PlantCore:
 
     def missing(self) -> list[int]:
         return sorted(self.live - self.received)
+
+    def frame(self) -> Frame:
+        """Every robot at the current tick: state, and the controls received for it."""
+        k, n = self.tick, self.robots
+        controlled = np.zeros(n, dtype=bool)
+        if k < self.ticks:
+            controlled[[i - 1 for i in self.received]] = True
+            tau, eps, E = self.tau[k], self.eps[k], self.E[k]
+        else:
+            tau = eps = E = np.zeros((n, 2))
+        return Frame(tick=k, controlled=controlled, q=self.q[k], v=self.v[k], tau=tau, eps=eps, E=E)
 
     def step(self) -> None:
         """Advance every robot by one ZOH step to tick k+1."""

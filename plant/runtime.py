@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from plant.core import PlantCore
-from swarmcore.codec import DecodeError, Kind, decode, encode, run_tag
+from swarmcore.codec import DecodeError, Kind, decode, encode, encode_frame, run_tag
 from swarmcore.errors import RunError
 from swarmcore.keys import Keys
 from swarmcore.liveliness import Presence
@@ -48,6 +48,7 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
         state_pubs = [session.declare_publisher(keys.state(i), congestion_control=block, express=True)
                       for i in range(1, n + 1)]
         progress_pub = session.declare_publisher(keys.progress())
+        frame_pub = session.declare_publisher(keys.frame(), congestion_control=block) if spec.record else None
 
         def publish_states() -> None:
             tick_wall[core.tick] = time.time()
@@ -68,8 +69,12 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
                 return
             with lock:
                 if core.on_control(msg):
+                    if frame_pub is not None:
+                        frame_pub.put(encode_frame(core.frame(), tag=tag))
                     core.step()
                     publish_states()
+                    if core.done and frame_pub is not None:
+                        frame_pub.put(encode_frame(core.frame(), tag=tag))
 
         sub = session.declare_subscriber(keys.all_controls(), direct(on_control))
         alive = session.liveliness().declare_token(keys.alive("plant"))
@@ -77,6 +82,8 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
         missing = ready.wait_for(everyone, timeout=spec_timeout_s, stop=stop)
         if missing and not stop.is_set():
             failure.append(f"agents never became ready: {sorted(i for _, i in missing)}")
+        if spec.record and not failure and presence.wait_for({("recorder", None)}, timeout=spec_timeout_s, stop=stop):
+            failure.append("the recorder never joined")
         if not failure and not stop.is_set():
             log.info("plant: all %d agents ready; tick 0", n)
             with lock:
@@ -97,7 +104,7 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
                     progress_pub.put(PROGRESS.pack(tick, time.time()))
                     last_progress = now
             progress_pub.put(PROGRESS.pack(core.tick, time.time()))
-        for handle in [alive, sub, progress_pub, *state_pubs, *watchers]:
+        for handle in [alive, sub, progress_pub, *state_pubs, *watchers, *([frame_pub] if frame_pub else [])]:
             handle.undeclare()
     with lock:
         write_trace(out / TRACE_FILE, core=core, tick_wall=tick_wall, rejects=dict(rejects.counts))

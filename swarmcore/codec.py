@@ -14,6 +14,8 @@ import zlib
 from dataclasses import dataclass
 from enum import IntEnum
 
+import numpy as np
+
 Vec2 = tuple[float, float]  # (x, y); encode also takes any 2-sequence, e.g. a numpy row
 MAGIC = b"SW"
 VERSION = 1
@@ -24,6 +26,7 @@ class Kind(IntEnum):
     STATE = 1
     COUPLED = 2
     CONTROL = 3
+    FRAME = 4
 
 
 class DecodeError(ValueError):
@@ -57,19 +60,20 @@ class CoupledMsg:
 
 @dataclass(frozen=True, slots=True)
 class ControlMsg:
-    """Agent i -> plant: tau_i of eq. (11) at tick k and the sync error eps_i it used."""
+    """Agent i -> plant: tau_i of eq. (11) at tick k, the sync error eps_i and E_i it used."""
 
     index: int
     tick: int
     tau: Vec2  # [m/s^2]
     eps: Vec2
+    E: Vec2
 
 
-_FIELDS = {Kind.STATE: ("q", "v"), Kind.COUPLED: ("w", "dw", "E"), Kind.CONTROL: ("tau", "eps")}
+_FIELDS = {Kind.STATE: ("q", "v"), Kind.COUPLED: ("w", "dw", "E"), Kind.CONTROL: ("tau", "eps", "E")}
 _TYPES = {Kind.STATE: StateMsg, Kind.COUPLED: CoupledMsg, Kind.CONTROL: ControlMsg}
 _KIND_OF = {StateMsg: Kind.STATE, CoupledMsg: Kind.COUPLED, ControlMsg: Kind.CONTROL}
 _BODY = {k: struct.Struct(f"<{2 * len(f)}d") for k, f in _FIELDS.items()}
-SIZES = {k: _HEADER.size + _BODY[k].size for k in Kind}
+SIZES = {k: _HEADER.size + _BODY[k].size for k in _BODY}
 MAX_TICK = 2**32 - 1
 
 
@@ -111,3 +115,57 @@ def decode(data: bytes, *, kind: Kind, index: int, tag: int) -> StateMsg | Coupl
     names = _FIELDS[kind]
     pairs = {name: (body[2 * j], body[2 * j + 1]) for j, name in enumerate(names)}
     return _TYPES[kind](index=got_index, tick=tick, **pairs)
+
+
+# ---------------------------------------------------------------- frames
+
+FRAME_FIELDS = ("q", "v", "tau", "eps", "E")
+
+
+@dataclass(frozen=True, slots=True)
+class Frame:
+    """Plant -> recorder: every robot at tick k, as arrays of shape (n, 2).
+
+    ``controlled[i]`` is True when robot i+1's control for tick k is in the frame
+    (False at the final tick K, and for a robot without a controller).
+    """
+
+    tick: int
+    controlled: np.ndarray  # bool (n,)
+    q: np.ndarray
+    v: np.ndarray
+    tau: np.ndarray
+    eps: np.ndarray
+    E: np.ndarray
+
+
+def frame_size(robots: int) -> int:
+    return _HEADER.size + robots + robots * 2 * len(FRAME_FIELDS) * 8
+
+
+def encode_frame(frame: Frame, *, tag: int) -> bytes:
+    n = frame.q.shape[0]
+    body = np.stack([np.asarray(getattr(frame, f), dtype="<f8") for f in FRAME_FIELDS])  # (5, n, 2)
+    return (_HEADER.pack(MAGIC, VERSION, Kind.FRAME, n, tag, frame.tick, 0)
+            + np.asarray(frame.controlled, dtype=np.uint8).tobytes() + body.tobytes())
+
+
+def decode_frame(data: bytes, *, robots: int, tag: int) -> Frame:
+    """Decode and validate a frame of a run with ``robots`` robots; raises :class:`DecodeError`."""
+    if len(data) != frame_size(robots):
+        raise DecodeError("size", f"{len(data)} bytes, expected {frame_size(robots)}")
+    magic, version, kind, n, got_tag, tick, _ = _HEADER.unpack_from(data)
+    if magic != MAGIC:
+        raise DecodeError("magic")
+    if version != VERSION:
+        raise DecodeError("version", f"{version}, expected {VERSION}")
+    if kind != Kind.FRAME or n != robots:
+        raise DecodeError("kind")
+    if got_tag != tag:
+        raise DecodeError("run", "frame of another run")
+    offset = _HEADER.size
+    controlled = np.frombuffer(data, dtype=np.uint8, count=robots, offset=offset).astype(bool)
+    body = np.frombuffer(data, dtype="<f8", offset=offset + robots).reshape(len(FRAME_FIELDS), robots, 2)
+    if not np.isfinite(body).all():
+        raise DecodeError("nonfinite")
+    return Frame(tick, controlled, *(body[j].astype(float) for j in range(len(FRAME_FIELDS))))

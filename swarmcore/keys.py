@@ -7,6 +7,9 @@
 ``swarm/<run>/ready/agent/<i>``     liveliness: agent i sees its neighbours and the plant
 ``swarm/<run>/config/<role>[/<i>]`` queryable at the orchestrator: a process's spec (JSON)
 ``swarm/<run>/progress``            plant -> orchestrator: tick progress
+``swarm/<run>/frame``               plant -> recorder: every robot at one tick (:class:`~swarmcore.codec.Frame`)
+``swarm/<run>/event``               orchestrator -> recorder: one event (JSON)
+``swarm/<run>/summary``             orchestrator -> recorder: summary.json at the end (JSON)
 """
 
 from __future__ import annotations
@@ -14,7 +17,7 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
-ROLES = ("orchestrator", "plant", "agent")
+ROLES = ("orchestrator", "plant", "agent", "recorder")
 _RUN_ID = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 
 
@@ -65,6 +68,15 @@ class Keys:
 
     def progress(self) -> str:
         return f"{self.root}/progress"
+
+    def frame(self) -> str:
+        return f"{self.root}/frame"
+
+    def event(self) -> str:
+        return f"{self.root}/event"
+
+    def summary(self) -> str:
+        return f"{self.root}/summary"
 
     def robot_index(self, key: str) -> int | None:
         """The robot index in ``swarm/<run>/robot/<i>/...`` or ``.../alive/agent/<i>``; None otherwise."""

@@ -43,6 +43,7 @@ class PlantSpec:
     v0: list[list[float]]  # [m/s] (n, 2)
     disturbances: list[dict[str, Any]]
     tick_deadline_s: float  # [s] longest wait for one tick's controls before giving up on a robot
+    record: bool = True  # publish a frame per tick for the recorder (and wait for it before tick 0)
 
     def to_json(self) -> bytes:
         return json.dumps({"version": SPEC_VERSION, **asdict(self)}).encode()
@@ -71,3 +72,26 @@ def scenario_sections(scenario: Scenario, *sections: str) -> dict[str, Any]:
 
     doc = tomllib.loads(scenario_to_toml(scenario))
     return {k: doc[k] for k in sections if k in doc}
+
+
+@dataclass(frozen=True, slots=True)
+class RecorderSpec:
+    scenario_toml: str  # the resolved scenario, stored in the recording
+    scenario: dict[str, Any]  # the same, parsed
+    recording_id: str
+    application_id: str
+    path: str  # where the .rrd goes
+    viewer: str = "none"  # none | spawn | web | connect
+    viewer_url: str | None = None  # connect: the viewer's gRPC URL
+    viewer_port: int = 9876  # spawn: the viewer's port; web: the gRPC server's port
+    web_port: int = 9090  # web: the web viewer's HTTP port
+
+    def to_json(self) -> bytes:
+        return json.dumps({"version": SPEC_VERSION, **asdict(self)}).encode()
+
+    @staticmethod
+    def from_json(data: bytes) -> RecorderSpec:
+        return RecorderSpec(**_load(data, "recorder"))
+
+    def model(self) -> Scenario:
+        return parse_scenario(self.scenario, source="recorder spec")

@@ -1,0 +1,1 @@
+"""The recorder process: bridges the run's Zenoh traffic into one Rerun recording."""

@@ -1,0 +1,25 @@
+"""`python -m recorder` / `swarm recorder`: writes the run's Rerun recording."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from swarmcore.entry import add_process_args, serve
+
+
+def main_with(args: argparse.Namespace) -> int:
+    from recorder.runtime import run_recorder
+
+    return serve(args, "recorder", lambda transport, stop: run_recorder(
+        run=args.run, transport=transport, stop=stop, spec_timeout_s=args.spec_timeout))
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="swarm recorder", description="Record a run to Rerun.")
+    add_process_args(parser)
+    return main_with(parser.parse_args(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

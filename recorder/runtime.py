@@ -1,0 +1,123 @@
+"""Recorder process shell: Zenoh subscriptions in, one Rerun recording out."""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+import time
+
+from swarmcore.codec import DecodeError, decode_frame, run_tag
+from swarmcore.keys import Keys
+from swarmcore.liveliness import Presence
+from swarmcore.process import fetch_spec
+from swarmcore.rejects import RejectCounter
+from swarmcore.specs import RecorderSpec
+from swarmcore.transport import Transport, direct, zenoh_config
+
+log = logging.getLogger(__name__)
+FLUSH_PERIOD_S = 0.2  # [s] how often received frames are written
+DRAIN_TIMEOUT_S = 5.0  # [s] after the summary, how long to wait for frames still in flight
+
+
+def sinks_for(spec: RecorderSpec):
+    import rerun as rr
+
+    sinks = [rr.FileSink(spec.path)]
+    if spec.viewer == "spawn":
+        rr.spawn(connect=False, port=spec.viewer_port)
+        sinks.append(rr.GrpcSink(f"rerun+http://127.0.0.1:{spec.viewer_port}/proxy"))
+    elif spec.viewer == "connect":
+        sinks.append(rr.GrpcSink(spec.viewer_url))
+    elif spec.viewer == "web":
+        sinks.append(rr.GrpcServerSink(bind_ip="127.0.0.1", port=spec.viewer_port))
+    return sinks
+
+
+def run_recorder(*, run: str, transport: Transport, stop: threading.Event, spec_timeout_s: float = 30.0) -> int:
+    """Record the run until its summary arrives (or ``stop``); returns 0 if no tick is missing."""
+    import rerun as rr
+    import zenoh
+
+    from recorder.layout import default_blueprint
+    from recorder.writer import RunWriter
+
+    keys, tag = Keys(run), run_tag(run)
+    presence = Presence(keys)
+    lock = threading.Lock()
+    frames: list[bytes] = []
+    events: list[dict] = []
+    summary: list[str] = []
+    with zenoh.open(zenoh_config(transport)) as session:
+        watcher = presence.subscribe(session)
+        spec = fetch_spec(session, key=keys.config("recorder"), presence=presence, parse=RecorderSpec.from_json,
+                          timeout_s=spec_timeout_s, stop=stop)
+        scenario = spec.model()
+        rec = rr.RecordingStream(spec.application_id, recording_id=spec.recording_id)
+        rec.set_sinks(*sinks_for(spec), default_blueprint=default_blueprint())
+        if spec.viewer == "web":
+            rr.serve_web_viewer(web_port=spec.web_port, open_browser=False,
+                                connect_to=f"rerun+http://127.0.0.1:{spec.viewer_port}/proxy")
+        writer = RunWriter(rec=rec, scenario=scenario)
+        writer.write_static(spec.scenario_toml)
+        rejects = RejectCounter(log, where="recorder")
+
+        def on_frame(sample) -> None:
+            with lock:
+                frames.append(sample.payload.to_bytes())
+
+        def on_event(sample) -> None:
+            try:
+                event = json.loads(sample.payload.to_bytes())
+            except ValueError:
+                rejects.count("event")
+                return
+            with lock:
+                events.append(event)
+
+        def on_summary(sample) -> None:
+            with lock:
+                summary.append(sample.payload.to_bytes().decode("utf-8", "replace"))
+
+        subs = [session.declare_subscriber(keys.frame(), direct(on_frame)),
+                session.declare_subscriber(keys.event(), on_event),
+                session.declare_subscriber(keys.summary(), on_summary)]
+        alive = session.liveliness().declare_token(keys.alive("recorder"))
+
+        def drain() -> None:
+            with lock:
+                batch, new_events = frames[:], events[:]
+                frames.clear()
+                events.clear()
+            decoded = []
+            for data in batch:
+                try:
+                    decoded.append(decode_frame(data, robots=scenario.swarm.robots, tag=tag))
+                except DecodeError as exc:
+                    rejects.count(exc.reason)
+            writer.write_frames(decoded)
+            for event in new_events:
+                writer.write_event(event)
+
+        done_at: float | None = None
+        while not stop.is_set():
+            stop.wait(FLUSH_PERIOD_S)
+            drain()
+            if summary and done_at is None:
+                done_at = time.monotonic()
+            if done_at is not None and (not writer.ticks_missing() or time.monotonic() - done_at > DRAIN_TIMEOUT_S):
+                break
+        drain()
+        if summary:
+            writer.write_summary(summary[-1])
+        missing = writer.ticks_missing()
+        for handle in [alive, *subs, watcher]:
+            handle.undeclare()
+        rec.flush()
+        rec.disconnect()
+    rejects.flush()
+    if missing:
+        log.warning("recorder: %d ticks never arrived (first: %s)", len(missing), missing[:5])
+    else:
+        log.info("recorder: all %d ticks recorded in %s", scenario.swarm.ticks + 1, spec.path)
+    return 0 if not missing or stop.is_set() else 1
