@@ -46,7 +46,8 @@ def test_distributed_equals_reference(tmp_path, mode):
     assert {e["kind"] for e in on_disk["events"]} >= {"launch", "start", "stop"}
     assert (result.out / "scenario.toml").exists()
     assert sorted(p.name for p in result.log_dir.iterdir()) == ["agent-1.log", "agent-2.log", "agent-3.log",
-                                                               "agent-4.log", "agent-5.log", "plant.log"]
+                                                               "agent-4.log", "agent-5.log", "plant.log",
+                                                               "recorder.log"]
 
 
 def start_cli(tmp_path, scenario, out, *extra):
