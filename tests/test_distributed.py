@@ -72,7 +72,7 @@ def wait_exit(proc, timeout=30):
 def test_no_orphans_after_a_normal_run(tmp_path):
     path = write(tmp_path, "small", small_scenario_text(robots=4, duration=0.3))
     proc = start_cli(tmp_path, path, tmp_path / "run")
-    wait_until(lambda: len(children_of(proc.pid)) == 5, 20, "5 children")
+    wait_until(lambda: len(children_of(proc.pid)) == 6, 20, "6 children (plant, recorder, 4 agents)")
     kids = children_of(proc.pid)
     out, err = wait_exit(proc)
     assert proc.returncode == 0, err
@@ -86,7 +86,7 @@ def test_signal_to_orchestrator_stops_every_child(tmp_path, signum, status):
     try:
         wait_until(lambda: started(tmp_path / "run"), 30, "tick 0")
         kids = children_of(proc.pid)
-        assert len(kids) == 5
+        assert len(kids) == 6  # plant, recorder, 4 agents
         proc.send_signal(signum)
         out, err = wait_exit(proc, timeout=10)
         assert proc.returncode == status, err
