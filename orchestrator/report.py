@@ -1,0 +1,228 @@
+"""`swarm report`: the paper's figures and Table 1, drawn from run recordings alone.
+
+Per run: trajectories with the initial and final formation, position errors
+and sync errors over time; with a sync and a non-sync run, a side-by-side
+comparison; table1.md for all runs; optionally a screenshot of the Rerun viewer.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from orchestrator.inspect import TABLE1, Inspection, inspect_recording
+from orchestrator.outdir import prepare_out_dir
+
+DPI = 120
+MODE_LABELS = {"sync": "sync", "nonsync": "non-sync"}
+TABLE1_HEADINGS = {"max_sync_error": "max sync error", "max_formation_error": "max formation error",
+                   "max_position_error": "max position error [m]"}
+LEGEND_MAX = 10  # robots; more get no per-robot legend
+SCREENSHOT_WIDTH = 1280  # [px] of the saved viewer screenshot
+ERROR_PLOTS = (("position_error", "position error $|e_i|$ [m]", "position-errors"),
+               ("sync_error", r"sync error $|\varepsilon_i|$", "sync-errors"))
+
+
+@dataclass(frozen=True)
+class Run:
+    """One run directory's recording and the label its files are named by."""
+
+    label: str
+    inspection: Inspection
+
+
+def load_runs(paths: list[Path | str]) -> list[Run]:
+    """Inspect each run (a run directory or a .rrd); label by mode, made unique with the directory name."""
+    inspections = [inspect_recording(p) for p in paths]
+    labels = [MODE_LABELS.get(i.mode or "", i.mode or "run") for i in inspections]
+    runs = []
+    for label, ins in zip(labels, inspections):
+        if labels.count(label) > 1:
+            label = f"{label}-{ins.path.parent.name}"
+        runs.append(Run(label=re.sub(r"[^A-Za-z0-9_.-]+", "_", label), inspection=ins))
+    if len({r.label for r in runs}) < len(runs):
+        runs = [Run(label=f"{r.label}-{k + 1}", inspection=r.inspection) for k, r in enumerate(runs)]
+    return runs
+
+
+def write_report(paths: list[Path | str], *, out: Path | str, force: bool = False,
+                 screenshot: bool = False) -> list[Path]:
+    """Write figures (PNG) and table1.md for the runs at ``paths`` into ``out``; returns the files written.
+
+    Raises
+    ------
+    ConfigError : a recording is missing or unreadable, or ``out`` is not usable.
+    """
+    runs = load_runs(paths)
+    out = prepare_out_dir(Path(out), force=force)
+    written = []
+    for run in runs:
+        written.append(_save(plot_trajectories(run), out / f"{run.label}-trajectories.png"))
+        for name, ylabel, stem in ERROR_PLOTS:
+            written.append(_save(plot_errors(run, name=name, ylabel=ylabel), out / f"{run.label}-{stem}.png"))
+    pair = comparison_pair(runs)
+    if pair is not None:
+        written.append(_save(plot_comparison(*pair), out / "comparison.png"))
+    (out / "table1.md").write_text(table1_markdown(runs), encoding="utf-8")
+    written.append(out / "table1.md")
+    if screenshot:
+        written += _screenshots(runs, out=out)
+    return written
+
+
+def _screenshots(runs: list[Run], *, out: Path) -> list[Path]:
+    from orchestrator.screenshot import shrink_png, take_screenshot, virtual_display
+
+    shots = []
+    with virtual_display() as display:
+        for run in runs:
+            shot = take_screenshot(run.inspection.path, out=out / f"{run.label}-viewer.png", display=display,
+                                   application_id=run.inspection.application_id)
+            shots.append(shrink_png(shot, width=SCREENSHOT_WIDTH))
+    return shots
+
+
+def comparison_pair(runs: list[Run]) -> tuple[Run, Run] | None:
+    """The first non-sync and the first sync run, if both are there."""
+    by_mode = {}
+    for run in runs:
+        by_mode.setdefault(run.inspection.mode, run)
+    return (by_mode["nonsync"], by_mode["sync"]) if {"sync", "nonsync"} <= by_mode.keys() else None
+
+
+# ---------------------------------------------------------------- figures
+
+
+def _figure(*, rows: int = 1, cols: int = 1, size: tuple[float, float] = (6.4, 4.0), **kw):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=size, dpi=DPI, layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig, fig.subplots(rows, cols, squeeze=False, **kw)
+
+
+def _save(fig, path: Path) -> Path:
+    fig.savefig(path, format="png")
+    return path
+
+
+def _times(ins: Inspection, ticks: np.ndarray) -> tuple[np.ndarray, str]:
+    return (ticks * ins.dt, "time [s]") if ins.dt else (ticks.astype(float), "tick")
+
+
+def draw_trajectories(ax, run: Run) -> None:
+    """Paths of every robot, the desired curve at the first and last frame, start and end positions."""
+    ins = run.inspection
+    curves = ins.curves
+    if curves:
+        first, last = min(curves), max(curves)
+        ax.plot(*curves[first].T, ls="--", lw=1.0, color="tab:gray", label=f"formation at tick {first}")
+        ax.plot(*curves[last].T, lw=1.2, color="tab:blue", label=f"formation at tick {last}")
+    if len(ins.target_ticks):
+        ax.plot(*ins.targets[-1].T, "x", color="tab:blue", ms=5, label="final targets")
+    q = ins.positions
+    for i in range(ins.robots):
+        ax.plot(q[:, i, 0], q[:, i, 1], lw=0.8, color="tab:green", alpha=0.8)
+        ax.annotate(str(i + 1), q[-1, i], xytext=(3, 3), textcoords="offset points", fontsize=7)
+    ax.plot(q[0, :, 0], q[0, :, 1], "o", mfc="none", color="tab:red", ms=4, label="initial positions")
+    ax.plot(q[-1, :, 0], q[-1, :, 1], "o", color="tab:green", ms=4, label="final positions")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title(f"{run.label}: trajectories ({ins.robots} robots)")
+    ax.legend(fontsize=7, loc="best")
+
+
+def draw_errors(ax, run: Run, *, name: str, ylabel: str) -> None:
+    """One recorded error series of every robot over time."""
+    ins = run.inspection
+    xlabel = "tick"
+    for i, s in enumerate(ins.series[name]):
+        t, xlabel = _times(ins, s.ticks)
+        ax.plot(t, s.values, lw=0.9, label=f"robot {i + 1}")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(f"{run.label}: {ylabel}")
+    ax.grid(alpha=0.3)
+    if ins.robots <= LEGEND_MAX:
+        ax.legend(fontsize=7, ncol=2)
+
+
+def plot_trajectories(run: Run):
+    fig, axes = _figure(size=(6.4, 5.4))
+    draw_trajectories(axes[0, 0], run)
+    return fig
+
+
+def plot_errors(run: Run, *, name: str, ylabel: str):
+    fig, axes = _figure()
+    draw_errors(axes[0, 0], run, name=name, ylabel=ylabel)
+    return fig
+
+
+def plot_comparison(nonsync: Run, sync: Run):
+    """Non-sync (left) and sync (right): trajectories, position errors, sync errors; error axes shared."""
+    fig, axes = _figure(rows=3, cols=2, size=(11.0, 12.0))
+    for col, run in enumerate((nonsync, sync)):
+        draw_trajectories(axes[0, col], run)
+        for row, (name, ylabel, _) in enumerate(ERROR_PLOTS, start=1):
+            draw_errors(axes[row, col], run, name=name, ylabel=ylabel)
+    for row in (1, 2):
+        axes[row, 1].sharey(axes[row, 0])
+    return fig
+
+
+# ---------------------------------------------------------------- Table 1
+
+
+def table1_markdown(runs: list[Run]) -> str:
+    """Table 1 from the recordings: one column per metric and run (non-sync runs first, as in the paper)."""
+    ordered = sorted(runs, key=lambda r: {"nonsync": 0, "sync": 1}.get(r.inspection.mode or "", 2))
+    tables = {r.label: {row.robot: row for row in r.inspection.table1()} for r in ordered}
+    columns = [(key, r.label) for _, key in TABLE1 for r in ordered]
+    head = "| Robot | " + " | ".join(f"{TABLE1_HEADINGS[key]}, {label}" for key, label in columns) + " |"
+    rule = "|" + "|".join("---:" for _ in range(len(columns) + 1)) + "|"
+    body = []
+    for robot in range(1, max(r.inspection.robots for r in ordered) + 1):
+        cells = [f"{getattr(tables[label][robot], key):.3e}" if robot in tables[label] else "-"
+                 for key, label in columns]
+        body.append(f"| {robot} | " + " | ".join(cells) + " |")
+    sources = [f"- {r.label}: `{r.inspection.path}` ({_check(r.inspection)})" for r in ordered]
+    return "\n".join(["## Table 1 (maxima of the recorded error series)", "", head, rule, *body, "",
+                      "Recordings:", "", *sources, ""])
+
+
+def _check(ins: Inspection) -> str:
+    diff = ins.summary_difference()
+    if diff is None:
+        return "no summary recorded"
+    return "equal to its summary.json" if diff <= 1e-12 else f"differs from its summary.json by {diff:.3e}"
+
+
+# ---------------------------------------------------------------- command line
+
+
+def add_report_command(sub) -> None:
+    """Register ``swarm report DIR [DIR ...] [--out OUTDIR] [--force] [--screenshot]``."""
+    p = sub.add_parser("report", help="figures (PNG) and Table 1 (Markdown) from run recordings")
+    p.add_argument("runs", type=Path, nargs="+", metavar="DIR", help="run directories (or recording.rrd files)")
+    p.add_argument("--out", type=Path, default=None, help="directory for the report (default: FIRST_DIR/report)")
+    p.add_argument("--force", action="store_true", help="allow writing into an existing non-empty --out")
+    p.add_argument("--screenshot", action="store_true",
+                   help="also render each recording in the Rerun viewer on a private Xvfb display")
+    p.set_defaults(handler=_cmd_report)
+
+
+def _cmd_report(args) -> int:
+    from orchestrator.inspect import recording_path
+
+    first = recording_path(args.runs[0]).parent
+    out = args.out or first / "report"
+    written = write_report(args.runs, out=out, force=args.force, screenshot=args.screenshot)
+    for path in written:
+        print(f"wrote {path}")
+    return 0
