@@ -1,4 +1,4 @@
-"""Subcommands of the distributed runtime: run, agent, plant."""
+"""Subcommands of the distributed runtime: run, agent, plant; and inspect, report for recordings."""
 
 from __future__ import annotations
 
@@ -35,6 +35,11 @@ def add_runtime_commands(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("plant", help="run the plant process (normally started by `swarm run`)")
     add_plant_args(p)
     p.set_defaults(handler=lambda args: __import__("plant.__main__").__main__.main_with(args))
+
+    from orchestrator.inspect import add_inspect_command
+    from orchestrator.report import add_report_command
+    add_inspect_command(sub)
+    add_report_command(sub)
 
 
 def _cmd_run(args: argparse.Namespace) -> int:

@@ -1,0 +1,179 @@
+"""Recordings read back: `swarm inspect` equals summary.json, `swarm report` draws from the .rrd alone."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from orchestrator import run
+from orchestrator.inspect import TABLE1, inspect_recording
+from orchestrator.report import write_report
+from recorder import layout as L
+from swarmcore.errors import ConfigError
+from tests.conftest import ROOT, small_scenario_text
+from tests.procs import children_of, cmdline
+
+pytestmark = pytest.mark.integration
+MODES = ("sync", "nonsync")
+ROBOTS = 5
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def swarm(*args):
+    return subprocess.run([sys.executable, "-m", "orchestrator.cli", *map(str, args)],
+                          capture_output=True, text=True, cwd=ROOT, timeout=120)
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    """One small distributed run per mode, recorded; made once for the module."""
+    base = tmp_path_factory.mktemp("recordings")
+    results = {}
+    for mode in MODES:
+        path = base / f"small-{mode}.toml"
+        path.write_text(small_scenario_text(robots=ROBOTS, duration=0.5, mode=mode))
+        results[mode] = run(path, out=base / mode, progress=False)
+    return results
+
+
+@pytest.fixture(scope="module")
+def inspections(runs):
+    return {mode: inspect_recording(result.recording_path) for mode, result in runs.items()}
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_inspect_equals_summary(runs, inspections, mode):
+    result, ins = runs[mode], inspections[mode]
+    on_disk = json.loads(result.summary_path.read_text())
+    assert ins.summary == on_disk
+    assert ins.robots == on_disk["robots"] == ROBOTS
+    assert ins.ticks == on_disk["ticks"] + 1  # ticks 0..K
+    assert ins.mode == mode and ins.dt == on_disk["dt"]
+    assert ins.scenario_toml == (result.out / "scenario.toml").read_text()
+    rows = ins.table1()
+    for row, doc in zip(rows, on_disk["per_robot"], strict=True):
+        assert row.robot == doc["index"]
+        for _, key in TABLE1:
+            assert abs(getattr(row, key) - doc[key]) <= 1e-12, (row.robot, key)
+    assert ins.summary_difference() <= 1e-12
+    kinds = [e.text.split()[0] for e in ins.events]
+    assert "start" in kinds and kinds[-1] == "stop"
+    assert [e.tick for e in ins.events] == sorted(e.tick for e in ins.events)
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_every_tick_of_every_robot_is_recorded(runs, inspections, mode):
+    ins, K = inspections[mode], runs[mode].scenario.swarm.ticks
+    every = list(range(K + 1))
+    assert ins.tick_values.tolist() == every and ins.target_ticks.tolist() == every
+    assert ins.missing_ticks() == {}
+    for row in ins.table1():
+        assert row.ticks_present == {name: K + 1 for name, _ in TABLE1}
+    for name, per_robot in ins.series.items():
+        assert len(per_robot) == ROBOTS, name
+        for s in per_robot:
+            assert s.ticks.tolist() == every and np.isfinite(s.values).all(), name
+    # positions are logged as float32
+    assert np.allclose(ins.positions, runs[mode].trajectory.q, rtol=0, atol=1e-5)
+
+
+def test_recording_has_a_blueprint_and_verifies(runs, inspections):
+    from rerun.chunk import RrdReader
+
+    from orchestrator.screenshot import viewer_binary
+
+    path = runs["sync"].recording_path
+    blueprints = RrdReader(path).blueprints()
+    assert [b.application_id for b in blueprints] == [L.APPLICATION_ID] and inspections["sync"].blueprints == 1
+    r = subprocess.run([str(viewer_binary()), "rrd", "verify", str(path)], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0, r.stderr
+
+
+def test_inspect_cli_json_and_text(runs, inspections):
+    path = runs["nonsync"].recording_path
+    r = swarm("inspect", path, "--json")
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(r.stdout)
+    assert doc["robots"] == ROBOTS and doc["ticks"] == doc["summary_ticks"] + 1 and doc["missing_ticks"] == {}
+    assert [row["max_position_error"] for row in doc["table1"]] == \
+        [m["max_position_error"] for m in runs["nonsync"].summary["per_robot"]]
+    r = swarm("inspect", runs["nonsync"].out)  # a run directory works too
+    assert r.returncode == 0, r.stderr
+    assert "equal to summary.json" in r.stdout and "| 5 |" in r.stdout and 'mode = "nonsync"' in r.stdout
+
+
+@pytest.mark.parametrize("name,content,needle", [
+    ("missing.rrd", None, "no such recording"),
+    ("not-a-recording.rrd", b"# not a recording, just text that is long enough\n" * 4, "not a Rerun recording"),
+])
+def test_inspect_cli_bad_file_is_one_line_exit_2(tmp_path, name, content, needle):
+    path = tmp_path / name
+    if content is not None:
+        path.write_bytes(content)
+    r = swarm("inspect", path)
+    assert r.returncode == 2
+    assert needle in r.stderr and len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
+    with pytest.raises(ConfigError, match=needle):
+        inspect_recording(path)
+
+
+def test_report_writes_figures_and_table1(runs, tmp_path):
+    out = tmp_path / "report"
+    r = swarm("report", runs["sync"].out, runs["nonsync"].out, "--out", out)
+    assert r.returncode == 0, r.stderr
+    names = {p.name for p in out.iterdir()}
+    figures = {f"{label}-{kind}.png" for label in ("sync", "non-sync")
+               for kind in ("trajectories", "position-errors", "sync-errors")} | {"comparison.png"}
+    assert names == figures | {"table1.md"}
+    for name in figures:
+        data = (out / name).read_bytes()
+        assert data.startswith(PNG_MAGIC) and len(data) > 10_000, name
+    table = (out / "table1.md").read_text()
+    assert "max sync error, non-sync | max sync error, sync" in table
+    for mode, label in (("sync", "sync"), ("nonsync", "non-sync")):
+        assert f"{label}: `{runs[mode].recording_path}` (equal to its summary.json)" in table
+    first = runs["sync"].summary["per_robot"][0]
+    assert f"| 1 | {runs['nonsync'].summary['per_robot'][0]['max_sync_error']:.3e} | " \
+           f"{first['max_sync_error']:.3e} |" in table
+
+
+def test_report_refuses_missing_run_and_used_out(runs, tmp_path):
+    r = swarm("report", tmp_path / "no-such-run", "--out", tmp_path / "rep")
+    assert r.returncode == 2 and "no such recording" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "rep").exists()
+    write_report([runs["sync"].out], out=tmp_path / "rep")
+    with pytest.raises(ConfigError, match="not empty"):
+        write_report([runs["sync"].out], out=tmp_path / "rep")
+    assert len(write_report([runs["sync"].out], out=tmp_path / "rep", force=True)) == 4
+
+
+def test_screenshot_without_xvfb_is_a_clear_error(monkeypatch):
+    from orchestrator import screenshot
+
+    monkeypatch.setattr(screenshot.shutil, "which", lambda name: None)
+    with pytest.raises(ConfigError, match="needs Xvfb.*apt-get install xvfb"):
+        with screenshot.virtual_display():
+            pass
+
+
+@pytest.mark.skipif(shutil.which("Xvfb") is None,
+                    reason="Xvfb is not installed (apt-get install xvfb mesa-vulkan-drivers; .ci/run does this)")
+def test_screenshot_of_the_real_viewer_is_not_blank(runs, tmp_path):
+    import matplotlib.image
+
+    from orchestrator.screenshot import take_screenshot, virtual_display
+
+    with virtual_display() as display:
+        assert display.startswith(":")
+        shot = take_screenshot(runs["sync"].recording_path, out=tmp_path / "shot.png", display=display)
+    assert not [pid for pid in children_of(os.getpid()) if "Xvfb" in cmdline(pid) or "rerun" in cmdline(pid)]
+    pixels = matplotlib.image.imread(shot)[..., :3]
+    assert pixels.shape[0] >= 720 and pixels.shape[1] >= 1280
+    assert pixels.std() > 0.05  # a blank or uniform frame has ~0
