@@ -1,23 +1,36 @@
 """Agent i's lock-step logic, free of I/O: messages in, messages out.
 
-At tick k the agent gets its state from the plant, publishes w_i, dw_i/dt and
-E_i to its neighbours, and once it holds both neighbours' values for tick k it
-computes tau_i with the shared control functions and steps its integral.
+At tick k the agent gets its state and its ring neighbours from the plant,
+publishes w_i, dw_i/dt and E_i, and once it holds both neighbours' values for
+tick k it computes tau_i with the shared control functions and steps its integral.
 
 The shared functions are element-wise, so the agent calls them once per axis
 with plain floats: the same IEEE operations as the vectorised reference (the
 results are bit-identical), at a fraction of numpy's per-call cost on 2-vectors.
+
+Lost neighbours (docs/faults.md): under ``rewire`` the ring closes over a dead
+robot and the agent absorbs its share of the dead robot's integral, so that the
+integrals of the survivors sum to zero again (the invariant behind eq. 19);
+under ``hold`` a dead side keeps its last value; under ``decouple`` it is dropped.
 """
 
 from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass
+
+import numpy as np
 
 from swarmcore.codec import ControlMsg, CoupledMsg, StateMsg
 from swarmcore.control import (
     Gains, LocalErrors, NeighbourErrors, ReferenceSample, integral_step, local_errors, robot_control,
 )
 from swarmcore.formation import Reference
+from swarmcore.keys import ring_neighbours
+from swarmcore.ring import FRESH, NEXT_DECOUPLE, NEXT_HOLD, PREV_DECOUPLE, PREV_HOLD, ring_distance, ring_links
 
 AXES = (0, 1)
+PREV, NEXT = 0, 1
 
 
 def per_axis_samples(reference: Reference) -> list[tuple[ReferenceSample, ReferenceSample]]:
@@ -27,29 +40,98 @@ def per_axis_samples(reference: Reference) -> list[tuple[ReferenceSample, Refere
     return [tuple(ReferenceSample(*(f[k][a] for f in fields)) for a in AXES) for k in range(len(fields[0]))]
 
 
+def absorbed_integral(*, side: int, share: float, integral_lost: tuple[float, float],
+                      eps_side: tuple[float, float], dt: float) -> tuple[float, float]:
+    """The part of a lost neighbour's integral this robot takes over, so survivors' integrals sum to 0.
+
+    The lost robot j's integral after the last tick t its neighbours used it is
+    I_j(t) + dt (eps_j(t) - eps_{j-1}(t)). Its previous neighbour knows
+    eps_{j-1}(t) (its own eps), its next neighbour eps_j(t) (its own eps_prev);
+    each takes ``share`` of I_j(t) (1/2 when j was alone, 1 at the end of a run
+    of lost robots) and its own eps term.
+    """
+    sign = -1.0 if side == NEXT else 1.0
+    return tuple(share * integral_lost[a] + sign * dt * eps_side[a] for a in AXES)
+
+
+@dataclass(frozen=True, slots=True)
+class Window:
+    """A fault window in ticks [start, end) on the agent's receive path."""
+
+    start: int
+    end: int
+
+    def __contains__(self, k: int) -> bool:
+        return self.start <= k < self.end
+
+
+@dataclass(frozen=True, slots=True)
+class ReceiveFaults:
+    """Seeded loss and fixed delay of incoming neighbour messages."""
+
+    loss: Window | None = None
+    loss_mask: np.ndarray | None = None  # (end - start, 2) bool: message of (tick, side) dropped
+    delay: Window | None = None
+    delay_ticks: int = 0
+
+    @staticmethod
+    def build(*, loss: tuple[int, int, float] | None, delay: tuple[int, int, int] | None, seed: int,
+              index: int) -> ReceiveFaults:
+        mask = None
+        if loss is not None:
+            start, end, p = loss
+            mask = np.random.default_rng([seed, index]).random((end - start, 2)) < p
+        return ReceiveFaults(loss=Window(loss[0], loss[1]) if loss else None, loss_mask=mask,
+                             delay=Window(delay[0], delay[1]) if delay else None,
+                             delay_ticks=delay[2] if delay else 0)
+
+    def dropped(self, k: int, side: int) -> bool:
+        return self.loss is not None and k in self.loss and bool(self.loss_mask[k - self.loss.start, side])
+
+    def lag(self, k: int) -> int:
+        return self.delay_ticks if self.delay is not None and k in self.delay else 0
+
+
 class AgentCore:
     """The state machine of one robot's controller."""
 
-    def __init__(self, *, index: int, prev: int, next: int, reference: Reference, gains: Gains, dt: float) -> None:
-        self.index, self.prev, self.next = index, prev, next
+    def __init__(self, *, index: int, robots: int, reference: Reference, gains: Gains, dt: float,
+                 policy: str = "rewire", faults: ReceiveFaults = ReceiveFaults()) -> None:
+        self.index, self.robots = index, robots
         self.samples = per_axis_samples(reference)  # [tick][axis]
-        self.gains, self.dt = gains, dt
+        self.gains, self.dt, self.policy, self.faults = gains, dt, policy, faults
+        self.links = (*ring_neighbours(index, robots), 0)  # prev, next, flags
         self.integral = [0.0, 0.0]
-        self.tick: int | None = None  # tick of the state being worked on
+        self.absorb = [0.0, 0.0]  # integral taken over from lost neighbours, added at the next step
+        self.tick: int | None = None
         self.v: tuple[float, float] = (0.0, 0.0)
         self.own: tuple[LocalErrors, LocalErrors] | None = None
-        self.heard: dict[int, dict[int, CoupledMsg]] = {prev: {}, next: {}}
+        self.heard: dict[int, dict[int, CoupledMsg]] = {}
+        self.used: list[tuple[int, tuple[float, float], tuple[float, float]] | None] = [None, None]
         self.last_control_tick = -1
+        self.stats: Counter[str] = Counter()
+        self.events: list[dict] = []  # reactions worth an event, drained by the shell
 
     @property
     def ticks(self) -> int:
         return len(self.samples) - 1
 
+    @property
+    def neighbours(self) -> set[int]:
+        """The robots whose coupled messages this agent needs now."""
+        prev, nxt, _ = self.links
+        return {prev, nxt} - {self.index}
+
+    # ------------------------------------------------------------ inputs
+
     def on_state(self, msg: StateMsg) -> CoupledMsg | None:
         """A new state from the plant: returns the coupled message to publish (None if stale)."""
+        if msg.flags & FRESH and msg.tick != self.tick:
+            self._restart(msg.tick)
         if msg.tick <= self.last_control_tick or msg.tick >= self.ticks or msg.tick == self.tick:
             return None
         self.tick, self.v = msg.tick, msg.v
+        self.set_links(msg.prev, msg.next, msg.flags & ~FRESH)
         refs = self.samples[msg.tick]
         own = tuple(local_errors(ref=refs[a], q=msg.q[a], v=msg.v[a], integral=self.integral[a],
                                  beta=self.gains.beta) for a in AXES)
@@ -58,30 +140,118 @@ class AgentCore:
                           E=(own[0].E, own[1].E))
 
     def on_coupled(self, msg: CoupledMsg) -> None:
-        """A neighbour's coupled message (kept until its tick is used)."""
-        if msg.index in self.heard and msg.tick > self.last_control_tick:
-            self.heard[msg.index][msg.tick] = msg
+        """A neighbour's coupled message (kept while it may still be used)."""
+        if msg.index != self.index:
+            self.heard.setdefault(msg.index, {})[msg.tick] = msg
+
+    def neighbour_lost(self, j: int, live: set[int]) -> None:
+        """Robot j's agent is gone (liveliness): close the ring over it now if it is a neighbour."""
+        prev, nxt, _ = self.links
+        if j not in (prev, nxt):
+            return
+        new_prev, new_next, new_flags = ring_links(i=self.index, live=live | {self.index}, robots=self.robots,
+                                                   policy=self.policy)
+        self.set_links(new_prev, new_next, new_flags)
+
+    def set_links(self, prev: int, nxt: int, flags: int) -> None:
+        """Take the ring neighbours for this tick; on a rewire over lost robots, absorb their integral."""
+        old_prev, old_next, _ = self.links
+        for side, old, new in ((PREV, old_prev, prev), (NEXT, old_next, nxt)):
+            if old == new:
+                continue
+            forward = side == NEXT
+            farther = (ring_distance(frm=self.index, to=new, robots=self.robots, forward=forward)
+                       > ring_distance(frm=self.index, to=old, robots=self.robots, forward=forward))
+            used = self.used[side]
+            if farther and self.policy == "rewire" and used is not None and used[0] == old:
+                lost_run = ring_distance(frm=self.index, to=new, robots=self.robots, forward=forward) - 1
+                share = 0.5 if lost_run == 1 else 1.0
+                taken = absorbed_integral(side=side, share=share, integral_lost=used[1], eps_side=used[2],
+                                          dt=self.dt)
+                self.absorb = [self.absorb[a] + taken[a] for a in AXES]
+                self.events.append({"kind": "rewired", "robot": self.index, "lost": old, "to": new,
+                                    "tick": self.tick, "absorbed": [round(x, 12) for x in taken]})
+            elif not farther:
+                self.events.append({"kind": "rejoined-link", "robot": self.index, "to": new, "tick": self.tick})
+            self.used[side] = None
+        self.links = (prev, nxt, flags)
+
+    def _restart(self, tick: int) -> None:
+        self.integral, self.absorb = [0.0, 0.0], [0.0, 0.0]
+        self.heard.clear()
+        self.used = [None, None]
+        self.own, self.tick = None, None
+        self.last_control_tick = tick - 1
+        self.events.append({"kind": "fresh-start", "robot": self.index, "tick": tick})
+
+    # ------------------------------------------------------------ control
+
+    def _side_value(self, side: int, k: int) -> tuple[NeighbourErrors, NeighbourErrors, bool] | None:
+        """Per-axis (w, dw) of the neighbour on ``side`` for tick k, and whether it is fresh data."""
+        prev, nxt, flags = self.links
+        j = prev if side == PREV else nxt
+        own = self.own
+        if j == self.index or flags & (PREV_DECOUPLE if side == PREV else NEXT_DECOUPLE):
+            return _pair(own[0].w, own[1].w, own[0].dw, own[1].dw), False
+        history = self.heard.get(j, {})
+        if flags & (PREV_HOLD if side == PREV else NEXT_HOLD):
+            if not history:
+                return _pair(own[0].w, own[1].w, own[0].dw, own[1].dw), False
+            msg = history[max(history)]
+            return _pair(msg.w[0], msg.w[1], msg.dw[0], msg.dw[1]), False
+        lag = self.faults.lag(k)
+        if lag:
+            older = [t for t in history if t <= k - lag]
+            if not older:
+                older = [t for t in history if t <= k]
+            if not older:
+                return None
+            self.stats["late"] += 1
+            msg = history[max(older)]
+            return _pair(msg.w[0], msg.w[1], msg.dw[0], msg.dw[1]), False
+        if self.faults.dropped(k, side):
+            older = [t for t in history if t < k]
+            if older:
+                self.stats["dropped"] += 1
+                msg = history[max(older)]
+                return _pair(msg.w[0], msg.w[1], msg.dw[0], msg.dw[1]), False
+        msg = history.get(k)
+        if msg is None:
+            return None
+        return _pair(msg.w[0], msg.w[1], msg.dw[0], msg.dw[1]), True
 
     def try_control(self) -> ControlMsg | None:
         """tau_i for the current tick once both neighbours are heard; None until then."""
         k = self.tick
         if k is None or self.own is None or k <= self.last_control_tick:
             return None
-        prev, nxt = self.heard[self.prev].get(k), self.heard[self.next].get(k)
-        if prev is None or nxt is None:
+        prev_val, next_val = self._side_value(PREV, k), self._side_value(NEXT, k)
+        if prev_val is None or next_val is None:
             return None
         refs = self.samples[k]
-        tau, eps = [0.0, 0.0], [0.0, 0.0]
+        tau, eps, eps_prev = [0.0, 0.0], [0.0, 0.0], [0.0, 0.0]
         for a in AXES:
-            out = robot_control(ref=refs[a], v=self.v[a], own=self.own[a],
-                                prev=NeighbourErrors(w=prev.w[a], dw=prev.dw[a]),
-                                next=NeighbourErrors(w=nxt.w[a], dw=nxt.dw[a]), gains=self.gains)
-            self.integral[a] = integral_step(integral=self.integral[a], eps=out.eps, eps_prev=out.eps_prev,
-                                             dt=self.dt)
-            tau[a], eps[a] = out.tau, out.eps
+            out = robot_control(ref=refs[a], v=self.v[a], own=self.own[a], prev=prev_val[0][a],
+                                next=next_val[0][a], gains=self.gains)
+            stepped = integral_step(integral=self.integral[a], eps=out.eps, eps_prev=out.eps_prev, dt=self.dt)
+            self.integral[a] = stepped + self.absorb[a] if self.absorb[a] else stepped
+            tau[a], eps[a], eps_prev[a] = out.tau, out.eps, out.eps_prev
+        self.absorb = [0.0, 0.0]
+        prev, nxt, _ = self.links
+        for side, j, fresh, mine in ((PREV, prev, prev_val[1], eps_prev), (NEXT, nxt, next_val[1], eps)):
+            if fresh:
+                msg = self.heard[j][k]
+                lost_integral = tuple((msg.E[a] - msg.w[a]) / self.gains.beta if self.gains.beta else 0.0
+                                      for a in AXES)
+                self.used[side] = (j, lost_integral, tuple(mine))
         self.last_control_tick = k
-        for side in self.heard.values():
-            for old in [t for t in side if t <= k]:
-                del side[old]
+        keep = k - max(self.faults.delay_ticks, 1)
+        for history in self.heard.values():
+            for old in [t for t in history if t < keep and t != max(history)]:
+                del history[old]
         E = (self.own[0].E, self.own[1].E)
         return ControlMsg(index=self.index, tick=k, tau=tuple(tau), eps=tuple(eps), E=E)
+
+
+def _pair(wx: float, wy: float, dwx: float, dwy: float) -> tuple[NeighbourErrors, NeighbourErrors]:
+    return (NeighbourErrors(w=wx, dw=dwx), NeighbourErrors(w=wy, dw=dwy))

@@ -1,13 +1,19 @@
-"""Agent process shell: Zenoh I/O around :class:`agents.core.AgentCore`."""
+"""Agent process shell: Zenoh I/O around :class:`agents.core.AgentCore`.
+
+Hot-path callbacks (state, coupled) run on the Zenoh thread and only publish;
+subscribing to a new neighbour after a rewire is done by the main thread.
+"""
 
 from __future__ import annotations
 
+import json
 import logging
+import queue
 import threading
 
 import numpy as np
 
-from agents.core import AgentCore
+from agents.core import AgentCore, ReceiveFaults
 from swarmcore.codec import DecodeError, Kind, decode, encode, run_tag
 from swarmcore.keys import Keys, ring_neighbours
 from swarmcore.liveliness import Presence
@@ -28,11 +34,18 @@ def run_agent(*, index: int, run: str, transport: Transport, stop: threading.Eve
     keys, tag = Keys(run), run_tag(run)
     done = threading.Event()
     lost_supervisor = threading.Event()
+    wake: queue.SimpleQueue = queue.SimpleQueue()  # work for the main thread
+    lock = threading.Lock()
+    core_box: list[AgentCore] = []
 
     def on_presence(member, up):
+        role, j = member
         if member == ("orchestrator", None) and not up:
             lost_supervisor.set()
             stop.set()
+            wake.put("stop")
+        elif role == "agent" and not up and core_box:
+            wake.put(("lost", j))
 
     presence = Presence(keys, on_presence)
     with zenoh.open(zenoh_config(transport)) as session:
@@ -41,16 +54,31 @@ def run_agent(*, index: int, run: str, transport: Transport, stop: threading.Eve
                           parse=AgentSpec.from_json, timeout_s=spec_timeout_s, stop=stop)
         scenario = spec.model()
         n = scenario.swarm.robots
-        prev, nxt = ring_neighbours(index, n)
         reference = controller_references(scenario, formation_references(scenario, index=np.array([index])))
-        core = AgentCore(index=index, prev=prev, next=nxt, reference=reference,
-                         gains=scenario.gains(), dt=scenario.swarm.dt)
+        faults = ReceiveFaults.build(loss=tuple(spec.loss) if spec.loss else None,
+                                     delay=tuple(spec.delay) if spec.delay else None,
+                                     seed=scenario.swarm.seed, index=index)
+        core = AgentCore(index=index, robots=n, reference=reference, gains=scenario.gains(),
+                         dt=scenario.swarm.dt, policy=spec.neighbour_policy, faults=faults)
+        core_box.append(core)
         rejects = RejectCounter(log, where=f"agent {index}")
-        lock = threading.Lock()
-        coupled_pub = session.declare_publisher(keys.coupled(index), congestion_control=zenoh.CongestionControl.BLOCK,
-                                                express=True)
-        control_pub = session.declare_publisher(keys.control(index), congestion_control=zenoh.CongestionControl.BLOCK,
-                                                express=True)
+        block = zenoh.CongestionControl.BLOCK
+        coupled_pub = session.declare_publisher(keys.coupled(index), congestion_control=block, express=True)
+        control_pub = session.declare_publisher(keys.control(index), congestion_control=block, express=True)
+        event_pub = session.declare_publisher(keys.event(f"agent/{index}"))
+        last_coupled: list[bytes] = []
+
+        def publish(coupled, control) -> None:
+            if coupled is not None:
+                data = encode(coupled, tag=tag)
+                last_coupled[:] = [data]
+                coupled_pub.put(data)
+            if control is not None:
+                control_pub.put(encode(control, tag=tag))
+            if core.events:
+                wake.put("events")
+            if core.neighbours - set(subs):
+                wake.put("subscribe")
 
         def on_state(sample) -> None:
             try:
@@ -60,14 +88,11 @@ def run_agent(*, index: int, run: str, transport: Transport, stop: threading.Eve
                 return
             if msg.tick >= core.ticks:
                 done.set()
+                wake.put("done")
                 return
             with lock:
                 coupled = core.on_state(msg)
-                if coupled is not None:
-                    coupled_pub.put(encode(coupled, tag=tag))
-                    control = core.try_control()
-                    if control is not None:
-                        control_pub.put(encode(control, tag=tag))
+                publish(coupled, core.try_control() if coupled is not None else None)
 
         def on_coupled(sample, j: int) -> None:
             try:
@@ -77,31 +102,67 @@ def run_agent(*, index: int, run: str, transport: Transport, stop: threading.Eve
                 return
             with lock:
                 core.on_coupled(msg)
-                control = core.try_control()
-                if control is not None:
-                    control_pub.put(encode(control, tag=tag))
+                publish(None, core.try_control())
 
-        subs = [session.declare_subscriber(keys.state(index), direct(on_state))]
-        for j in {prev, nxt}:
-            subs.append(session.declare_subscriber(keys.coupled(j), direct(lambda s, j=j: on_coupled(s, j))))
+        def on_link(sample) -> None:
+            # a new listener of our coupled key: give it the message it may have missed
+            if sample.kind == zenoh.SampleKind.PUT and last_coupled:
+                coupled_pub.put(last_coupled[0])
+
+        subs: dict[int, object] = {}
+        link_tokens: dict[int, object] = {}
+
+        def subscribe_neighbours() -> None:
+            for j in sorted(core.neighbours - set(subs)):
+                subs[j] = session.declare_subscriber(keys.coupled(j), direct(lambda s, j=j: on_coupled(s, j)))
+                link_tokens[j] = session.liveliness().declare_token(keys.link(j, index))
+
+        state_sub = session.declare_subscriber(keys.state(index), direct(on_state))
+        link_watch = session.liveliness().declare_subscriber(keys.links_to(index), on_link)
+        subscribe_neighbours()
         alive = session.liveliness().declare_token(keys.alive("agent", index))
-        # Ready once the plant and both neighbours are alive: their subscribers were declared
-        # before their tokens, so our first puts to them cannot be lost.
+        prev, nxt = ring_neighbours(index, n)
         needed = {("plant", None), ("agent", prev), ("agent", nxt)}
         missing = presence.wait_for(needed, timeout=spec_timeout_s, stop=stop)
         ready = None
         if not missing and not stop.is_set():
             ready = session.liveliness().declare_token(keys.ready(index))
             log.info("agent %d ready (neighbours %d and %d)", index, prev, nxt)
-            while not (done.is_set() or stop.is_set()):
-                done.wait(0.1)
+            _serve(wake=wake, core=core, lock=lock, done=done, stop=stop, presence=presence,
+                   subscribe=subscribe_neighbours, publish=publish, event_pub=event_pub)
         elif missing:
             log.error("agent %d: never saw %s", index, sorted(m for m in missing))
-        for handle in [ready, alive, *subs, coupled_pub, control_pub, watcher]:
+        stats = dict(core.stats) | {f"rejected_{k}": v for k, v in rejects.counts.items()}
+        if stats:
+            event_pub.put(json.dumps({"kind": "receive-stats", "robot": index, "tick": core.tick, **stats}))
+        handles = [ready, alive, state_sub, link_watch, *subs.values(), *link_tokens.values(), coupled_pub,
+                   control_pub, event_pub, watcher]
+        for handle in handles:
             if handle is not None:
                 handle.undeclare()
     rejects.flush()
     if lost_supervisor.is_set():
         log.warning("agent %d: the orchestrator is gone; stopping", index)
         return 1
-    return 0 if done.is_set() else (0 if stop.is_set() else 1)
+    return 0 if done.is_set() or stop.is_set() else 1
+
+
+def _serve(*, wake, core: AgentCore, lock, done, stop, presence: Presence, subscribe, publish, event_pub) -> None:
+    """The main thread: neighbour losses, new subscriptions, events; until done or stop."""
+    while not (done.is_set() or stop.is_set()):
+        try:
+            item = wake.get(timeout=0.2)
+        except queue.Empty:
+            continue
+        if isinstance(item, tuple) and item[0] == "lost":
+            live = {j for role, j in presence.present if role == "agent"}
+            with lock:
+                core.neighbour_lost(item[1], live)
+                publish(None, core.try_control())
+        with lock:
+            events, core.events = core.events, []
+        for event in events:
+            event_pub.put(json.dumps(event))
+        subscribe()
+        with lock:
+            publish(None, core.try_control())

@@ -62,6 +62,11 @@ class ChildGroup:
         self.children: dict[str, Child] = {}
 
     def spawn(self, name: str, argv: list[str]) -> Child:
+        """Start ``name``; a name used before (a restarted agent) gets a suffix: agent-3.2, agent-3.3 ..."""
+        base, generation = name, 1
+        while name in self.children:
+            generation += 1
+            name = f"{base}.{generation}"
         log_path = self.log_dir / f"{name}.log"
         env = {**os.environ, SUPERVISOR_ENV: str(os.getpid()), "PYTHONUNBUFFERED": "1"}
         with open(log_path, "ab") as log_file:
@@ -70,6 +75,14 @@ class ChildGroup:
         child = Child(name=name, popen=popen, log_path=log_path)
         self.children[name] = child
         return child
+
+    def latest(self, base: str) -> Child | None:
+        """The newest child started under ``base`` (e.g. the restarted agent-3)."""
+        found = [c for n, c in self.children.items() if n == base or n.startswith(base + ".")]
+        return found[-1] if found else None
+
+    def all(self) -> list[Child]:
+        return list(self.children.values())
 
     def poll(self) -> list[Child]:
         """Children that have exited (all of them, not only new ones)."""

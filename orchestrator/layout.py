@@ -38,12 +38,13 @@ class LocalLayout:
     viewer: int  # gRPC port for a spawned viewer or the web viewer's data server
     web: int  # HTTP port of the web viewer
     agents: tuple[int, ...]  # port of agent i at [i-1]
+    reach: int = 1  # agent i links to agents i+1 .. i+reach (faults need robots beyond the neighbours)
 
     @staticmethod
-    def allocate(robots: int, hub: int | None = None) -> LocalLayout:
+    def allocate(robots: int, hub: int | None = None, reach: int = 1) -> LocalLayout:
         ports = free_ports(robots + 5)
         return LocalLayout(hub=hub or ports[0], plant=ports[1], recorder=ports[2], viewer=ports[3], web=ports[4],
-                           agents=tuple(ports[5:]))
+                           agents=tuple(ports[5:]), reach=reach)
 
     @staticmethod
     def endpoint(port: int) -> str:
@@ -61,6 +62,7 @@ class LocalLayout:
 
     def agent_transport(self, i: int) -> Transport:
         n = len(self.agents)
-        nxt = 1 if i == n else i + 1
-        connect = (self.endpoint(self.hub), self.endpoint(self.plant), self.endpoint(self.agents[nxt - 1]))
+        ahead = [(i - 1 + step) % n + 1 for step in range(1, self.reach + 1)]
+        connect = (self.endpoint(self.hub), self.endpoint(self.plant),
+                   *(self.endpoint(self.agents[j - 1]) for j in ahead if j != i))
         return Transport(listen=(self.endpoint(self.agents[i - 1]),), connect=connect, gossip=False)

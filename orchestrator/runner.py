@@ -24,11 +24,13 @@ from typing import Any
 import numpy as np
 
 from orchestrator.children import Child, ChildGroup
+from orchestrator.faults import FaultExecutor, link_reach, receive_windows
 from orchestrator.layout import LocalLayout
 from orchestrator.outdir import default_out_dir, prepare_out_dir
 from orchestrator.progress import ProgressView
-from orchestrator.summary import summary_dict, trajectory_metrics, write_json
+from orchestrator.summary import survivor_metrics, summary_dict, trajectory_metrics, write_json
 from swarmcore.errors import ConfigError, RunError
+from swarmcore.faults import Fault, Policy, fault_to_dict
 from swarmcore.keys import Keys
 from swarmcore.liveliness import Presence
 from swarmcore.metrics import RobotMetrics
@@ -86,8 +88,11 @@ class _Events:
     publish: Any = None  # called with each event's JSON once the session is up
 
     def add(self, kind: str, **detail: Any) -> None:
+        self.record({"kind": kind, "tick": self.tick, **detail})
+
+    def record(self, event: dict[str, Any]) -> None:
+        event = {**event, "wall_s": round(time.monotonic() - self.t0, 6)}
         with self.lock:
-            event = {"kind": kind, "tick": self.tick, "wall_s": round(time.monotonic() - self.t0, 6), **detail}
             self.items.append(event)
         if self.publish is not None:
             self.publish(json.dumps(event))
@@ -98,7 +103,8 @@ VIEWERS = ("none", "spawn", "connect", "web")
 
 def run(scenario: Scenario | str | Path, *, out: Path | str | None = None, force: bool = False,
         port: int | None = None, progress: bool = True, record: bool = True, viewer: str = "none",
-        viewer_url: str | None = None, tick_deadline_s: float = 5.0, startup_timeout_s: float = 60.0) -> RunResult:
+        viewer_url: str | None = None, faults: list[Fault] | tuple[Fault, ...] = (), policy: Policy | None = None,
+        tick_deadline_s: float = 5.0, startup_timeout_s: float = 60.0) -> RunResult:
     """Run a scenario distributed: one plant process and one process per robot.
 
     Parameters
@@ -109,6 +115,8 @@ def run(scenario: Scenario | str | Path, *, out: Path | str | None = None, force
     progress : show progress on stderr.
     record : write ``out/recording.rrd`` through a recorder process.
     viewer : also stream live: "none", "spawn" (a native viewer), "connect" (to ``viewer_url``), "web".
+    faults : extra faults (``swarmcore.faults.Kill(robot=3, at=1.0)``, ...) on top of the scenario's.
+    policy : lost-neighbour / uncontrolled-robot policy (default: the scenario's).
     tick_deadline_s : longest the plant waits for one tick's controls before failing the run [s].
     startup_timeout_s : longest wait for every process to join [s].
 
@@ -126,6 +134,8 @@ def run(scenario: Scenario | str | Path, *, out: Path | str | None = None, force
         raise ConfigError("--viewer needs the recorder: drop --no-record")
     if not isinstance(scenario, Scenario):
         scenario = load_scenario(scenario)
+    if faults or policy is not None:
+        scenario = scenario.with_faults(tuple(faults), policy=policy)
     out_dir = prepare_out_dir(Path(out) if out is not None else default_out_dir(scenario.name), force=force)
     (out_dir / "scenario.toml").write_text(scenario_to_toml(scenario), encoding="utf-8")
     (out_dir / "logs").mkdir(exist_ok=True)
@@ -133,7 +143,8 @@ def run(scenario: Scenario | str | Path, *, out: Path | str | None = None, force
     received: dict[str, int] = {}
     restore = _install_signal_handlers(stop, received)
     try:
-        job = _Run(scenario=scenario, out_dir=out_dir, layout=LocalLayout.allocate(scenario.swarm.robots, hub=port),
+        layout = LocalLayout.allocate(scenario.swarm.robots, hub=port, reach=link_reach(scenario))
+        job = _Run(scenario=scenario, out_dir=out_dir, layout=layout,
                    record=record, viewer=viewer, viewer_url=viewer_url, show_progress=progress,
                    tick_deadline_s=tick_deadline_s, startup_timeout_s=startup_timeout_s, stop=stop)
         return job.execute()
@@ -178,21 +189,56 @@ class _Run:
     def __post_init__(self) -> None:
         self.keys = Keys(self.run_id)
         self.children = ChildGroup(self.out_dir / "logs")
+        self.holds: list[int] = []
+        self.session = None
+        self.executor = FaultExecutor(
+            scenario=self.scenario, keys=self.keys, pid_of=self._agent_pid, respawn=self._respawn,
+            put=lambda key, payload: self.session.put(key, payload),
+            record_event=self.events.add, current_tick=lambda: self.events.tick, stop=self.stop)
         self.specs = self._specs()
+
+    def _agent_pid(self, robot: int) -> int | None:
+        child = self.children.latest(f"agent-{robot}")
+        return child.pid if child is not None and child.poll() is None else None
+
+    def _respawn(self, robot: int) -> None:
+        common = ["--run", self.run_id, "--spec-timeout", str(self.startup_timeout_s)]
+        self.children.spawn(f"agent-{robot}", [sys.executable, "-m", "agents", "--index", str(robot), *common,
+                                               *self.layout.agent_transport(robot).to_args()])
+
+    def on_hold(self, sample) -> None:
+        data = sample.payload.to_bytes()
+        if len(data) == 4:
+            self.holds.append(struct.unpack("<I", data)[0])
+
+    def on_event(self, sample) -> None:
+        try:
+            event = json.loads(sample.payload.to_bytes())
+        except ValueError:
+            return
+        if isinstance(event, dict) and "kind" in event:
+            source = str(sample.key_expr).removeprefix(self.keys.root + "/event/")
+            self.events.record({**event, "source": source})
 
     # ------------------------------------------------------------ specs served to the processes
 
     def _specs(self) -> dict[str, bytes]:
         sc = self.scenario
         sections = scenario_sections(sc, "swarm", "formation", "control")
-        specs = {self.keys.config("agent", i): AgentSpec(index=i, scenario=sections).to_json()
-                 for i in range(1, sc.swarm.robots + 1)}
+        specs = {}
+        for i in range(1, sc.swarm.robots + 1):
+            loss, delay = receive_windows(sc, i)
+            specs[self.keys.config("agent", i)] = AgentSpec(index=i, scenario=sections,
+                                                            neighbour_policy=sc.policy.neighbour,
+                                                            loss=loss, delay=delay).to_json()
         q0, v0 = initial_state(sc, formation_references(sc))
         specs[self.keys.config("plant")] = PlantSpec(
             robots=sc.swarm.robots, dt=sc.swarm.dt, ticks=sc.swarm.ticks, q0=q0.tolist(), v0=v0.tolist(),
             disturbances=[{"robot": d.robot, "start": d.start, "duration": d.duration, "force": list(d.force)}
                           for d in sc.disturbances],
-            tick_deadline_s=self.tick_deadline_s, record=self.record).to_json()
+            tick_deadline_s=self.tick_deadline_s, record=self.record, neighbour_policy=sc.policy.neighbour,
+            uncontrolled_policy=sc.policy.uncontrolled, brake=sc.policy.brake,
+            hold_ticks=self.executor.hold_ticks).to_json()
         if self.record:
             toml = scenario_to_toml(sc)
             specs[self.keys.config("recorder")] = RecorderSpec(
@@ -243,16 +289,19 @@ class _Run:
             log.info("web viewer: http://127.0.0.1:%d/?url=rerun%%2Bhttp://127.0.0.1:%d/proxy",
                      layout.web, layout.viewer)
         with zenoh.open(zenoh_config(layout.hub_transport())) as session:
-            event_pub = session.declare_publisher(keys.event())
+            self.session = session
+            event_pub = session.declare_publisher(keys.eventlog())
             handles = [session.declare_queryable(keys.all_config(), self.on_query),
                        session.declare_subscriber(keys.progress(), self.on_progress),
+                       session.declare_subscriber(keys.hold(), self.on_hold),
+                       session.declare_subscriber(keys.all_events(), self.on_event),
                        presence.subscribe(session), event_pub]
             self.events.publish = event_pub.put
             handles.append(session.liveliness().declare_token(keys.alive("orchestrator")))
             try:
                 self._spawn_all()
                 self.events.add("launch", processes=len(self.children.children))
-                failure = _supervise(self.children, self.stop, view, self.events)
+                failure = self._supervise(view)
                 if failure is None and not self.stop.is_set():
                     agents_done = self.children.wait(5.0, only=lambda c: c.name.startswith("agent-"))
                     if not agents_done:
@@ -268,6 +317,8 @@ class _Run:
                             failure = _death_message(self.children.children["recorder"])
             finally:
                 self.events.publish = None
+                for child in self.children.all():
+                    child.signal(signal.SIGCONT)  # a frozen agent must be able to hear SIGTERM
                 self.children.stop_all()
                 view.close()
                 for h in handles:
@@ -280,6 +331,26 @@ class _Run:
             (self.out_dir / "INTERRUPTED").write_text("stopped by a signal before the end\n", encoding="utf-8")
             raise RunError("run stopped before the end")
         return result
+
+    def _supervise(self, view: ProgressView) -> str | None:
+        """Wait for the plant to finish, acting at fault holds; a message if a process dies unexpectedly."""
+        plant = self.children.children["plant"]
+        last_tick = -1
+        while not self.stop.is_set():
+            while self.holds:
+                self.executor.on_hold(self.holds.pop(0))
+            for child in self.children.poll():
+                if child is plant and child.returncode == 0:
+                    return None
+                if child.pid in self.executor.expected_exits:
+                    continue
+                if child is plant or child.returncode != 0:
+                    return _death_message(child)
+            if self.events.tick is not None and self.events.tick != last_tick:
+                last_tick = self.events.tick
+                view.update(last_tick)
+            self.stop.wait(0.01 if self.executor.plan else 0.05)
+        return None
 
     def _spawn_all(self) -> None:
         py, layout = sys.executable, self.layout
@@ -296,6 +367,7 @@ class _Run:
         sc, out_dir, children = self.scenario, self.out_dir, self.children
         with np.load(out_dir / "trace.npz") as trace:
             q, v, tau, tick_wall = trace["q"], trace["v"], trace["tau"], trace["tick_wall"]
+            alive = trace["alive"] if "alive" in trace else None
             rejected = int(trace["rejected"])
         K = sc.swarm.ticks
         if q.shape[0] != K + 1:
@@ -319,28 +391,18 @@ class _Run:
             "cpu_s": {c.name: round(c.cpu_s or 0.0, 3) for c in children.children.values()
                       if c.cpu_s is not None},
         }
+        alive_end = alive[-1] if alive is not None else np.ones(sc.swarm.robots, dtype=bool)
         summary = summary_dict(sc, metrics, run_id=self.run_id, events=self.events.items, timing=timing,
-                               rejected_messages=rejected)
+                               rejected_messages=rejected, faults=self.executor.effective
+                               + [{**fault_to_dict(f), "tick": f.tick(sc.swarm.dt)} for f in sc.faults
+                                  if f.kind in ("loss", "delay")],
+                               policy={"neighbour": sc.policy.neighbour, "uncontrolled": sc.policy.uncontrolled},
+                               survivors=survivor_metrics(sc, trajectory, alive_end))
+        for row, up in zip(summary["per_robot"], alive_end):
+            row["alive"] = bool(up)
         write_json(out_dir / "summary.json", summary)
         return RunResult(scenario=sc, run_id=self.run_id, out=out_dir, summary=summary, metrics=metrics,
                          events=self.events.items, trajectory=trajectory)
-
-
-def _supervise(children: ChildGroup, stop: threading.Event, view: ProgressView, events: _Events) -> str | None:
-    """Wait for the plant to finish; a failure message if any process dies unexpectedly."""
-    plant = children.children["plant"]
-    last_tick = -1
-    while not stop.is_set():
-        for child in children.poll():
-            if child is plant and child.returncode == 0:
-                return None
-            if child is plant or child.returncode != 0:
-                return _death_message(child)
-        if events.tick is not None and events.tick != last_tick:
-            last_tick = events.tick
-            view.update(last_tick)
-        stop.wait(0.05)
-    return None
 
 
 def _death_message(child: Child) -> str:

@@ -7,7 +7,10 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-from swarmcore.metrics import RobotMetrics, robot_metrics
+import numpy as np
+
+from swarmcore.control import position_error
+from swarmcore.metrics import RobotMetrics, ring_sync_error, robot_metrics
 from swarmcore.scenario import Scenario
 from swarmcore.simulation import Trajectory, controller_references, formation_references
 
@@ -40,3 +43,18 @@ def write_json(path: Path, doc: dict[str, Any]) -> None:
     tmp = path.with_suffix(path.suffix + ".tmp")
     tmp.write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
     tmp.replace(path)
+
+
+def survivor_metrics(scenario: Scenario, trajectory: Trajectory, alive: np.ndarray) -> dict[str, Any]:
+    """Errors of the robots alive at the end, their formation measured on the ring of survivors."""
+    formation = formation_references(scenario)
+    survivors = [i for i in range(scenario.swarm.robots) if alive[i]]
+    if not survivors:
+        return {"robots": [], "final_position_error": None, "final_formation_error": None}
+    e = position_error(q_d=formation.q_d[-1, survivors], q=trajectory.q[-1, survivors])
+    eps = ring_sync_error(c=formation.c[-1, survivors], e=e)
+    return {
+        "robots": [i + 1 for i in survivors],
+        "final_position_error": float(np.linalg.norm(e, axis=-1).max()),
+        "final_formation_error": float(np.linalg.norm(eps, axis=-1).max()),
+    }

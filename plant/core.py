@@ -1,4 +1,9 @@
-"""The plant's lock-step logic, free of I/O: integrates every robot with the ZOH step."""
+"""The plant's lock-step logic, free of I/O: integrates every robot with the ZOH step.
+
+Tick k+1 starts only when every live robot's control for tick k is in. A robot
+without a live controller is not waited for: the plant applies the
+uncontrolled-robot policy to it (``stop``: brake to rest, ``coast``: tau = 0).
+"""
 
 from __future__ import annotations
 
@@ -6,13 +11,19 @@ import numpy as np
 
 from swarmcore.codec import ControlMsg, Frame, StateMsg
 from swarmcore.dynamics import zoh_step
+from swarmcore.ring import FRESH, ring_links
 from swarmcore.scenario import Disturbance
 from swarmcore.simulation import disturbance_acceleration
 from swarmcore.specs import PlantSpec
 
 
+def braking_acceleration(*, v: np.ndarray, brake: float) -> np.ndarray:
+    """The ``stop`` policy: tau = -brake v [m/s^2], so v decays to rest and the robot stays."""
+    return -brake * v
+
+
 class PlantCore:
-    """All robots' physical state; tick k+1 starts when every live robot's control for k is in."""
+    """All robots' physical state, the barrier and the ring."""
 
     def __init__(self, spec: PlantSpec) -> None:
         n, K = spec.robots, spec.ticks
@@ -23,21 +34,34 @@ class PlantCore:
         self.tau = np.zeros((K, n, 2))
         self.eps = np.zeros((K, n, 2))
         self.E = np.zeros((K, n, 2))
+        self.controlled = np.zeros((K + 1, n), dtype=bool)
+        self.alive = np.zeros((K + 1, n), dtype=bool)
         self.q[0], self.v[0] = np.asarray(spec.q0, dtype=float), np.asarray(spec.v0, dtype=float)
         self.disturbances = tuple(Disturbance(robot=d["robot"], start=d["start"], duration=d["duration"],
                                               force=tuple(d["force"])) for d in spec.disturbances)
         self.tick = 0
-        self.live = set(range(1, n + 1))
+        self.live: set[int] = set(range(1, n + 1))
+        self.fresh: set[int] = set()  # robots (re)joining at the current tick
         self.received: set[int] = set()
 
     @property
     def done(self) -> bool:
         return self.tick >= self.ticks
 
+    def links(self, i: int) -> tuple[int, int, int]:
+        prev, nxt, flags = ring_links(i=i, live=self.live, robots=self.robots, policy=self.spec.neighbour_policy)
+        return prev, nxt, flags | (FRESH if i in self.fresh else 0)
+
     def states(self) -> list[StateMsg]:
-        """Every robot's state at the current tick."""
+        """The state of every live robot at the current tick, with its neighbours."""
         k = self.tick
-        return [StateMsg(index=i, tick=k, q=self.q[k, i - 1], v=self.v[k, i - 1]) for i in range(1, self.robots + 1)]
+        self.alive[k, [i - 1 for i in self.live]] = True
+        out = []
+        for i in sorted(self.live):
+            prev, nxt, flags = self.links(i)
+            out.append(StateMsg(index=i, tick=k, q=self.q[k, i - 1], v=self.v[k, i - 1], prev=prev, next=nxt,
+                                flags=flags))
+        return out
 
     def on_control(self, msg: ControlMsg) -> bool:
         """Store a control for the current tick; True when the tick's barrier is complete."""
@@ -55,6 +79,18 @@ class PlantCore:
     def missing(self) -> list[int]:
         return sorted(self.live - self.received)
 
+    def lose(self, i: int) -> bool:
+        """Robot i has no controller any more; True if that completes the current tick."""
+        self.live.discard(i)
+        self.fresh.discard(i)
+        return bool(self.live) and self.complete and not self.done
+
+    def join(self, i: int) -> None:
+        """Robot i has a (new) controller from the current tick on."""
+        if i not in self.live:
+            self.live.add(i)
+            self.fresh.add(i)
+
     def frame(self) -> Frame:
         """Every robot at the current tick: state, and the controls received for it."""
         k, n = self.tick, self.robots
@@ -64,14 +100,22 @@ class PlantCore:
             tau, eps, E = self.tau[k], self.eps[k], self.E[k]
         else:
             tau = eps = E = np.zeros((n, 2))
-        return Frame(tick=k, controlled=controlled, q=self.q[k], v=self.v[k], tau=tau, eps=eps, E=E)
+        alive = np.zeros(n, dtype=bool)
+        alive[[i - 1 for i in self.live]] = True
+        return Frame(tick=k, controlled=controlled, alive=alive, q=self.q[k], v=self.v[k], tau=tau, eps=eps, E=E)
 
     def step(self) -> None:
         """Advance every robot by one ZOH step to tick k+1."""
         k = self.tick
+        for i in range(1, self.robots + 1):
+            if i not in self.received:
+                self.tau[k, i - 1] = (braking_acceleration(v=self.v[k, i - 1], brake=self.spec.brake)
+                                      if self.spec.uncontrolled_policy == "stop" else 0.0)
+        self.controlled[k, [i - 1 for i in self.received]] = True
         tau = self.tau[k]
         if self.disturbances:
             tau = tau + disturbance_acceleration(disturbances=self.disturbances, t=k * self.dt, robots=self.robots)
         self.q[k + 1], self.v[k + 1] = zoh_step(q=self.q[k], v=self.v[k], tau=tau, dt=self.dt)
         self.tick = k + 1
         self.received = set()
+        self.fresh = set()

@@ -1,7 +1,14 @@
-"""Plant process shell: Zenoh I/O around :class:`plant.core.PlantCore`."""
+"""Plant process shell: Zenoh I/O around :class:`plant.core.PlantCore`.
+
+The barrier completes in the control callback (Zenoh thread): frame, step,
+next states. A robot whose agent's liveliness token disappears is dropped from
+the barrier at once. At a fault tick the plant holds before publishing the
+states and waits for the orchestrator's go (which says whom to wait for).
+"""
 
 from __future__ import annotations
 
+import json
 import logging
 import struct
 import threading
@@ -22,6 +29,7 @@ from swarmcore.transport import Transport, direct, zenoh_config
 
 log = logging.getLogger(__name__)
 PROGRESS = struct.Struct("<Id")  # tick, wall time of that tick [s since epoch]
+HOLD = struct.Struct("<I")  # tick held
 TRACE_FILE = "trace.npz"
 
 
@@ -33,7 +41,22 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
     keys, tag = Keys(run), run_tag(run)
     finished = threading.Event()
     failure: list[str] = []
-    presence = Presence(keys)
+    lock = threading.Lock()
+    box: dict[str, object] = {}  # the core and the publishing closure, once they exist
+    gos: dict[int, dict] = {}
+    go_arrived = threading.Condition()
+
+    def on_agent(member, up) -> None:
+        role, i = member
+        if role == "agent" and not up and "core" in box:
+            with lock:
+                core = box["core"]
+                if i in core.live:
+                    emit({"kind": "lost", "robot": i, "tick": core.tick})
+                    if core.lose(i):
+                        box["advance"]()
+
+    presence = Presence(keys, on_agent)
     ready = Presence.ready_agents(keys)
     with zenoh.open(zenoh_config(transport)) as session:
         watchers = [presence.subscribe(session), ready.subscribe(session)]
@@ -41,21 +64,42 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
                           timeout_s=spec_timeout_s, stop=stop)
         core = PlantCore(spec)
         n, K = core.robots, core.ticks
+        hold_ticks = set(spec.hold_ticks)
         tick_wall = np.full(K + 1, np.nan)  # wall time at which each tick's states went out
         rejects = RejectCounter(log, where="plant")
-        lock = threading.Lock()
         block = zenoh.CongestionControl.BLOCK
-        state_pubs = [session.declare_publisher(keys.state(i), congestion_control=block, express=True)
-                      for i in range(1, n + 1)]
+        state_pubs = {i: session.declare_publisher(keys.state(i), congestion_control=block, express=True)
+                      for i in range(1, n + 1)}
         progress_pub = session.declare_publisher(keys.progress())
+        hold_pub = session.declare_publisher(keys.hold(), congestion_control=block)
+        event_pub = session.declare_publisher(keys.event("plant"))
         frame_pub = session.declare_publisher(keys.frame(), congestion_control=block) if spec.record else None
+        holding: list[int] = []
+
+        def emit(event: dict) -> None:
+            event_pub.put(json.dumps(event))
 
         def publish_states() -> None:
             tick_wall[core.tick] = time.time()
-            for pub, msg in zip(state_pubs, core.states()):
-                pub.put(encode(msg, tag=tag))
+            for msg in core.states():
+                state_pubs[msg.index].put(encode(msg, tag=tag))
             if core.done:
+                if frame_pub is not None:
+                    frame_pub.put(encode_frame(core.frame(), tag=tag))
                 finished.set()
+
+        def advance() -> None:
+            """The barrier of the current tick is complete (lock held)."""
+            if frame_pub is not None:
+                frame_pub.put(encode_frame(core.frame(), tag=tag))
+            core.step()
+            if core.tick in hold_ticks and not core.done:
+                holding.append(core.tick)
+                hold_pub.put(HOLD.pack(core.tick))
+            else:
+                publish_states()
+
+        box.update(core=core, advance=advance)
 
         def on_control(sample) -> None:
             i = keys.robot_index(str(sample.key_expr))
@@ -69,14 +113,19 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
                 return
             with lock:
                 if core.on_control(msg):
-                    if frame_pub is not None:
-                        frame_pub.put(encode_frame(core.frame(), tag=tag))
-                    core.step()
-                    publish_states()
-                    if core.done and frame_pub is not None:
-                        frame_pub.put(encode_frame(core.frame(), tag=tag))
+                    advance()
 
-        sub = session.declare_subscriber(keys.all_controls(), direct(on_control))
+        def on_go(sample) -> None:
+            try:
+                go = json.loads(sample.payload.to_bytes())
+                with go_arrived:
+                    gos[int(go["tick"])] = go
+                    go_arrived.notify_all()
+            except (ValueError, KeyError, TypeError):
+                rejects.count("go")
+
+        subs = [session.declare_subscriber(keys.all_controls(), direct(on_control)),
+                session.declare_subscriber(keys.go(), on_go)]
         alive = session.liveliness().declare_token(keys.alive("plant"))
         everyone = {("agent", i) for i in range(1, n + 1)}
         missing = ready.wait_for(everyone, timeout=spec_timeout_s, stop=stop)
@@ -87,24 +136,18 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
         if not failure and not stop.is_set():
             log.info("plant: all %d agents ready; tick 0", n)
             with lock:
-                publish_states()
-            last_tick, last_change, last_progress = -1, time.monotonic(), 0.0
-            while not (finished.is_set() or stop.is_set()):
-                finished.wait(0.02)
-                now = time.monotonic()
-                with lock:
-                    tick, waiting_for = core.tick, core.missing()
-                if tick != last_tick:
-                    last_tick, last_change = tick, now
-                elif now - last_change > spec.tick_deadline_s:
-                    failure.append(f"tick {tick}: no control from robots {waiting_for} within "
-                                   f"{spec.tick_deadline_s:g} s")
-                    break
-                if now - last_progress >= progress_period_s:
-                    progress_pub.put(PROGRESS.pack(tick, time.time()))
-                    last_progress = now
+                if 0 in hold_ticks:
+                    holding.append(0)
+                    hold_pub.put(HOLD.pack(0))
+                else:
+                    publish_states()
+            _barrier_loop(core=core, lock=lock, finished=finished, stop=stop, failure=failure, spec=spec,
+                          holding=holding, gos=gos, go_arrived=go_arrived, presence=presence, ready=ready,
+                          publish_states=publish_states, emit=emit, progress=lambda tick: progress_pub.put(
+                              PROGRESS.pack(tick, time.time())), progress_period_s=progress_period_s)
             progress_pub.put(PROGRESS.pack(core.tick, time.time()))
-        for handle in [alive, sub, progress_pub, *state_pubs, *watchers, *([frame_pub] if frame_pub else [])]:
+        for handle in [alive, *subs, progress_pub, hold_pub, event_pub, *state_pubs.values(), *watchers,
+                       *([frame_pub] if frame_pub else [])]:
             handle.undeclare()
     with lock:
         write_trace(out / TRACE_FILE, core=core, tick_wall=tick_wall, rejects=dict(rejects.counts))
@@ -114,10 +157,68 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
     return 0 if finished.is_set() else 1
 
 
+def _barrier_loop(*, core: PlantCore, lock, finished, stop, failure, spec: PlantSpec, holding, gos, go_arrived,
+                  presence: Presence, ready: Presence, publish_states, emit, progress, progress_period_s) -> None:
+    """Watch the barrier: deadlines, holds at fault ticks, progress; until tick K or stop."""
+    last_tick, last_change, last_progress = -1, time.monotonic(), 0.0
+    while not (finished.is_set() or stop.is_set()):
+        finished.wait(0.02)
+        now = time.monotonic()
+        if holding:
+            k = holding[0]
+            with go_arrived:
+                go_arrived.wait_for(lambda: k in gos or stop.is_set(), timeout=spec.tick_deadline_s * 4)
+            go = gos.pop(k, None)
+            if go is None:
+                if not stop.is_set():
+                    failure.append(f"tick {k}: the orchestrator never released the fault hold")
+                break
+            _await(go, presence=presence, ready=ready, timeout=spec.tick_deadline_s, stop=stop)
+            with lock:
+                for i in go.get("gone", []):
+                    if i in core.live:
+                        emit({"kind": "lost", "robot": i, "tick": k})
+                        core.lose(i)
+                for i in go.get("ready", []):
+                    if ready.has(("agent", i)) and presence.has(("agent", i)):
+                        core.join(i)
+                        emit({"kind": "rejoined", "robot": i, "tick": k})
+                holding.pop(0)
+                publish_states()
+            last_change = time.monotonic()
+            continue
+        with lock:
+            tick, waiting_for = core.tick, core.missing()
+        if tick != last_tick:
+            last_tick, last_change = tick, now
+        elif now - last_change > spec.tick_deadline_s:
+            failure.append(f"tick {tick}: no control from robots {waiting_for} within {spec.tick_deadline_s:g} s")
+            break
+        if now - last_progress >= progress_period_s:
+            progress(tick)
+            last_progress = now
+
+
+def _await(go: dict, *, presence: Presence, ready: Presence, timeout: float, stop) -> None:
+    """Wait until the robots the orchestrator acted on are gone or ready (bounded)."""
+    gone = {("agent", i) for i in go.get("gone", [])}
+    deadline = time.monotonic() + timeout
+    while gone and not stop.is_set() and time.monotonic() < deadline:
+        with presence.changed:
+            if not gone & presence.present:
+                break
+            presence.changed.wait(0.05)
+    back = {("agent", i) for i in go.get("ready", [])}
+    if back:
+        ready.wait_for(back, timeout=timeout, stop=stop)
+        presence.wait_for(back, timeout=timeout, stop=stop)
+
+
 def write_trace(path: Path, *, core: PlantCore, tick_wall: np.ndarray, rejects: dict[str, int]) -> None:
-    """States up to the last completed tick, controls, and per-tick wall times (atomic write)."""
+    """States up to the last completed tick, controls, liveness and per-tick wall times (atomic write)."""
     k = core.tick
     tmp = path.with_name(path.name + ".tmp.npz")
     np.savez(tmp, q=core.q[: k + 1], v=core.v[: k + 1], tau=core.tau[:k], tick_wall=tick_wall[: k + 1],
-             ticks=np.array(core.ticks), rejected=np.array(sum(rejects.values())))
+             alive=core.alive[: k + 1], controlled=core.controlled[: k + 1], ticks=np.array(core.ticks),
+             rejected=np.array(sum(rejects.values())))
     tmp.replace(path)

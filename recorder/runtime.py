@@ -80,7 +80,7 @@ def run_recorder(*, run: str, transport: Transport, stop: threading.Event, spec_
                 summary.append(sample.payload.to_bytes().decode("utf-8", "replace"))
 
         subs = [session.declare_subscriber(keys.frame(), direct(on_frame)),
-                session.declare_subscriber(keys.event(), on_event),
+                session.declare_subscriber(keys.eventlog(), on_event),
                 session.declare_subscriber(keys.summary(), on_summary)]
         alive = session.liveliness().declare_token(keys.alive("recorder"))
 

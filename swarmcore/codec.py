@@ -39,12 +39,20 @@ class DecodeError(ValueError):
 
 @dataclass(frozen=True, slots=True)
 class StateMsg:
-    """Plant -> agent i: the robot's state at tick k."""
+    """Plant -> agent i: the robot's state at tick k, and its ring neighbours for tick k.
+
+    ``prev``/``next`` are the robots whose coupled messages i uses at tick k;
+    ``flags`` (:mod:`swarmcore.ring`) say whether a side is held or decoupled and
+    whether i starts afresh (first tick after joining).
+    """
 
     index: int
     tick: int
     q: Vec2  # [m]
     v: Vec2  # [m/s]
+    prev: int = 0
+    next: int = 0
+    flags: int = 0
 
 
 @dataclass(frozen=True, slots=True)
@@ -73,7 +81,9 @@ _FIELDS = {Kind.STATE: ("q", "v"), Kind.COUPLED: ("w", "dw", "E"), Kind.CONTROL:
 _TYPES = {Kind.STATE: StateMsg, Kind.COUPLED: CoupledMsg, Kind.CONTROL: ControlMsg}
 _KIND_OF = {StateMsg: Kind.STATE, CoupledMsg: Kind.COUPLED, ControlMsg: Kind.CONTROL}
 _BODY = {k: struct.Struct(f"<{2 * len(f)}d") for k, f in _FIELDS.items()}
-SIZES = {k: _HEADER.size + _BODY[k].size for k in _BODY}
+_RING = struct.Struct("<HHB3x")  # state only: prev, next, flags, padding
+_EXTRA = {Kind.STATE: _RING}
+SIZES = {k: _HEADER.size + _BODY[k].size + (_EXTRA[k].size if k in _EXTRA else 0) for k in _BODY}
 MAX_TICK = 2**32 - 1
 
 
@@ -88,7 +98,10 @@ def encode(msg: StateMsg | CoupledMsg | ControlMsg, *, tag: int) -> bytes:
     for name in _FIELDS[kind]:
         x, y = getattr(msg, name)
         values += (x, y)
-    return _HEADER.pack(MAGIC, VERSION, kind, msg.index, tag, msg.tick, 0) + _BODY[kind].pack(*values)
+    out = _HEADER.pack(MAGIC, VERSION, kind, msg.index, tag, msg.tick, 0) + _BODY[kind].pack(*values)
+    if kind == Kind.STATE:
+        out += _RING.pack(msg.prev, msg.next, msg.flags)
+    return out
 
 
 def decode(data: bytes, *, kind: Kind, index: int, tag: int) -> StateMsg | CoupledMsg | ControlMsg:
@@ -114,6 +127,9 @@ def decode(data: bytes, *, kind: Kind, index: int, tag: int) -> StateMsg | Coupl
         raise DecodeError("nonfinite")
     names = _FIELDS[kind]
     pairs = {name: (body[2 * j], body[2 * j + 1]) for j, name in enumerate(names)}
+    if kind == Kind.STATE:
+        prev, nxt, flags = _RING.unpack_from(data, _HEADER.size + _BODY[kind].size)
+        return StateMsg(index=got_index, tick=tick, prev=prev, next=nxt, flags=flags, **pairs)
     return _TYPES[kind](index=got_index, tick=tick, **pairs)
 
 
@@ -127,11 +143,13 @@ class Frame:
     """Plant -> recorder: every robot at tick k, as arrays of shape (n, 2).
 
     ``controlled[i]`` is True when robot i+1's control for tick k is in the frame
-    (False at the final tick K, and for a robot without a controller).
+    (False at the final tick K, and for a robot without a controller);
+    ``alive[i]`` when robot i+1 has a live agent.
     """
 
     tick: int
     controlled: np.ndarray  # bool (n,)
+    alive: np.ndarray  # bool (n,)
     q: np.ndarray
     v: np.ndarray
     tau: np.ndarray
@@ -147,7 +165,8 @@ def encode_frame(frame: Frame, *, tag: int) -> bytes:
     n = frame.q.shape[0]
     body = np.stack([np.asarray(getattr(frame, f), dtype="<f8") for f in FRAME_FIELDS])  # (5, n, 2)
     return (_HEADER.pack(MAGIC, VERSION, Kind.FRAME, n, tag, frame.tick, 0)
-            + np.asarray(frame.controlled, dtype=np.uint8).tobytes() + body.tobytes())
+            + (np.asarray(frame.controlled, dtype=np.uint8) | (np.asarray(frame.alive, dtype=np.uint8) << 1)).tobytes()
+            + body.tobytes())
 
 
 def decode_frame(data: bytes, *, robots: int, tag: int) -> Frame:
@@ -164,8 +183,9 @@ def decode_frame(data: bytes, *, robots: int, tag: int) -> Frame:
     if got_tag != tag:
         raise DecodeError("run", "frame of another run")
     offset = _HEADER.size
-    controlled = np.frombuffer(data, dtype=np.uint8, count=robots, offset=offset).astype(bool)
+    status = np.frombuffer(data, dtype=np.uint8, count=robots, offset=offset)
+    controlled, alive = (status & 1).astype(bool), (status & 2).astype(bool)
     body = np.frombuffer(data, dtype="<f8", offset=offset + robots).reshape(len(FRAME_FIELDS), robots, 2)
     if not np.isfinite(body).all():
         raise DecodeError("nonfinite")
-    return Frame(tick, controlled, *(body[j].astype(float) for j in range(len(FRAME_FIELDS))))
+    return Frame(tick, controlled, alive, *(body[j].astype(float) for j in range(len(FRAME_FIELDS))))

@@ -8,7 +8,10 @@
 ``swarm/<run>/config/<role>[/<i>]`` queryable at the orchestrator: a process's spec (JSON)
 ``swarm/<run>/progress``            plant -> orchestrator: tick progress
 ``swarm/<run>/frame``               plant -> recorder: every robot at one tick (:class:`~swarmcore.codec.Frame`)
-``swarm/<run>/event``               orchestrator -> recorder: one event (JSON)
+``swarm/<run>/event/<source>``      plant, agents -> orchestrator: one event (JSON)
+``swarm/<run>/eventlog``            orchestrator -> recorder: every event of the run (JSON)
+``swarm/<run>/hold`` / ``go``       plant <-> orchestrator: hold the barrier at a fault tick
+``swarm/<run>/link/<j>/<i>``        liveliness: agent i listens to agent j's coupled key
 ``swarm/<run>/summary``             orchestrator -> recorder: summary.json at the end (JSON)
 """
 
@@ -72,8 +75,26 @@ class Keys:
     def frame(self) -> str:
         return f"{self.root}/frame"
 
-    def event(self) -> str:
-        return f"{self.root}/event"
+    def event(self, source: str) -> str:
+        return f"{self.root}/event/{source}"
+
+    def all_events(self) -> str:
+        return f"{self.root}/event/**"
+
+    def eventlog(self) -> str:
+        return f"{self.root}/eventlog"
+
+    def hold(self) -> str:
+        return f"{self.root}/hold"
+
+    def go(self) -> str:
+        return f"{self.root}/go"
+
+    def link(self, publisher: int, listener: int) -> str:
+        return f"{self.root}/link/{publisher}/{listener}"
+
+    def links_to(self, publisher: int) -> str:
+        return f"{self.root}/link/{publisher}/*"
 
     def summary(self) -> str:
         return f"{self.root}/summary"

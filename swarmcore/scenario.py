@@ -14,6 +14,7 @@ from typing import Any, Callable
 
 from swarmcore.control import Gains
 from swarmcore.errors import ConfigError
+from swarmcore.faults import Fault, Policy, fault_to_dict, parse_faults, parse_policy, validate_faults
 from swarmcore.formation import Circle, Ellipse, Formation, Stage, Superellipse, robots_on_axis
 
 SHAPES = ("ellipse", "circle", "superellipse")
@@ -91,10 +92,20 @@ class Scenario:
     control: ControlConfig = field(default_factory=ControlConfig)
     initial: InitialConfig = field(default_factory=InitialConfig)
     disturbances: tuple[Disturbance, ...] = ()
+    faults: tuple[Fault, ...] = ()
+    policy: Policy = field(default_factory=Policy)
     name: str = "scenario"
 
     def with_mode(self, mode: str) -> Scenario:
         return replace(self, control=replace(self.control, mode=mode))
+
+    def with_faults(self, faults: tuple[Fault, ...] | list[Fault], *, policy: Policy | None = None,
+                    source: str = "faults") -> Scenario:
+        """This scenario with ``faults`` added (validated like the file's own)."""
+        faults = (*self.faults, *faults)
+        validate_faults(faults, robots=self.swarm.robots, duration=self.swarm.duration, dt=self.swarm.dt,
+                        source=source)
+        return replace(self, faults=faults, policy=policy or self.policy)
 
     def gains(self) -> Gains:
         """The controller's gains; the non-synchronous baseline has beta = K_eps = 0 (Sec. IV)."""
@@ -216,7 +227,7 @@ def load_scenario(path: str | Path) -> Scenario:
 
 def parse_scenario(raw: dict[str, Any], *, source: str = "scenario", name: str = "scenario") -> Scenario:
     """Validate an already-parsed TOML document."""
-    known = {"swarm", "formation", "control", "initial", "disturbances"}
+    known = {"swarm", "formation", "control", "initial", "disturbances", "faults", "policy"}
     for key in raw:
         if key not in known:
             raise ConfigError(f"{source}: unknown table [{key}]: allowed tables are " + ", ".join(sorted(known)))
@@ -233,8 +244,11 @@ def parse_scenario(raw: dict[str, Any], *, source: str = "scenario", name: str =
             f"{source}: [formation] angle_offset = {formation.angle_offset!r}: robot {on_axis[0]} lies on an axis "
             "(c_i is singular there); choose an offset that is not a multiple of 360/n or 90 degrees"
         )
+    faults = parse_faults(raw.get("faults", []), source=source)
+    validate_faults(faults, robots=swarm.robots, duration=swarm.duration, dt=swarm.dt, source=source)
+    policy = parse_policy(raw.get("policy", {}), source=source)
     return Scenario(swarm=swarm, formation=formation, control=control, initial=initial,
-                    disturbances=disturbances, name=name)
+                    disturbances=disturbances, faults=faults, policy=policy, name=name)
 
 
 def _swarm(t: _Table) -> SwarmConfig:
@@ -343,4 +357,11 @@ def scenario_to_toml(scenario: Scenario) -> str:
     for d in scenario.disturbances:
         lines += ["[[disturbances]]", f"robot = {d.robot}", f"start = {d.start!r}", f"duration = {d.duration!r}",
                   f"force = [{d.force[0]!r}, {d.force[1]!r}]", ""]
+    p = scenario.policy
+    lines += ["[policy]", f'neighbour = "{p.neighbour}"', f'uncontrolled = "{p.uncontrolled}"', f"brake = {p.brake!r}", ""]
+    for fault in scenario.faults:
+        lines.append("[[faults]]")
+        for key, value in fault_to_dict(fault).items():
+            lines.append(f'{key} = "{value}"' if isinstance(value, str) else f"{key} = {value!r}")
+        lines.append("")
     return "\n".join(lines)

@@ -8,7 +8,7 @@ the scenario file.
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 from swarmcore.errors import ConfigError
@@ -21,14 +21,16 @@ SPEC_VERSION = 1
 class AgentSpec:
     index: int  # 1..n
     scenario: dict[str, Any]  # [swarm], [formation], [control] of the resolved scenario
+    neighbour_policy: str = "rewire"
+    loss: list | None = None  # [start tick, end tick, probability] of this robot's receive-path loss
+    delay: list | None = None  # [start tick, end tick, ticks] of this robot's receive-path delay
 
     def to_json(self) -> bytes:
         return json.dumps({"version": SPEC_VERSION, **asdict(self)}).encode()
 
     @staticmethod
     def from_json(data: bytes) -> AgentSpec:
-        doc = _load(data, "agent")
-        return AgentSpec(index=int(doc["index"]), scenario=doc["scenario"])
+        return AgentSpec(**_load(data, "agent"))
 
     def model(self) -> Scenario:
         return parse_scenario(self.scenario, source=f"agent {self.index} spec")
@@ -44,6 +46,10 @@ class PlantSpec:
     disturbances: list[dict[str, Any]]
     tick_deadline_s: float  # [s] longest wait for one tick's controls before giving up on a robot
     record: bool = True  # publish a frame per tick for the recorder (and wait for it before tick 0)
+    neighbour_policy: str = "rewire"
+    uncontrolled_policy: str = "stop"
+    brake: float = 10.0  # [1/s]
+    hold_ticks: list[int] = field(default_factory=list)  # ticks at which the orchestrator acts (faults)
 
     def to_json(self) -> bytes:
         return json.dumps({"version": SPEC_VERSION, **asdict(self)}).encode()

@@ -29,8 +29,8 @@ def write(tmp_path, name, text):
 
 def assert_same_metrics(a: dict, b: dict) -> None:
     for ra, rb in zip(a["per_robot"], b["per_robot"], strict=True):
-        for key, value in ra.items():
-            assert np.allclose(value, rb[key], rtol=0, atol=1e-9), (ra["index"], key)
+        for key, value in rb.items():
+            assert np.allclose(ra[key], value, rtol=0, atol=1e-9), (rb["index"], key)
 
 
 @pytest.mark.parametrize("mode", ["sync", "nonsync"])

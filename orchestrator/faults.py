@@ -1,0 +1,135 @@
+"""Executing a scenario's faults at their exact ticks, while the plant holds the barrier."""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import signal
+import threading
+from collections import defaultdict
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from swarmcore.faults import Fault
+from swarmcore.keys import Keys
+from swarmcore.scenario import Scenario
+
+log = logging.getLogger(__name__)
+PROCESS_FAULTS = ("kill", "freeze", "restart")
+
+
+@dataclass(frozen=True, slots=True)
+class Action:
+    """One thing to do at a hold tick."""
+
+    kind: str  # kill | stop | cont | respawn | garbage
+    fault: Fault
+
+
+def schedule(scenario: Scenario) -> dict[int, list[Action]]:
+    """The orchestrator's actions per tick (the plant holds at every one of these ticks)."""
+    dt = scenario.swarm.dt
+    plan: dict[int, list[Action]] = defaultdict(list)
+    for f in scenario.faults:
+        k = f.tick(dt)
+        if f.kind == "kill":
+            plan[k].append(Action("kill", f))
+        elif f.kind == "freeze":
+            plan[k].append(Action("stop", f))
+            plan[round(f.end() / dt)].append(Action("cont", f))
+        elif f.kind == "restart":
+            plan[k].append(Action("kill", f))
+            plan[round(f.end() / dt)].append(Action("respawn", f))
+        elif f.kind == "garbage":
+            plan[k].append(Action("garbage", f))
+    return dict(plan)
+
+
+def receive_windows(scenario: Scenario, robot: int) -> tuple[list | None, list | None]:
+    """(loss, delay) windows of one robot's receive path, in ticks, for its agent spec."""
+    dt = scenario.swarm.dt
+    loss = delay = None
+    for f in scenario.faults:
+        if f.robot != robot:
+            continue
+        if f.kind == "loss":
+            loss = [f.tick(dt), round(f.end() / dt), f.probability]
+        elif f.kind == "delay":
+            delay = [f.tick(dt), round(f.end() / dt), f.ticks]
+    return loss, delay
+
+
+def link_reach(scenario: Scenario) -> int:
+    """How far around the ring each agent must be linked so a rewire always finds a live robot."""
+    process_faults = sum(1 for f in scenario.faults if f.kind in PROCESS_FAULTS)
+    return max(1, min(scenario.swarm.robots - 1, 1 + process_faults))
+
+
+@dataclass
+class FaultExecutor:
+    """Carries out the actions of a hold tick and releases the plant."""
+
+    scenario: Scenario
+    keys: Keys
+    pid_of: Callable[[int], int | None]  # robot -> pid of its current agent
+    respawn: Callable[[int], None]
+    put: Callable[[str, bytes | str], None]
+    record_event: Callable[..., None]
+    current_tick: Callable[[], int | None]
+    stop: threading.Event
+    plan: dict[int, list[Action]] = field(init=False)
+    expected_exits: set[int] = field(default_factory=set)  # pids whose death a fault explains
+    effective: list[dict] = field(default_factory=list)  # faults with the tick they took effect
+    threads: list[threading.Thread] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        self.plan = schedule(self.scenario)
+
+    @property
+    def hold_ticks(self) -> list[int]:
+        return sorted(self.plan)
+
+    def on_hold(self, tick: int) -> None:
+        """The plant holds at ``tick``: act, then send go with whom to wait for."""
+        gone, ready = [], []
+        for action in self.plan.get(tick, []):
+            f = action.fault
+            pid = self.pid_of(f.robot)
+            if action.kind in ("kill", "stop") and pid is not None:
+                if action.kind == "kill":
+                    self.expected_exits.add(pid)
+                os.kill(pid, signal.SIGKILL if action.kind == "kill" else signal.SIGSTOP)
+                if action.kind == "kill":
+                    gone.append(f.robot)
+            elif action.kind == "cont" and pid is not None:
+                os.kill(pid, signal.SIGCONT)
+                ready.append(f.robot)
+            elif action.kind == "respawn":
+                self.respawn(f.robot)
+                ready.append(f.robot)
+            elif action.kind == "garbage":
+                t = threading.Thread(target=self._flood, args=(f,), name=f"garbage-{f.robot}", daemon=True)
+                self.threads.append(t)
+                t.start()
+            self.effective.append({"kind": f.kind, "robot": f.robot, "at": f.at, "tick": tick,
+                                   "action": action.kind})
+            self.record_event("fault", tick=tick, fault=f.kind, action=action.kind, robot=f.robot)
+        self.put(self.keys.go(), json.dumps({"tick": tick, "gone": gone, "ready": ready}))
+
+    def _flood(self, fault: Fault) -> None:
+        """A rogue peer: malformed messages on the robot's keys, ``rate`` per second until the window ends."""
+        import random
+
+        rng = random.Random(fault.robot)
+        end_tick = round(fault.end() / self.scenario.swarm.dt)
+        keys = [self.keys.state(fault.robot), self.keys.coupled(fault.robot), self.keys.control(fault.robot)]
+        period = 1.0 / fault.rate
+        sent = 0
+        while not self.stop.is_set() and (self.current_tick() or 0) < end_tick:
+            size = rng.choice([0, 1, 15, 47, 48, 64, 65, 200])
+            payload = bytes(rng.getrandbits(8) for _ in range(size))
+            self.put(keys[sent % 3], payload)
+            sent += 1
+            self.stop.wait(period)
+        self.record_event("garbage-sent", robot=fault.robot, messages=sent)

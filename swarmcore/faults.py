@@ -1,0 +1,210 @@
+"""Faults: data in a scenario (``[[faults]]``) or Python objects, scheduled in simulated time.
+
+Each fault names a robot and the simulated time ``at`` [s] it takes effect; the
+orchestrator executes it at exactly tick ``round(at / dt)`` (the plant holds
+the barrier there). See docs/faults.md.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields as dataclass_fields
+from typing import Any, ClassVar
+
+from swarmcore.errors import ConfigError
+
+NEIGHBOUR_POLICIES = ("rewire", "hold", "decouple")
+DEFAULT_BRAKE = 10.0  # [1/s]
+UNCONTROLLED_POLICIES = ("stop", "coast")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Fault:
+    kind: ClassVar[str] = ""
+    robot: int
+    at: float  # [s] simulated time
+
+    def tick(self, dt: float) -> int:
+        return round(self.at / dt)
+
+    def end(self) -> float:
+        """Simulated time at which the fault's effect ends [s] (``at`` for instantaneous faults)."""
+        return self.at
+
+    def params(self) -> dict[str, Any]:
+        return {}
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Kill(Fault):
+    """SIGKILL the robot's agent; it never comes back."""
+
+    kind: ClassVar[str] = "kill"
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Freeze(Fault):
+    """SIGSTOP the agent, SIGCONT it ``duration`` [s] of simulated time later."""
+
+    kind: ClassVar[str] = "freeze"
+    duration: float
+
+    def end(self) -> float:
+        return self.at + self.duration
+
+    def params(self) -> dict[str, Any]:
+        return {"duration": self.duration}
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Restart(Fault):
+    """SIGKILL the agent, start a new agent for the same index ``after`` [s] later."""
+
+    kind: ClassVar[str] = "restart"
+    after: float
+
+    def end(self) -> float:
+        return self.at + self.after
+
+    def params(self) -> dict[str, Any]:
+        return {"after": self.after}
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Loss(Fault):
+    """The robot's incoming neighbour messages are dropped with ``probability`` (seeded)."""
+
+    kind: ClassVar[str] = "loss"
+    probability: float
+    duration: float
+
+    def end(self) -> float:
+        return self.at + self.duration
+
+    def params(self) -> dict[str, Any]:
+        return {"probability": self.probability, "duration": self.duration}
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Delay(Fault):
+    """The robot's incoming neighbour messages arrive ``ticks`` ticks late."""
+
+    kind: ClassVar[str] = "delay"
+    ticks: int
+    duration: float
+
+    def end(self) -> float:
+        return self.at + self.duration
+
+    def params(self) -> dict[str, Any]:
+        return {"ticks": self.ticks, "duration": self.duration}
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Garbage(Fault):
+    """A rogue peer floods the robot's keys with malformed messages at ``rate`` [1/s]."""
+
+    kind: ClassVar[str] = "garbage"
+    rate: float
+    duration: float
+
+    def end(self) -> float:
+        return self.at + self.duration
+
+    def params(self) -> dict[str, Any]:
+        return {"rate": self.rate, "duration": self.duration}
+
+
+KINDS: dict[str, type[Fault]] = {k.kind: k for k in (Kill, Freeze, Restart, Loss, Delay, Garbage)}
+
+
+@dataclass(frozen=True, slots=True)
+class Policy:
+    """What the swarm does about lost robots."""
+
+    neighbour: str = "rewire"  # lost neighbour: rewire | hold | decouple
+    uncontrolled: str = "stop"  # plant, robot without controller: stop | coast
+    brake: float = DEFAULT_BRAKE  # [1/s] stop: tau = -brake v
+
+
+@dataclass(frozen=True, slots=True)
+class FaultPlan:
+    faults: tuple[Fault, ...] = ()
+    policy: Policy = field(default_factory=Policy)
+
+
+def fault_to_dict(fault: Fault) -> dict[str, Any]:
+    return {"kind": fault.kind, "robot": fault.robot, "at": fault.at, **fault.params()}
+
+
+def validate_faults(faults: tuple[Fault, ...], *, robots: int, duration: float, dt: float, source: str) -> None:
+    """One-line ConfigError for a fault that cannot run in this scenario."""
+    for k, f in enumerate(faults, start=1):
+        where = f"{source}: [[faults]] #{k} ({f.kind})"
+        if not isinstance(f.robot, int) or isinstance(f.robot, bool) or not 1 <= f.robot <= robots:
+            raise ConfigError(f"{where} robot = {f.robot!r}: must be a robot index 1..{robots}")
+        if not (isinstance(f.at, (int, float)) and math.isfinite(f.at) and 0 < f.at < duration):
+            raise ConfigError(f"{where} at = {f.at!r}: must be a time in (0, {duration!r}) s")
+        for name, value in f.params().items():
+            if name == "probability":
+                ok, allowed = 0.0 <= value <= 1.0, "must be in [0, 1]"
+            elif name == "ticks":
+                ok, allowed = isinstance(value, int) and value >= 1, "must be an integer >= 1"
+            else:
+                ok, allowed = isinstance(value, (int, float)) and math.isfinite(value) and value > 0, "must be > 0"
+            if not ok:
+                raise ConfigError(f"{where} {name} = {value!r}: {allowed}")
+        if f.kind in ("freeze", "restart") and f.end() >= duration:
+            raise ConfigError(f"{where} ends at {f.end():g} s: must end before the scenario's duration {duration:g} s")
+        if f.kind in ("freeze", "restart") and round((f.end() - f.at) / dt) < 1:
+            raise ConfigError(f"{where}: lasts less than one tick of dt = {dt!r}")
+
+
+def parse_faults(raw: Any, *, source: str) -> tuple[Fault, ...]:
+    """``[[faults]]`` tables into Fault objects (types checked; ranges by :func:`validate_faults`)."""
+    if not isinstance(raw, list):
+        raise ConfigError(f"{source}: faults must be an array of tables ([[faults]])")
+    out = []
+    for k, item in enumerate(raw, start=1):
+        where = f"{source}: [[faults]] #{k}"
+        if not isinstance(item, dict):
+            raise ConfigError(f"{where}: must be a table")
+        kind = item.get("kind")
+        if kind not in KINDS:
+            raise ConfigError(f"{where} kind = {kind!r}: must be one of " + ", ".join(KINDS))
+        cls = KINDS[kind]
+        names = [f.name for f in dataclass_fields(cls) if f.name not in ("robot", "at")]
+        fields = {"robot": int, "at": float, **{n: (int if n == "ticks" else float) for n in names}}
+        unknown = sorted(set(item) - set(fields) - {"kind"})
+        if unknown:
+            raise ConfigError(f"{where} ({kind}) unknown key {unknown[0]!r}: allowed keys are kind, "
+                              + ", ".join(fields))
+        values = {}
+        for name, typ in fields.items():
+            if name not in item:
+                raise ConfigError(f"{where} ({kind}) {name} is missing: it is required")
+            v = item[name]
+            ok = isinstance(v, int) if typ is int else isinstance(v, (int, float))
+            if isinstance(v, bool) or not ok:
+                raise ConfigError(f"{where} ({kind}) {name} = {v!r}: must be {'an integer' if typ is int else 'a number'}")
+            values[name] = float(v) if typ is float else v
+        out.append(cls(**values))
+    return tuple(out)
+
+
+def parse_policy(raw: Any, *, source: str) -> Policy:
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{source}: [policy] must be a table")
+    allowed = {"neighbour": NEIGHBOUR_POLICIES, "uncontrolled": UNCONTROLLED_POLICIES}
+    for key in raw:
+        if key not in (*allowed, "brake"):
+            raise ConfigError(f"{source}: [policy] unknown key {key!r}: allowed keys are brake, neighbour, uncontrolled")
+    for key, choices in allowed.items():
+        if key in raw and raw[key] not in choices:
+            raise ConfigError(f'{source}: [policy] {key} = {raw[key]!r}: must be one of '
+                              + ", ".join(f'"{c}"' for c in choices))
+    brake = raw.get("brake", DEFAULT_BRAKE)
+    if isinstance(brake, bool) or not isinstance(brake, (int, float)) or not brake > 0:
+        raise ConfigError(f"{source}: [policy] brake = {brake!r}: must be a number > 0")
+    return Policy(neighbour=raw.get("neighbour", "rewire"), uncontrolled=raw.get("uncontrolled", "stop"),
+                  brake=float(brake))
