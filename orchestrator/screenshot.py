@@ -134,6 +134,23 @@ def screenshot_blueprint(path: Path, *, application_id: str) -> Path:
     return path
 
 
+def optimize_recording(recording: Path, *, out: Path, timeout_s: float = SHOT_TIMEOUT_S) -> Path:
+    """``rerun rrd optimize``: a recorder's many small chunks merged into few large ones.
+
+    The viewer loads a file chunk by chunk and takes its screenshot after a fixed number of
+    frames; with thousands of chunks (the paper run) some entities are not loaded by then.
+    """
+    try:
+        r = subprocess.run([str(viewer_binary()), "rrd", "optimize", str(recording), "-o", str(out)],
+                           stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        raise ScreenshotError(f"rerun rrd optimize took more than {timeout_s:g} s for {recording}") from None
+    if r.returncode != 0 or not out.is_file():
+        tail = r.stderr.strip().splitlines()[-1:]
+        raise ScreenshotError(f"rerun rrd optimize failed on {recording}" + (f": {tail[0]}" if tail else ""))
+    return out
+
+
 def take_screenshot(recording: Path, *, out: Path, display: str, application_id: str = "swarm-sync",
                     window: str = WINDOW, timeout_s: float = SHOT_TIMEOUT_S) -> Path:
     """Render ``recording`` in the Rerun viewer on ``display`` and save the window as PNG ``out``.
@@ -148,9 +165,10 @@ def take_screenshot(recording: Path, *, out: Path, display: str, application_id:
         runtime = Path(tmp) / "xdg"
         runtime.mkdir(mode=0o700)
         blueprint = screenshot_blueprint(Path(tmp) / "shot.rbl", application_id=application_id)
+        compact = optimize_recording(recording, out=Path(tmp) / "recording.rrd", timeout_s=timeout_s)
         env = {k: v for k, v in os.environ.items() if k != "WAYLAND_DISPLAY"}
         env.update(DISPLAY=display, XDG_RUNTIME_DIR=str(runtime), RUST_LOG="error")  # no warning toasts in the shot
-        cmd = [str(viewer_binary()), str(recording), str(blueprint), "--screenshot-to", str(out),
+        cmd = [str(viewer_binary()), str(compact), str(blueprint), "--screenshot-to", str(out),
                "--window-size", window, "--port", "auto", "--bind", "127.0.0.1", "--hide-welcome-screen"]
         with open(Path(tmp) / "viewer.log", "w+b") as log:
             proc = subprocess.Popen(cmd, env=env, stdin=subprocess.DEVNULL, stdout=log, stderr=log,
