@@ -96,10 +96,12 @@ class AgentCore:
     """The state machine of one robot's controller."""
 
     def __init__(self, *, index: int, robots: int, reference: Reference, gains: Gains, dt: float,
-                 policy: str = "rewire", faults: ReceiveFaults = ReceiveFaults()) -> None:
+                 policy: str = "rewire", faults: ReceiveFaults = ReceiveFaults(),
+                 absorb_lost_integral: bool = True) -> None:
         self.index, self.robots = index, robots
         self.samples = per_axis_samples(reference)  # [tick][axis]
         self.gains, self.dt, self.policy, self.faults = gains, dt, policy, faults
+        self.absorb_lost_integral = absorb_lost_integral  # False only to show what a naive rewire does
         self.links = (*ring_neighbours(index, robots), 0)  # prev, next, flags
         self.integral = [0.0, 0.0]
         self.absorb = [0.0, 0.0]  # integral taken over from lost neighbours, added at the next step
@@ -147,8 +149,9 @@ class AgentCore:
     def neighbour_lost(self, j: int, live: set[int]) -> None:
         """Robot j's agent is gone (liveliness): close the ring over it now if it is a neighbour."""
         prev, nxt, _ = self.links
-        if j not in (prev, nxt):
-            return
+        waiting = self.tick is not None and self.last_control_tick < self.tick
+        if j not in (prev, nxt) or not waiting:
+            return  # not stuck on j: the plant's next state brings the new ring
         new_prev, new_next, new_flags = ring_links(i=self.index, live=live | {self.index}, robots=self.robots,
                                                    policy=self.policy)
         self.set_links(new_prev, new_next, new_flags)
@@ -168,7 +171,8 @@ class AgentCore:
                 share = 0.5 if lost_run == 1 else 1.0
                 taken = absorbed_integral(side=side, share=share, integral_lost=used[1], eps_side=used[2],
                                           dt=self.dt)
-                self.absorb = [self.absorb[a] + taken[a] for a in AXES]
+                if self.absorb_lost_integral:
+                    self.absorb = [self.absorb[a] + taken[a] for a in AXES]
                 self.events.append({"kind": "rewired", "robot": self.index, "lost": old, "to": new,
                                     "tick": self.tick, "absorbed": [round(x, 12) for x in taken]})
             elif not farther:
@@ -178,7 +182,9 @@ class AgentCore:
 
     def _restart(self, tick: int) -> None:
         self.integral, self.absorb = [0.0, 0.0], [0.0, 0.0]
-        self.heard.clear()
+        for history in self.heard.values():  # neighbours may already have sent this very tick
+            for old in [t for t in history if t < tick]:
+                del history[old]
         self.used = [None, None]
         self.own, self.tick = None, None
         self.last_control_tick = tick - 1

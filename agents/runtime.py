@@ -10,6 +10,7 @@ import json
 import logging
 import queue
 import threading
+import time
 
 import numpy as np
 
@@ -24,6 +25,7 @@ from swarmcore.specs import AgentSpec
 from swarmcore.transport import Transport, direct, zenoh_config
 
 log = logging.getLogger(__name__)
+SUPERVISOR_GRACE_S = 3.0  # [s] how long the orchestrator may be out of sight before this agent gives up
 
 
 def run_agent(*, index: int, run: str, transport: Transport, stop: threading.Event,
@@ -40,10 +42,8 @@ def run_agent(*, index: int, run: str, transport: Transport, stop: threading.Eve
 
     def on_presence(member, up):
         role, j = member
-        if member == ("orchestrator", None) and not up:
-            lost_supervisor.set()
-            stop.set()
-            wake.put("stop")
+        if member == ("orchestrator", None):
+            wake.put(("supervisor", up))
         elif role == "agent" and not up and core_box:
             wake.put(("lost", j))
 
@@ -128,8 +128,9 @@ def run_agent(*, index: int, run: str, transport: Transport, stop: threading.Eve
         if not missing and not stop.is_set():
             ready = session.liveliness().declare_token(keys.ready(index))
             log.info("agent %d ready (neighbours %d and %d)", index, prev, nxt)
-            _serve(wake=wake, core=core, lock=lock, done=done, stop=stop, presence=presence,
-                   subscribe=subscribe_neighbours, publish=publish, event_pub=event_pub)
+            if _serve(wake=wake, core=core, lock=lock, done=done, stop=stop, presence=presence,
+                      subscribe=subscribe_neighbours, publish=publish, event_pub=event_pub):
+                lost_supervisor.set()
         elif missing:
             log.error("agent %d: never saw %s", index, sorted(m for m in missing))
         stats = dict(core.stats) | {f"rejected_{k}": v for k, v in rejects.counts.items()}
@@ -147,12 +148,22 @@ def run_agent(*, index: int, run: str, transport: Transport, stop: threading.Eve
     return 0 if done.is_set() or stop.is_set() else 1
 
 
-def _serve(*, wake, core: AgentCore, lock, done, stop, presence: Presence, subscribe, publish, event_pub) -> None:
-    """The main thread: neighbour losses, new subscriptions, events; until done or stop."""
+def _serve(*, wake, core: AgentCore, lock, done, stop, presence: Presence, subscribe, publish, event_pub) -> bool:
+    """The main thread: neighbour losses, new subscriptions, events; until done or stop.
+
+    Returns True if the orchestrator stayed out of sight for SUPERVISOR_GRACE_S (it died, or we are cut
+    off for good); a shorter absence, e.g. while this process was frozen, is ridden out.
+    """
+    supervisor_gone_at: float | None = None
     while not (done.is_set() or stop.is_set()):
+        if supervisor_gone_at is not None and time.monotonic() - supervisor_gone_at > SUPERVISOR_GRACE_S:
+            return True
         try:
             item = wake.get(timeout=0.2)
         except queue.Empty:
+            continue
+        if isinstance(item, tuple) and item[0] == "supervisor":
+            supervisor_gone_at = None if item[1] else time.monotonic()
             continue
         if isinstance(item, tuple) and item[0] == "lost":
             live = {j for role, j in presence.present if role == "agent"}
@@ -166,3 +177,4 @@ def _serve(*, wake, core: AgentCore, lock, done, stop, presence: Presence, subsc
         subscribe()
         with lock:
             publish(None, core.try_control())
+    return False

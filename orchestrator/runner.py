@@ -268,7 +268,8 @@ class _Run:
 
     def on_presence(self, member, up) -> None:
         role, i = member
-        if role != "orchestrator":
+        finishing = self.events.tick is not None and self.events.tick >= self.scenario.swarm.ticks
+        if role != "orchestrator" and not (finishing and not up):
             self.events.add("joined" if up else "left", process=role if i is None else f"{role}-{i}")
 
     # ------------------------------------------------------------ the run
