@@ -154,7 +154,11 @@ def recording_path(path: Path | str) -> Path:
 
 
 def inspect_recording(path: Path | str) -> Inspection:
-    """Read a swarm-sync recording (a .rrd file or a run directory holding recording.rrd).
+    """Read a swarm-sync recording back with Rerun's own reader.
+
+    Parameters
+    ----------
+    path : a .rrd file, or a run directory holding recording.rrd.
 
     Raises
     ------

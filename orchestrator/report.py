@@ -52,10 +52,20 @@ def write_report(paths: list[Path | str], *, out: Path | str, force: bool = Fals
                  screenshot: bool = False) -> list[Path]:
     """Write figures (PNG) and table1.md for the runs at ``paths`` into ``out``; returns the files written.
 
+    Parameters
+    ----------
+    paths : run directories (holding recording.rrd) or .rrd files.
+    out : the report directory; must be new or empty unless ``force``.
+    force : allow writing into an existing non-empty ``out``.
+    screenshot : also render each recording in the Rerun viewer (needs Xvfb).
+
     Raises
     ------
     ConfigError : a recording is missing or unreadable, or ``out`` is not usable.
     """
+    if screenshot:
+        from orchestrator.screenshot import require_xvfb
+        require_xvfb()  # before anything is written
     runs = load_runs(paths)
     out = prepare_out_dir(Path(out), force=force)
     written = []
@@ -65,7 +75,7 @@ def write_report(paths: list[Path | str], *, out: Path | str, force: bool = Fals
             written.append(_save(plot_errors(run, name=name, ylabel=ylabel), out / f"{run.label}-{stem}.png"))
     pair = comparison_pair(runs)
     if pair is not None:
-        written.append(_save(plot_comparison(*pair), out / "comparison.png"))
+        written.append(_save(plot_comparison(nonsync=pair[0], sync=pair[1]), out / "comparison.png"))
     (out / "table1.md").write_text(table1_markdown(runs), encoding="utf-8")
     written.append(out / "table1.md")
     if screenshot:
@@ -164,7 +174,7 @@ def plot_errors(run: Run, *, name: str, ylabel: str):
     return fig
 
 
-def plot_comparison(nonsync: Run, sync: Run):
+def plot_comparison(*, nonsync: Run, sync: Run):
     """Non-sync (left) and sync (right): trajectories, position errors, sync errors; error axes shared."""
     fig, axes = _figure(rows=3, cols=2, size=(11.0, 12.0))
     for col, run in enumerate((nonsync, sync)):

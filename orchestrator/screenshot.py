@@ -32,6 +32,14 @@ class ScreenshotError(SwarmError, RuntimeError):
     """Xvfb or the viewer failed; the message is one line."""
 
 
+def require_xvfb() -> str:
+    """The Xvfb executable; ConfigError with the install command if there is none."""
+    exe = shutil.which("Xvfb")
+    if exe is None:
+        raise ConfigError(f"--screenshot needs Xvfb, which is not installed: {INSTALL_HINT}")
+    return exe
+
+
 @contextmanager
 def virtual_display(*, screen: tuple[int, int] = SCREEN, timeout_s: float = DISPLAY_TIMEOUT_S) -> Iterator[str]:
     """Run a private Xvfb on a free display number; yields ``":N"`` and stops Xvfb on exit.
@@ -41,9 +49,7 @@ def virtual_display(*, screen: tuple[int, int] = SCREEN, timeout_s: float = DISP
     ConfigError : Xvfb is not installed.
     ScreenshotError : Xvfb did not start.
     """
-    exe = shutil.which("Xvfb")
-    if exe is None:
-        raise ConfigError(f"--screenshot needs Xvfb, which is not installed: {INSTALL_HINT}")
+    exe = require_xvfb()
     read_fd, write_fd = os.pipe()
     try:
         with tempfile.TemporaryFile() as errors:
@@ -154,6 +160,15 @@ def optimize_recording(recording: Path, *, out: Path, timeout_s: float = SHOT_TI
 def take_screenshot(recording: Path, *, out: Path, display: str, application_id: str = "swarm-sync",
                     window: str = WINDOW, timeout_s: float = SHOT_TIMEOUT_S) -> Path:
     """Render ``recording`` in the Rerun viewer on ``display`` and save the window as PNG ``out``.
+
+    Parameters
+    ----------
+    recording : the .rrd file.
+    out : the PNG to write (replaced if it exists).
+    display : an X display such as ``":3"``, e.g. from :func:`virtual_display`.
+    application_id : the recording's application id, which the screenshot blueprint must share.
+    window : the window size in points, "WIDTHxHEIGHT"; the image is twice that in pixels.
+    timeout_s : longest wait for the viewer [s].
 
     Raises
     ------

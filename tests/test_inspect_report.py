@@ -154,13 +154,17 @@ def test_report_refuses_missing_run_and_used_out(runs, tmp_path):
     assert len(write_report([runs["sync"].out], out=tmp_path / "rep", force=True)) == 4
 
 
-def test_screenshot_without_xvfb_is_a_clear_error(monkeypatch):
+def test_screenshot_without_xvfb_is_a_clear_error(monkeypatch, tmp_path):
     from orchestrator import screenshot
 
     monkeypatch.setattr(screenshot.shutil, "which", lambda name: None)
     with pytest.raises(ConfigError, match="needs Xvfb.*apt-get install xvfb"):
         with screenshot.virtual_display():
             pass
+    r_out = tmp_path / "report"
+    with pytest.raises(ConfigError, match="needs Xvfb"):
+        write_report([tmp_path], out=r_out, screenshot=True)
+    assert not r_out.exists()
 
 
 @pytest.mark.skipif(shutil.which("Xvfb") is None,
