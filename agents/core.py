@@ -27,7 +27,10 @@ from swarmcore.control import (
 )
 from swarmcore.formation import Reference
 from swarmcore.keys import ring_neighbours
-from swarmcore.ring import FRESH, NEXT_DECOUPLE, NEXT_HOLD, PREV_DECOUPLE, PREV_HOLD, ring_distance, ring_links
+from swarmcore.ring import (
+    FRESH, NEXT_DECOUPLE, NEXT_FULL, NEXT_HOLD, PREV_DECOUPLE, PREV_FULL, PREV_HOLD, full_share_flags,
+    ring_distance, ring_links,
+)
 
 AXES = (0, 1)
 PREV, NEXT = 0, 1
@@ -110,6 +113,7 @@ class AgentCore:
         self.own: tuple[LocalErrors, LocalErrors] | None = None
         self.heard: dict[int, dict[int, CoupledMsg]] = {}
         self.used: list[tuple[int, tuple[float, float], tuple[float, float]] | None] = [None, None]
+        self.known_lost: set[int] = set()  # robots this agent has seen die
         self.last_control_tick = -1
         self.stats: Counter[str] = Counter()
         self.events: list[dict] = []  # reactions worth an event, drained by the shell
@@ -150,10 +154,14 @@ class AgentCore:
         """Robot j's agent is gone (liveliness): close the ring over it now if it is a neighbour."""
         prev, nxt, _ = self.links
         waiting = self.tick is not None and self.last_control_tick < self.tick
+        dead = set(range(1, self.robots + 1)) - live - {self.index}
+        newly, self.known_lost = dead - self.known_lost, self.known_lost | dead
         if j not in (prev, nxt) or not waiting:
             return  # not stuck on j: the plant's next state brings the new ring
         new_prev, new_next, new_flags = ring_links(i=self.index, live=live | {self.index}, robots=self.robots,
                                                    policy=self.policy)
+        new_flags |= full_share_flags(i=self.index, prev=new_prev, nxt=new_next, newly_lost=newly,
+                                      robots=self.robots)
         self.set_links(new_prev, new_next, new_flags)
 
     def set_links(self, prev: int, nxt: int, flags: int) -> None:
@@ -167,8 +175,7 @@ class AgentCore:
                        > ring_distance(frm=self.index, to=old, robots=self.robots, forward=forward))
             used = self.used[side]
             if farther and self.policy == "rewire" and used is not None and used[0] == old:
-                lost_run = ring_distance(frm=self.index, to=new, robots=self.robots, forward=forward) - 1
-                share = 0.5 if lost_run == 1 else 1.0
+                share = 1.0 if flags & (NEXT_FULL if forward else PREV_FULL) else 0.5
                 taken = absorbed_integral(side=side, share=share, integral_lost=used[1], eps_side=used[2],
                                           dt=self.dt)
                 if self.absorb_lost_integral:
@@ -178,7 +185,7 @@ class AgentCore:
             elif not farther:
                 self.events.append({"kind": "rejoined-link", "robot": self.index, "to": new, "tick": self.tick})
             self.used[side] = None
-        self.links = (prev, nxt, flags)
+        self.links = (prev, nxt, flags & ~(PREV_FULL | NEXT_FULL))
 
     def _restart(self, tick: int) -> None:
         self.integral, self.absorb = [0.0, 0.0], [0.0, 0.0]

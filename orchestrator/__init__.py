@@ -5,5 +5,7 @@
 """
 
 from orchestrator.runner import RunInterrupted, RunResult, run
+from swarmcore.faults import Delay, Freeze, Garbage, Kill, Loss, Policy, Restart
 
-__all__ = ["run", "RunResult", "RunInterrupted"]
+__all__ = ["run", "RunResult", "RunInterrupted", "Kill", "Freeze", "Restart", "Loss", "Delay", "Garbage",
+           "Policy"]

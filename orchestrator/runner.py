@@ -62,6 +62,20 @@ class RunResult:
     metrics: list[RobotMetrics]
     events: list[dict[str, Any]]
     trajectory: Trajectory
+    pids: tuple[int, ...] = ()  # every process the run started
+
+    @property
+    def alive(self) -> list[bool]:
+        """Per robot (index i at [i-1]): did it have a live agent at the end?"""
+        return [row.get("alive", True) for row in self.summary["per_robot"]]
+
+    @property
+    def survivors(self) -> dict[str, Any]:
+        """Robots alive at the end, and their final position and formation errors (on their own ring)."""
+        return self.summary["survivors"]
+
+    def events_of(self, kind: str) -> list[dict[str, Any]]:
+        return [e for e in self.events if e["kind"] == kind]
 
     @property
     def summary_path(self) -> Path:
@@ -403,7 +417,8 @@ class _Run:
             row["alive"] = bool(up)
         write_json(out_dir / "summary.json", summary)
         return RunResult(scenario=sc, run_id=self.run_id, out=out_dir, summary=summary, metrics=metrics,
-                         events=self.events.items, trajectory=trajectory)
+                         events=self.events.items, trajectory=trajectory,
+                         pids=tuple(c.pid for c in children.all()))
 
 
 def _death_message(child: Child) -> str:

@@ -11,7 +11,7 @@ import numpy as np
 
 from swarmcore.codec import ControlMsg, Frame, StateMsg
 from swarmcore.dynamics import zoh_step
-from swarmcore.ring import FRESH, ring_links
+from swarmcore.ring import FRESH, full_share_flags, ring_links
 from swarmcore.scenario import Disturbance
 from swarmcore.simulation import disturbance_acceleration
 from swarmcore.specs import PlantSpec
@@ -42,6 +42,7 @@ class PlantCore:
         self.tick = 0
         self.live: set[int] = set(range(1, n + 1))
         self.fresh: set[int] = set()  # robots (re)joining at the current tick
+        self.lost_now: set[int] = set()  # robots lost since the last states were published
         self.received: set[int] = set()
 
     @property
@@ -50,6 +51,7 @@ class PlantCore:
 
     def links(self, i: int) -> tuple[int, int, int]:
         prev, nxt, flags = ring_links(i=i, live=self.live, robots=self.robots, policy=self.spec.neighbour_policy)
+        flags |= full_share_flags(i=i, prev=prev, nxt=nxt, newly_lost=self.lost_now, robots=self.robots)
         return prev, nxt, flags | (FRESH if i in self.fresh else 0)
 
     def states(self) -> list[StateMsg]:
@@ -61,6 +63,7 @@ class PlantCore:
             prev, nxt, flags = self.links(i)
             out.append(StateMsg(index=i, tick=k, q=self.q[k, i - 1], v=self.v[k, i - 1], prev=prev, next=nxt,
                                 flags=flags))
+        self.lost_now = set()
         return out
 
     def on_control(self, msg: ControlMsg) -> bool:
@@ -81,6 +84,8 @@ class PlantCore:
 
     def lose(self, i: int) -> bool:
         """Robot i has no controller any more; True if that completes the current tick."""
+        if i in self.live:
+            self.lost_now.add(i)
         self.live.discard(i)
         self.fresh.discard(i)
         return bool(self.live) and self.complete and not self.done

@@ -62,4 +62,5 @@ def test_two_neighbours_and_all_but_three_killed_still_converge(seven):
     scenario, (plain, formation) = seven
     two = survivors_final_error(*run_bus(scenario, kills={100: [3, 4]}), [1, 2, 5, 6, 7])
     three = survivors_final_error(*run_bus(scenario, kills={60: [2, 3], 120: [5, 6]}), [1, 4, 7])
-    assert two < 1e-3 and three < 1e-3
+    one_by_one = survivors_final_error(*run_bus(scenario, kills={60: [2], 80: [3], 100: [5], 120: [6]}), [1, 4, 7])
+    assert two < 1e-3 and three < 1e-3 and one_by_one < 1e-3
