@@ -31,6 +31,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("compare", help="sync vs non-sync control: the paper's Table 1 for a scenario")
     p.add_argument("scenario", type=Path)
+    p.add_argument("--policies", action="store_true",
+                   help="instead: run the scenario's faults distributed under each lost-neighbour policy")
     _add_out(p, "table1.md and table1.csv")
     p.set_defaults(handler=_cmd_compare)
 
@@ -56,9 +58,16 @@ def _cmd_reference(args: argparse.Namespace) -> int:
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
-    from orchestrator.compare import compare
+    from orchestrator.compare import compare, compare_policies
     scenario = load_scenario(args.scenario)
-    out = _out_dir(args, scenario.name, "compare")
+    if args.policies and not scenario.faults:
+        raise ConfigError(f"{args.scenario}: --policies needs a scenario with [[faults]] (e.g. a kill)")
+    out = _out_dir(args, scenario.name, "policies" if args.policies else "compare")
+    if args.policies:
+        compare_policies(scenario, out=out)
+        print((out / "policies.md").read_text())
+        print(f"wrote {out / 'policies.md'} and {out / 'policies.csv'}")
+        return 0
     result = compare(scenario, out=out)
     print(result.markdown(f"Table 1: {scenario.name}"))
     print(f"wrote {out / 'table1.md'} and {out / 'table1.csv'}")

@@ -62,3 +62,37 @@ def compare(scenario: Scenario, *, out: Path | None = None) -> Comparison:
         (out / "table1.md").write_text(result.markdown(f"Table 1: {scenario.name}"), encoding="utf-8")
         (out / "table1.csv").write_text(result.csv(), encoding="utf-8")
     return result
+
+
+POLICY_COLUMNS = (("policy", "lost-neighbour policy"), ("final_position_error", "survivors' final position error [m]"),
+                  ("final_formation_error", "survivors' final formation error"),
+                  ("max_formation_error", "survivors' max formation error after the faults"))
+
+
+def compare_policies(scenario: Scenario, *, out: Path) -> list[dict[str, object]]:
+    """Run the scenario's faults distributed under each lost-neighbour policy; writes policies.md/.csv."""
+    from dataclasses import replace
+
+    from orchestrator.runner import run
+    from swarmcore.errors import ConfigError
+    from swarmcore.faults import NEIGHBOUR_POLICIES
+
+    if not scenario.faults:
+        raise ConfigError(f"{scenario.name}: --policies needs a scenario with [[faults]] (e.g. a kill)")
+    rows = []
+    for policy in NEIGHBOUR_POLICIES:
+        result = run(replace(scenario, policy=replace(scenario.policy, neighbour=policy)),
+                     out=out / f"policy-{policy}", progress=False)
+        rows.append({"policy": policy, **{k: result.survivors[k] for k, _ in POLICY_COLUMNS[1:]}})
+    head = "| " + " | ".join(h for _, h in POLICY_COLUMNS) + " |"
+    rule = "|---|" + "---:|" * (len(POLICY_COLUMNS) - 1)
+    body = ["| " + " | ".join(str(r["policy"]) if k == "policy" else f"{r[k]:.3e}" for k, _ in POLICY_COLUMNS)
+            + " |" for r in rows]
+    (out / "policies.md").write_text("\n".join([f"## Lost-neighbour policies: {scenario.name}", "", head, rule,
+                                                *body, ""]), encoding="utf-8")
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=[k for k, _ in POLICY_COLUMNS], lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    (out / "policies.csv").write_text(buf.getvalue(), encoding="utf-8")
+    return rows

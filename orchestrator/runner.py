@@ -353,7 +353,9 @@ class _Run:
         last_tick = -1
         while not self.stop.is_set():
             while self.holds:
-                self.executor.on_hold(self.holds.pop(0))
+                tick = self.holds.pop(0)
+                self.events.tick = tick  # the plant is held here: events now happen at exactly this tick
+                self.executor.on_hold(tick)
             for child in self.children.poll():
                 if child is plant and child.returncode == 0:
                     return None
@@ -407,18 +409,32 @@ class _Run:
                       if c.cpu_s is not None},
         }
         alive_end = alive[-1] if alive is not None else np.ones(sc.swarm.robots, dtype=bool)
+        fault_ticks = sorted({f["tick"] for f in self.executor.effective})
+        last_fault = fault_ticks[-1] if fault_ticks else 0
+        if fault_ticks:
+            timing.update(fault_rates(tick_wall, first=fault_ticks[0], last=last_fault))
         summary = summary_dict(sc, metrics, run_id=self.run_id, events=self.events.items, timing=timing,
                                rejected_messages=rejected, faults=self.executor.effective
                                + [{**fault_to_dict(f), "tick": f.tick(sc.swarm.dt)} for f in sc.faults
                                   if f.kind in ("loss", "delay")],
                                policy={"neighbour": sc.policy.neighbour, "uncontrolled": sc.policy.uncontrolled},
-                               survivors=survivor_metrics(sc, trajectory, alive_end))
+                               survivors=survivor_metrics(sc, trajectory, alive_end, since_tick=last_fault))
         for row, up in zip(summary["per_robot"], alive_end):
             row["alive"] = bool(up)
         write_json(out_dir / "summary.json", summary)
         return RunResult(scenario=sc, run_id=self.run_id, out=out_dir, summary=summary, metrics=metrics,
                          events=self.events.items, trajectory=trajectory,
                          pids=tuple(c.pid for c in children.all()))
+
+
+def fault_rates(tick_wall: np.ndarray, *, first: int, last: int, span: int = 100) -> dict[str, float]:
+    """Tick rate over ``span`` ticks before the first fault and after the last one [ticks/s]."""
+    def rate(a: int, b: int) -> float | None:
+        a, b = max(a, 0), min(b, len(tick_wall) - 1)
+        return round((b - a) / float(tick_wall[b] - tick_wall[a]), 1) if b - a >= 10 else None
+
+    return {"ticks_per_s_before_faults": rate(first - span, first - 1),
+            "ticks_per_s_after_faults": rate(last + 5, last + 5 + span)}
 
 
 def _death_message(child: Child) -> str:

@@ -45,16 +45,23 @@ def write_json(path: Path, doc: dict[str, Any]) -> None:
     tmp.replace(path)
 
 
-def survivor_metrics(scenario: Scenario, trajectory: Trajectory, alive: np.ndarray) -> dict[str, Any]:
-    """Errors of the robots alive at the end, their formation measured on the ring of survivors."""
+def survivor_metrics(scenario: Scenario, trajectory: Trajectory, alive: np.ndarray, *,
+                     since_tick: int = 0) -> dict[str, Any]:
+    """Errors of the robots alive at the end, their formation measured on the ring of survivors.
+
+    ``max_formation_error`` is the largest over ticks ``since_tick``..K (e.g. from the last fault on).
+    """
     formation = formation_references(scenario)
     survivors = [i for i in range(scenario.swarm.robots) if alive[i]]
     if not survivors:
-        return {"robots": [], "final_position_error": None, "final_formation_error": None}
-    e = position_error(q_d=formation.q_d[-1, survivors], q=trajectory.q[-1, survivors])
-    eps = ring_sync_error(c=formation.c[-1, survivors], e=e)
+        return {"robots": [], "final_position_error": None, "final_formation_error": None,
+                "max_formation_error": None}
+    e = position_error(q_d=formation.q_d[since_tick:, survivors], q=trajectory.q[since_tick:, survivors])
+    eps = np.linalg.norm(ring_sync_error(c=formation.c[since_tick:, survivors], e=e), axis=-1)
     return {
         "robots": [i + 1 for i in survivors],
-        "final_position_error": float(np.linalg.norm(e, axis=-1).max()),
-        "final_formation_error": float(np.linalg.norm(eps, axis=-1).max()),
+        "final_position_error": float(np.linalg.norm(e[-1], axis=-1).max()),
+        "final_formation_error": float(eps[-1].max()),
+        "max_formation_error": float(eps.max()),
+        "since_tick": since_tick,
     }

@@ -44,11 +44,13 @@ class RunWriter:
     history: np.ndarray = field(init=False)  # (K+1, n, 2) positions seen so far
     seen: np.ndarray = field(init=False)  # (K+1,) bool
     last_tick: int = 0
+    live: set[int] = field(default_factory=set)
 
     def __post_init__(self) -> None:
         self.formation = formation_references(self.scenario)
         self.controller = controller_references(self.scenario, self.formation)
         K, n = self.scenario.swarm.ticks, self.scenario.swarm.robots
+        self.live = set(range(1, n + 1))
         self.history = np.full((K + 1, n, 2), np.nan)
         self.seen = np.zeros(K + 1, dtype=bool)
 
@@ -69,22 +71,24 @@ class RunWriter:
         for name, prefix in L.SERIES.items():
             for i in range(1, n + 1):
                 self.rec.log(f"{prefix}/{i}", rr.SeriesLines(names=f"robot {i}", widths=1.0), static=True)
-        self.write_ring(lost=set())
+        self.write_ring(live=set(range(1, n + 1)))
 
-    def write_ring(self, *, lost: set[tuple[int, int]]) -> None:
-        """The ring as a graph; links in ``lost`` are left out."""
+    def write_ring(self, *, live: set[int]) -> None:
+        """The ring as a graph: the links between live robots (closed over the dead), dead robots red."""
         n = self.robots
         ids = [str(i) for i in range(1, n + 1)]
         angle = 2 * np.pi * np.arange(n) / n
         pos = np.stack([np.cos(angle), np.sin(angle)], axis=1) * 100.0
-        edges = [(str(i), str(i % n + 1)) for i in range(1, n + 1) if (i, i % n + 1) not in lost]
-        self.rec.log(L.RING, rr.GraphNodes(ids, labels=ids, positions=pos), rr.GraphEdges(edges))
+        order = sorted(live)
+        edges = [(str(a), str(b)) for a, b in zip(order, order[1:] + order[:1])] if len(order) > 1 else []
+        colors = [HEALTHY if i in live else LOST for i in range(1, n + 1)]
+        self.rec.log(L.RING, rr.GraphNodes(ids, labels=ids, positions=pos, colors=colors), rr.GraphEdges(edges))
 
     def _time(self, tick: int) -> None:
         self.rec.set_time(L.TICK, sequence=tick)
         self.rec.set_time(L.SIM_TIME, duration=tick * self.scenario.swarm.dt)
 
-    def write_frames(self, frames: list[Frame], *, alive: np.ndarray | None = None) -> None:
+    def write_frames(self, frames: list[Frame]) -> None:
         """A batch of frames (any order, no duplicates needed) with batched ``send_columns``."""
         if not frames:
             return
@@ -95,14 +99,14 @@ class RunWriter:
         E = np.stack([f.E for f in frames])
         tau = np.stack([f.tau for f in frames])
         controlled = np.stack([f.controlled for f in frames])
+        alive = np.stack([f.alive for f in frames])
         self.history[ticks], self.seen[ticks] = q, True
         self.last_tick = max(self.last_tick, int(ticks[-1]))
         series = error_series(q=q, controller=_slice(self.controller, ticks), formation=_slice(self.formation, ticks))
         index = [rr.TimeColumn(L.TICK, sequence=ticks),
                  rr.TimeColumn(L.SIM_TIME, duration=ticks * self.scenario.swarm.dt)]
-        colors = np.where(controlled[..., None], np.array(HEALTHY), np.array(UNCONTROLLED)).reshape(-1, 3)
-        if alive is not None:
-            colors = np.where(np.repeat(alive[None, :], T, axis=0).reshape(-1, 1), colors, np.array(LOST))
+        colors = np.where(controlled[..., None], np.array(HEALTHY), np.array(UNCONTROLLED))
+        colors = np.where(alive[..., None], colors, np.array(LOST)).reshape(-1, 3)
         self.rec.send_columns(L.ROBOTS, indexes=index, columns=rr.Points2D.columns(
             positions=q.reshape(-1, 2), colors=colors.astype(np.uint8)).partition([n] * T))
         targets = self.formation.q_d[ticks]
@@ -115,14 +119,20 @@ class RunWriter:
             for i in range(n):
                 self.rec.send_columns(L.series_path(name, i + 1), indexes=index,
                                       columns=rr.Scalars.columns(scalars=data[:, i]))
-        for k in ticks:
+        for row, k in enumerate(ticks):
+            live = {i + 1 for i in np.flatnonzero(alive[row])}
+            if live != self.live and int(k) < self.scenario.swarm.ticks:
+                self.live = live
+                self._time(int(k))
+                self.write_ring(live=live)
+                self.write_links(int(k))
             if k % CURVE_EVERY == 0:
                 self._time(int(k))
                 self.rec.log(L.FORMATION, rr.LineStrips2D([self.curve(int(k))], colors=[TARGET], radii=0.01))
             if k % TRAIL_EVERY == 0:
                 self._time(int(k))
                 self.write_trails(int(k))
-                self.write_links(int(k), lost=set())
+                self.write_links(int(k))
 
     def curve(self, tick: int) -> np.ndarray:
         """The desired formation curve at ``tick``: a closed polyline (CURVE_SAMPLES, 2)."""
@@ -138,11 +148,18 @@ class RunWriter:
         strips = [path[:, i][~np.isnan(path[:, i, 0])] for i in range(self.robots)]
         self.rec.log(L.TRAILS, rr.LineStrips2D(strips, radii=0.005, colors=[(120, 120, 120)] * self.robots))
 
-    def write_links(self, tick: int, *, lost: set[tuple[int, int]]) -> None:
+    def write_links(self, tick: int) -> None:
+        """Ring links in the world: green between live robots (as rewired), red to a dead robot."""
         n = self.robots
         q = self.history[tick]
-        strips = [np.stack([q[i - 1], q[i % n]]) for i in range(1, n + 1)]
-        colors = [LOST if (i, i % n + 1) in lost else HEALTHY for i in range(1, n + 1)]
+        order = sorted(self.live)
+        pairs = list(zip(order, order[1:] + order[:1])) if len(order) > 1 else []
+        strips = [np.stack([q[a - 1], q[b - 1]]) for a, b in pairs]
+        colors = [HEALTHY] * len(pairs)
+        for i in set(range(1, n + 1)) - self.live:
+            for j in (n if i == 1 else i - 1, 1 if i == n else i + 1):
+                strips.append(np.stack([q[i - 1], q[j - 1]]))
+                colors.append(LOST)
         self.rec.log(L.LINKS, rr.LineStrips2D(strips, colors=colors, radii=0.004))
 
     def write_event(self, event: dict) -> None:
