@@ -81,3 +81,17 @@ def test_two_neighbours_at_once_and_all_but_three(swarm):
                       name="three")
     assert three.survivors["robots"] == [1, 4, 7]
     assert three.survivors["final_position_error"] < 1e-3
+
+
+def test_the_example_in_docs_faults_md_runs_as_written(swarm, monkeypatch):
+    from tests.conftest import ROOT
+
+    text = (ROOT / "docs" / "faults.md").read_text()
+    code = text.split("```python\n", 1)[1].split("```", 1)[0]
+    namespace: dict = {}
+    exec(compile(code, "docs/faults.md", "exec"), namespace)
+    monkeypatch.chdir(ROOT)
+    tests = [v for k, v in namespace.items() if k.startswith("test_")]
+    assert len(tests) == 2
+    for test in tests:
+        test(swarm)

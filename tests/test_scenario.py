@@ -54,6 +54,16 @@ BAD = [
     ({**BASE, "extras": {}}, "unknown table [extras]"),
     ({**BASE, "disturbances": [{"robot": 9, "start": 0.0, "duration": 1.0, "force": [1, 0]}]}, "robot = 9: must be a robot index 1..5"),
     ({**BASE, "formation": {"switch": [{"at": 1.0, "shape": "circle"}]}}, "[formation.switch #1] a is missing"),
+    ({**BASE, "faults": [{"kind": "explode", "robot": 1, "at": 0.1}]}, "[[faults]] #1 kind = 'explode': must be one of kill"),
+    ({**BASE, "faults": [{"kind": "kill", "robot": 9, "at": 0.1}]}, "[[faults]] #1 (kill) robot = 9: must be a robot index 1..5"),
+    ({**BASE, "faults": [{"kind": "kill", "robot": 2, "at": 0.9}]}, "(kill) at = 0.9: must be a time in (0, 0.5) s"),
+    ({**BASE, "faults": [{"kind": "loss", "robot": 2, "at": 0.1, "probability": 1.5, "duration": 0.1}]},
+     "(loss) probability = 1.5: must be in [0, 1]"),
+    ({**BASE, "faults": [{"kind": "freeze", "robot": 2, "at": 0.1}]}, "(freeze) duration is missing"),
+    ({**BASE, "faults": [{"kind": "delay", "robot": 2, "at": 0.1, "ticks": 2.5, "duration": 0.1}]},
+     "(delay) ticks = 2.5: must be an integer"),
+    ({**BASE, "faults": [{"kind": "restart", "robot": 2, "at": 0.1, "after": 0.6}]}, "must end before"),
+    ({**BASE, "policy": {"neighbour": "pray"}}, '[policy] neighbour = \'pray\': must be one of "rewire", "hold", "decouple"'),
 ]
 
 
