@@ -18,7 +18,7 @@ from agents.core import AgentCore, ReceiveFaults
 from swarmcore.codec import DecodeError, Kind, decode, encode, run_tag
 from swarmcore.keys import Keys, ring_neighbours
 from swarmcore.liveliness import Presence
-from swarmcore.process import fetch_spec
+from swarmcore.process import fetch_spec, undeclare_all
 from swarmcore.rejects import RejectCounter
 from swarmcore.simulation import controller_references, formation_references
 from swarmcore.specs import AgentSpec
@@ -133,14 +133,14 @@ def run_agent(*, index: int, run: str, transport: Transport, stop: threading.Eve
                 lost_supervisor.set()
         elif missing:
             log.error("agent %d: never saw %s", index, sorted(m for m in missing))
+        log.info("agent %d stopping (%s)", index, "run complete" if done.is_set() else "stop requested")
         stats = dict(core.stats) | {f"rejected_{k}": v for k, v in rejects.counts.items()}
         if stats:
             event_pub.put(json.dumps({"kind": "receive-stats", "robot": index, "tick": core.tick, **stats}))
-        handles = [ready, alive, state_sub, link_watch, *subs.values(), *link_tokens.values(), coupled_pub,
-                   control_pub, event_pub, watcher]
-        for handle in handles:
-            if handle is not None:
-                handle.undeclare()
+        undeclare_all(listeners=[state_sub, link_watch, *subs.values(), watcher],
+                      tokens=[ready, alive, *link_tokens.values()],
+                      publishers=[coupled_pub, control_pub, event_pub], lock=lock)
+        log.info("agent %d: closing its Zenoh session", index)
     rejects.flush()
     if lost_supervisor.is_set():
         log.warning("agent %d: the orchestrator is gone; stopping", index)

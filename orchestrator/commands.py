@@ -24,6 +24,14 @@ def add_runtime_commands(sub: argparse._SubParsersAction) -> None:
                    help="also stream live: none (default), spawn, web, or connect URL")
     p.set_defaults(handler=_cmd_run)
 
+    p = sub.add_parser("bench", help="measure ticks/s, launch time, memory and recording cost on this machine")
+    p.add_argument("--scenario", type=Path, default=Path("scenarios/paper.toml"))
+    p.add_argument("--sizes", default="5,20,50,100", help="swarm sizes, comma-separated (default 5,20,50,100)")
+    p.add_argument("--duration", type=float, default=2.0, help="simulated seconds per run (default 2)")
+    p.add_argument("--repeats", type=int, default=1, help="runs per configuration; medians are reported")
+    p.add_argument("--json", type=Path, default=Path("bench.json"), help="where to write the figures")
+    p.set_defaults(handler=_cmd_bench)
+
     p = sub.add_parser("recorder", help="run the recorder process (normally started by `swarm run`)")
     add_process_args(p)
     p.set_defaults(handler=lambda args: __import__("recorder.__main__").__main__.main_with(args))
@@ -67,4 +75,21 @@ def _cmd_run(args: argparse.Namespace) -> int:
           f"{t['ticks_per_s']:.0f} ticks/s (RTF {t['real_time_factor']:.2f}), launch to tick 0 "
           f"{t['launch_to_tick0_s']:.2f} s; max final position error {worst:.3e} m")
     print(f"wrote {result.summary_path}" + (f" and {result.recording_path}" if result.recording_path else ""))
+    return 0
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from orchestrator.bench import bench, table
+    from swarmcore.errors import ConfigError
+
+    try:
+        sizes = tuple(int(x) for x in args.sizes.split(","))
+    except ValueError:
+        raise ConfigError(f"--sizes {args.sizes!r}: must be comma-separated integers >= 3, e.g. 5,20") from None
+    if any(n < 3 for n in sizes) or args.duration <= 0 or args.repeats < 1:
+        raise ConfigError("--sizes must be >= 3, --duration > 0 and --repeats >= 1")
+    results = bench(scenario_path=args.scenario, sizes=sizes, duration=args.duration, repeats=args.repeats,
+                    out_json=args.json)
+    print(table(results))
+    print(f"wrote {args.json}")
     return 0

@@ -176,7 +176,9 @@ def _install_signal_handlers(stop: threading.Event, received: dict[str, int]):
 
     def handler(signum, _frame):
         received.setdefault("signal", signum)
-        stop.set()
+        mine = object()
+        if received.setdefault("handled", mine) is mine:  # no re-entry (see swarmcore/process.py)
+            stop.set()
 
     previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
     return lambda: [signal.signal(s, h) for s, h in previous.items()]

@@ -22,7 +22,7 @@ from swarmcore.codec import DecodeError, Kind, decode, encode, encode_frame, run
 from swarmcore.errors import RunError
 from swarmcore.keys import Keys
 from swarmcore.liveliness import Presence
-from swarmcore.process import fetch_spec
+from swarmcore.process import fetch_spec, undeclare_all
 from swarmcore.rejects import RejectCounter
 from swarmcore.specs import PlantSpec
 from swarmcore.transport import Transport, direct, zenoh_config
@@ -146,9 +146,8 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
                           publish_states=publish_states, emit=emit, progress=lambda tick: progress_pub.put(
                               PROGRESS.pack(tick, time.time())), progress_period_s=progress_period_s)
             progress_pub.put(PROGRESS.pack(core.tick, time.time()))
-        for handle in [alive, *subs, progress_pub, hold_pub, event_pub, *state_pubs.values(), *watchers,
-                       *([frame_pub] if frame_pub else [])]:
-            handle.undeclare()
+        undeclare_all(listeners=[*subs, *watchers], tokens=[alive],
+                      publishers=[progress_pub, hold_pub, event_pub, *state_pubs.values(), frame_pub], lock=lock)
     with lock:
         write_trace(out / TRACE_FILE, core=core, tick_wall=tick_wall, rejects=dict(rejects.counts))
     rejects.flush()

@@ -110,6 +110,11 @@ def run_recorder(*, run: str, transport: Transport, stop: threading.Event, spec_
         drain()
         if summary:
             writer.write_summary(summary[-1])
+            try:  # events from before the recorder subscribed (launch, early joins) are in the summary
+                for event in json.loads(summary[-1]).get("events", []):
+                    writer.write_event(event)
+            except (ValueError, AttributeError):
+                rejects.count("summary")
         missing = writer.ticks_missing()
         for handle in [alive, *subs, watcher]:
             handle.undeclare()

@@ -45,6 +45,7 @@ class RunWriter:
     seen: np.ndarray = field(init=False)  # (K+1,) bool
     last_tick: int = 0
     live: set[int] = field(default_factory=set)
+    logged_events: set[tuple] = field(default_factory=set)
 
     def __post_init__(self) -> None:
         self.formation = formation_references(self.scenario)
@@ -71,6 +72,7 @@ class RunWriter:
         for name, prefix in L.SERIES.items():
             for i in range(1, n + 1):
                 self.rec.log(f"{prefix}/{i}", rr.SeriesLines(names=f"robot {i}", widths=1.0), static=True)
+        self._time(0)
         self.write_ring(live=set(range(1, n + 1)))
 
     def write_ring(self, *, live: set[int]) -> None:
@@ -163,6 +165,10 @@ class RunWriter:
         self.rec.log(L.LINKS, rr.LineStrips2D(strips, colors=colors, radii=0.004))
 
     def write_event(self, event: dict) -> None:
+        key = (event.get("kind"), event.get("wall_s"), event.get("source"))
+        if key in self.logged_events:
+            return
+        self.logged_events.add(key)
         tick = event.get("tick")
         self._time(int(tick) if tick is not None else 0)
         detail = " ".join(f"{k}={v}" for k, v in event.items() if k not in ("kind", "tick", "wall_s"))

@@ -36,11 +36,15 @@ def exit_with_parent() -> None:
 
 def stop_on_signals(stop: threading.Event) -> dict[int, int]:
     """SIGINT/SIGTERM set ``stop``; returns a dict that records which signal arrived."""
-    received: dict[int, int] = {}
+    received: dict[str, int] = {}
 
     def handler(signum, _frame):
         received.setdefault("signal", signum)
-        stop.set()
+        # Re-entrancy guard: a second signal landing while the first handler is inside Event.set()
+        # (which holds a non-reentrant lock) would otherwise deadlock the main thread.
+        mine = object()
+        if received.setdefault("handled", mine) is mine:  # one atomic call: only the first handler gets in
+            stop.set()
 
     for s in (signal.SIGINT, signal.SIGTERM):
         signal.signal(s, handler)
@@ -63,3 +67,20 @@ def fetch_spec(session, *, key: str, presence: Presence, parse: Callable[[bytes]
             if reply.err is not None:
                 raise ConfigError(reply.err.payload.to_bytes().decode("utf-8", "replace"))
     raise RunError(f"no spec at {key} within {timeout_s:g} s: is the orchestrator of this run reachable?")
+
+
+def undeclare_all(*, listeners: list, tokens: list, publishers: list, lock=None) -> None:
+    """Undeclare in a safe order: subscribers and queryables first (no new callbacks), then
+    liveliness tokens, then publishers, the last under ``lock`` so no callback is still putting."""
+    for handle in [*listeners, *tokens]:
+        if handle is not None:
+            handle.undeclare()
+    if lock is None:
+        for handle in publishers:
+            if handle is not None:
+                handle.undeclare()
+        return
+    with lock:
+        for handle in publishers:
+            if handle is not None:
+                handle.undeclare()

@@ -126,7 +126,10 @@ def test_orchestrator_killed_takes_children_with_it(tmp_path):
         kids = children_of(proc.pid)
         proc.kill()
         proc.communicate()
-        wait_until(lambda: not [k for k in kids if is_running(k)], 3.0, "children to exit with their parent")
+        try:
+            wait_until(lambda: not [k for k in kids if is_running(k)], 3.0, "children to exit with their parent")
+        except AssertionError as exc:
+            raise AssertionError(f"{exc}: still running {[cmdline(k) for k in kids if is_running(k)]}") from None
     finally:
         kill_all(kids)
 

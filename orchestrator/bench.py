@@ -1,0 +1,106 @@
+"""`swarm bench`: measure the runtime on this machine, in one run, against its own floors.
+
+Every figure comes from real runs (real processes, real Zenoh on loopback):
+the in-process reference (the compute floor), the distributed lock-step run
+at several swarm sizes with and without the recorder, and a kill.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import statistics
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+from orchestrator.runner import run
+from swarmcore.faults import Kill
+from swarmcore.scenario import Scenario, load_scenario, parse_scenario
+from swarmcore.simulation import simulate
+
+log = logging.getLogger(__name__)
+
+
+def sized(base: Scenario, robots: int, duration: float) -> Scenario:
+    """The base scenario with ``robots`` robots and ``duration`` [s], validated again."""
+    scenario = replace(base, swarm=replace(base.swarm, robots=robots, duration=duration), faults=())
+    return parse_scenario(_as_doc(scenario), source=f"{base.name} with {robots} robots", name=f"{base.name}-{robots}")
+
+
+def _as_doc(scenario: Scenario) -> dict:
+    import tomllib
+
+    from swarmcore.scenario import scenario_to_toml
+
+    return tomllib.loads(scenario_to_toml(scenario))
+
+
+def reference_rate(scenario: Scenario, repeats: int = 3) -> float:
+    """Median ticks/s of the in-process reference [ticks/s]."""
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        simulate(scenario)
+        times.append(time.perf_counter() - start)
+    return scenario.swarm.ticks / statistics.median(times)
+
+
+def distributed(scenario: Scenario, work: Path, name: str, **options: Any) -> dict[str, Any]:
+    result = run(scenario, out=work / name, progress=False, **options)
+    t = result.summary["timing"]
+    return {"ticks_per_s": t["ticks_per_s"], "real_time_factor": t["real_time_factor"],
+            "launch_to_tick0_s": t["launch_to_tick0_s"], "tick_ms_p50": t["tick_ms_p50"],
+            "tick_ms_p99": t["tick_ms_p99"], "agent_peak_rss_mb_max": t["agent_peak_rss_mb_max"],
+            **{k: v for k, v in t.items() if "faults" in k}}
+
+
+def bench(*, scenario_path: Path, sizes: tuple[int, ...], duration: float, repeats: int,
+          out_json: Path | None) -> dict[str, Any]:
+    base = load_scenario(scenario_path)
+    results: dict[str, Any] = {"scenario": str(scenario_path), "duration_s": duration, "sizes": {}}
+    with tempfile.TemporaryDirectory(prefix="swarm-bench-") as tmp:
+        work = Path(tmp)
+        for n in sizes:
+            sc = sized(base, n, duration)
+            row: dict[str, Any] = {"reference_ticks_per_s": round(reference_rate(sc), 1)}
+            runs = [distributed(sc, work, f"n{n}-rec{r}") for r in range(repeats)]
+            plain = [distributed(sc, work, f"n{n}-norec{r}", record=False) for r in range(repeats)]
+            med = lambda rows, key: statistics.median(x[key] for x in rows)  # noqa: E731
+            row.update({
+                "ticks_per_s": med(runs, "ticks_per_s"),
+                "ticks_per_s_no_record": med(plain, "ticks_per_s"),
+                "real_time_factor": med(runs, "real_time_factor"),
+                "launch_to_tick0_s": med(runs, "launch_to_tick0_s"),
+                "tick_ms_p50": med(runs, "tick_ms_p50"),
+                "tick_ms_p99": med(runs, "tick_ms_p99"),
+                "agent_peak_rss_mb_max": max(x["agent_peak_rss_mb_max"] for x in runs),
+            })
+            row["recording_slowdown"] = round(1 - row["ticks_per_s"] / row["ticks_per_s_no_record"], 3)
+            results["sizes"][str(n)] = row
+            log.info("n=%d: %s", n, row)
+        kill_n = 20 if 20 in sizes else sizes[0]
+        sc = sized(base, kill_n, duration)
+        kill = distributed(sc, work, "kill", faults=[Kill(robot=3, at=duration / 2)], record=False)
+        results["kill"] = {"robots": kill_n, **kill}
+    if out_json is not None:
+        out_json.write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")
+    return results
+
+
+def table(results: dict[str, Any]) -> str:
+    head = ("| n | reference ticks/s | ticks/s | RTF | no-record ticks/s | recording slowdown | launch->tick0 [s] "
+            "| tick p50/p99 [ms] | agent peak RSS [MB] |")
+    lines = [head, "|" + "---:|" * 9]
+    for n, r in results["sizes"].items():
+        lines.append(f"| {n} | {r['reference_ticks_per_s']:.0f} | {r['ticks_per_s']:.0f} | {r['real_time_factor']:.2f} "
+                     f"| {r['ticks_per_s_no_record']:.0f} | {100 * r['recording_slowdown']:.1f}% "
+                     f"| {r['launch_to_tick0_s']:.2f} | {r['tick_ms_p50']:.2f}/{r['tick_ms_p99']:.2f} "
+                     f"| {r['agent_peak_rss_mb_max']:.1f} |")
+    k = results["kill"]
+    lines.append("")
+    lines.append(f"kill (n={k['robots']}): {k.get('ticks_per_s_before_faults')} ticks/s before, "
+                 f"{k.get('ticks_per_s_after_faults')} after")
+    return "\n".join(lines)
