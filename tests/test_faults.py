@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import subprocess
+
 import numpy as np
 import pytest
 
 from orchestrator import Delay, Freeze, Garbage, Kill, Loss, Policy, Restart
 from orchestrator.inspect import inspect_recording
+from orchestrator.screenshot import viewer_binary
 
 pytestmark = pytest.mark.integration
 
@@ -19,11 +22,19 @@ def fault_tick(result, kind):
 
 
 def assert_recording_complete(result):
-    """Every tick of every robot and the run's events are in the recording."""
-    report = inspect_recording(result.out / "recording.rrd")
+    """The recording verifies, holds every tick of every robot (dead ones too) and the run's events."""
+    path = result.out / "recording.rrd"
+    verify = subprocess.run([str(viewer_binary()), "rrd", "verify", str(path)], capture_output=True,
+                            text=True, timeout=120)
+    assert verify.returncode == 0, verify.stderr
+    report = inspect_recording(path)
     assert report.ticks == result.scenario.swarm.ticks + 1
-    kinds = {e["kind"] if isinstance(e, dict) else str(e) for e in report.events}
-    assert any("fault" in k for k in kinds) or any("fault" in str(e) for e in report.events)
+    assert report.missing_ticks() == {}
+    assert report.summary_difference() == 0.0
+    texts = [e.text for e in report.events]
+    for event in result.summary["events"]:
+        if event["kind"] in ("fault", "lost", "rewired", "rejoined"):
+            assert any(t.startswith(event["kind"]) for t in texts), event
 
 
 @pytest.mark.parametrize("policy", ["rewire", "hold", "decouple"])
@@ -34,12 +45,12 @@ def test_kill_is_detected_at_once_and_survivors_converge(swarm, policy):
     lost = [e for e in result.events_of("lost") if e["robot"] == 3]
     assert lost and lost[0]["tick"] - tick <= 1  # detection within one tick
     assert result.alive == [True, True, False, True, True, True, True]
+    assert_recording_complete(result)
     if policy == "rewire":
         base = swarm.baseline(scenario, survivors=result.survivors["robots"])
         assert result.survivors["final_position_error"] < 10 * base["final_position_error"]
         assert result.survivors["final_formation_error"] < 10 * base["final_formation_error"]
         assert {e["robot"] for e in result.events_of("rewired")} == {2, 4}
-        assert_recording_complete(result)
 
 
 def test_freeze_and_restart_rejoin_and_converge(swarm):
@@ -51,6 +62,7 @@ def test_freeze_and_restart_rejoin_and_converge(swarm):
         assert any(e["robot"] == 3 for e in result.events_of("fresh-start"))
         finals = [row["final_position_error"] for row in result.summary["per_robot"]]
         assert max(finals[1:4]) < 1e-3  # robot 3 and its neighbours converge again
+        assert_recording_complete(result)
 
 
 def test_loss_and_delay_complete_and_converge(swarm):
@@ -60,6 +72,7 @@ def test_loss_and_delay_complete_and_converge(swarm):
     stats = {e["robot"]: e for e in result.events_of("receive-stats")}
     assert stats[5]["dropped"] > 0 and stats[2]["late"] > 0
     assert max(row["final_position_error"] for row in result.summary["per_robot"]) < 1e-3
+    assert_recording_complete(result)
 
 
 def test_garbage_flood_changes_nothing(swarm):
@@ -70,6 +83,7 @@ def test_garbage_flood_changes_nothing(swarm):
     assert np.array_equal(clean.trajectory.v, flooded.trajectory.v)
     rejected = sum(v for e in flooded.events_of("receive-stats") for k, v in e.items() if k.startswith("rejected"))
     assert rejected + flooded.summary["rejected_messages"] > 0
+    assert_recording_complete(flooded)
 
 
 def test_two_neighbours_at_once_and_all_but_three(swarm):
@@ -81,6 +95,8 @@ def test_two_neighbours_at_once_and_all_but_three(swarm):
                       name="three")
     assert three.survivors["robots"] == [1, 4, 7]
     assert three.survivors["final_position_error"] < 1e-3
+    for result in (two, three):
+        assert_recording_complete(result)
 
 
 def test_the_example_in_docs_faults_md_runs_as_written(swarm, monkeypatch):
