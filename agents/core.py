@@ -260,8 +260,10 @@ class AgentCore:
         self.last_control_tick = k
         keep = k - max(self.faults.delay_ticks, 1)
         for history in self.heard.values():
-            for old in [t for t in history if t < keep and t != max(history)]:
-                del history[old]
+            if len(history) > 2:
+                newest = max(history)
+                for old in [t for t in history if t < keep and t != newest]:
+                    del history[old]
         E = (self.own[0].E, self.own[1].E)
         return ControlMsg(index=self.index, tick=k, tau=tuple(tau), eps=tuple(eps), E=E)
 

@@ -43,6 +43,8 @@ class PlantCore:
         self.live: set[int] = set(range(1, n + 1))
         self.fresh: set[int] = set()  # robots (re)joining at the current tick
         self.lost_now: set[int] = set()  # robots lost since the last states were published
+        self._ring: dict[int, tuple[int, int, int]] | None = None  # links per live robot, until membership changes
+        self.alive_row = np.ones(n, dtype=bool)
         self.received: set[int] = set()
 
     @property
@@ -57,12 +59,16 @@ class PlantCore:
     def states(self) -> list[StateMsg]:
         """The state of every live robot at the current tick, with its neighbours."""
         k = self.tick
-        self.alive[k, [i - 1 for i in self.live]] = True
-        out = []
-        for i in sorted(self.live):
-            prev, nxt, flags = self.links(i)
-            out.append(StateMsg(index=i, tick=k, q=self.q[k, i - 1], v=self.v[k, i - 1], prev=prev, next=nxt,
-                                flags=flags))
+        if self._ring is None or self.lost_now or self.fresh:  # the ring changes only when membership does
+            self._ring = {i: self.links(i) for i in sorted(self.live)}
+            self.alive_row = np.zeros(self.robots, dtype=bool)
+            self.alive_row[[i - 1 for i in self.live]] = True
+        self.alive[k] = self.alive_row
+        q, v = self.q[k], self.v[k]
+        out = [StateMsg(index=i, tick=k, q=q[i - 1], v=v[i - 1], prev=prev, next=nxt, flags=flags)
+               for i, (prev, nxt, flags) in self._ring.items()]
+        if self.lost_now or self.fresh:
+            self._ring = None  # next tick: same members, but no longer fresh or just lost
         self.lost_now = set()
         return out
 
@@ -86,6 +92,7 @@ class PlantCore:
         """Robot i has no controller any more; True if that completes the current tick."""
         if i in self.live:
             self.lost_now.add(i)
+            self._ring = None
         self.live.discard(i)
         self.fresh.discard(i)
         return bool(self.live) and self.complete and not self.done
@@ -95,6 +102,7 @@ class PlantCore:
         if i not in self.live:
             self.live.add(i)
             self.fresh.add(i)
+            self._ring = None
 
     def frame(self) -> Frame:
         """Every robot at the current tick: state, and the controls received for it."""
@@ -112,11 +120,14 @@ class PlantCore:
     def step(self) -> None:
         """Advance every robot by one ZOH step to tick k+1."""
         k = self.tick
-        for i in range(1, self.robots + 1):
-            if i not in self.received:
-                self.tau[k, i - 1] = (braking_acceleration(v=self.v[k, i - 1], brake=self.spec.brake)
-                                      if self.spec.uncontrolled_policy == "stop" else 0.0)
-        self.controlled[k, [i - 1 for i in self.received]] = True
+        if len(self.received) < self.robots:
+            for i in range(1, self.robots + 1):
+                if i not in self.received:
+                    self.tau[k, i - 1] = (braking_acceleration(v=self.v[k, i - 1], brake=self.spec.brake)
+                                          if self.spec.uncontrolled_policy == "stop" else 0.0)
+            self.controlled[k, [i - 1 for i in self.received]] = True
+        else:
+            self.controlled[k] = True
         tau = self.tau[k]
         if self.disturbances:
             tau = tau + disturbance_acceleration(disturbances=self.disturbances, t=k * self.dt, robots=self.robots)

@@ -84,20 +84,21 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
             for msg in core.states():
                 state_pubs[msg.index].put(encode(msg, tag=tag))
             if core.done:
-                if frame_pub is not None:
-                    frame_pub.put(encode_frame(core.frame(), tag=tag))
                 finished.set()
 
         def advance() -> None:
-            """The barrier of the current tick is complete (lock held)."""
-            if frame_pub is not None:
-                frame_pub.put(encode_frame(core.frame(), tag=tag))
+            """The barrier of the current tick is complete (lock held): step, release the agents, then record."""
+            frame = core.frame() if frame_pub is not None else None
             core.step()
             if core.tick in hold_ticks and not core.done:
                 holding.append(core.tick)
                 hold_pub.put(HOLD.pack(core.tick))
             else:
                 publish_states()
+            if frame is not None:  # off the critical path: the agents are already working on the next tick
+                frame_pub.put(encode_frame(frame, tag=tag))
+                if core.done:
+                    frame_pub.put(encode_frame(core.frame(), tag=tag))  # the final state, tick K
 
         box.update(core=core, advance=advance)
 

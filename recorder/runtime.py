@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import threading
 import time
+from datetime import timedelta
 
 from swarmcore.codec import DecodeError, decode_frame, run_tag
 from swarmcore.keys import Keys
@@ -16,7 +18,8 @@ from swarmcore.specs import RecorderSpec
 from swarmcore.transport import Transport, direct, zenoh_config
 
 log = logging.getLogger(__name__)
-FLUSH_PERIOD_S = 0.2  # [s] how often received frames are written
+FLUSH_PERIOD_S = 0.5  # [s] how often received frames are written
+NICENESS = 10  # the recorder is off the lock-step's critical path: let the plant and agents run first
 DRAIN_TIMEOUT_S = 5.0  # [s] after the summary, how long to wait for frames still in flight
 
 
@@ -43,6 +46,7 @@ def run_recorder(*, run: str, transport: Transport, stop: threading.Event, spec_
     from recorder.writer import RunWriter
 
     keys, tag = Keys(run), run_tag(run)
+    os.nice(NICENESS)
     presence = Presence(keys)
     lock = threading.Lock()
     frames: list[bytes] = []
@@ -53,7 +57,8 @@ def run_recorder(*, run: str, transport: Transport, stop: threading.Event, spec_
         spec = fetch_spec(session, key=keys.config("recorder"), presence=presence, parse=RecorderSpec.from_json,
                           timeout_s=spec_timeout_s, stop=stop)
         scenario = spec.model()
-        rec = rr.RecordingStream(spec.application_id, recording_id=spec.recording_id)
+        rec = rr.RecordingStream(spec.application_id, recording_id=spec.recording_id,
+                                 batcher_config=rr.ChunkBatcherConfig(flush_tick=timedelta(seconds=1.0)))
         rec.set_sinks(*sinks_for(spec), default_blueprint=default_blueprint())
         if spec.viewer == "web":
             rr.serve_web_viewer(web_port=spec.web_port, open_browser=False,
