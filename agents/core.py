@@ -34,6 +34,7 @@ from swarmcore.ring import (
 
 AXES = (0, 1)
 PREV, NEXT = 0, 1
+MAX_HELD = 16  # most messages kept per neighbour
 
 
 def per_axis_samples(reference: Reference) -> list[tuple[ReferenceSample, ReferenceSample]]:
@@ -130,12 +131,22 @@ class AgentCore:
 
     # ------------------------------------------------------------ inputs
 
+    def expects_state(self, msg: StateMsg) -> bool:
+        """Is this the state the lock-step allows next? (the tick after our last control, or a fresh start)"""
+        if msg.flags & FRESH:
+            return self.last_control_tick < msg.tick < self.ticks
+        return msg.tick == self.last_control_tick + 1 and msg.tick <= self.ticks
+
+    def is_final(self, msg: StateMsg) -> bool:
+        """The plant's state at tick K, right after our control for K-1: the run is over."""
+        return msg.tick == self.ticks and msg.tick == self.last_control_tick + 1
+
     def on_state(self, msg: StateMsg) -> CoupledMsg | None:
-        """A new state from the plant: returns the coupled message to publish (None if stale)."""
-        if msg.flags & FRESH and msg.tick != self.tick:
-            self._restart(msg.tick)
-        if msg.tick <= self.last_control_tick or msg.tick >= self.ticks or msg.tick == self.tick:
+        """A new state from the plant: returns the coupled message to publish (None if stale or final)."""
+        if not self.expects_state(msg) or msg.tick == self.tick or msg.tick >= self.ticks:
             return None
+        if msg.flags & FRESH:
+            self._restart(msg.tick)
         self.tick, self.v = msg.tick, msg.v
         self.set_links(msg.prev, msg.next, msg.flags & ~FRESH)
         refs = self.samples[msg.tick]
@@ -145,10 +156,19 @@ class AgentCore:
         return CoupledMsg(index=self.index, tick=msg.tick, w=(own[0].w, own[1].w), dw=(own[0].dw, own[1].dw),
                           E=(own[0].E, own[1].E))
 
-    def on_coupled(self, msg: CoupledMsg) -> None:
-        """A neighbour's coupled message (kept while it may still be used)."""
-        if msg.index != self.index:
-            self.heard.setdefault(msg.index, {})[msg.tick] = msg
+    def on_coupled(self, msg: CoupledMsg) -> bool:
+        """A neighbour's coupled message, kept while it may still be used; False if its tick is implausible."""
+        if msg.index == self.index:
+            return False
+        if self.last_control_tick >= 0 or self.tick is not None:
+            current = self.last_control_tick + 1
+            if not current - self.faults.delay_ticks - 2 <= msg.tick <= current + 2:
+                return False  # a replay from the past or a message from the far future: never stored
+        history = self.heard.setdefault(msg.index, {})
+        history[msg.tick] = msg
+        if len(history) > MAX_HELD:  # before the first state (a fresh process) there is no window yet
+            del history[min(history)]
+        return True
 
     def neighbour_lost(self, j: int, live: set[int]) -> None:
         """Robot j's agent is gone (liveliness): close the ring over it now if it is a neighbour."""

@@ -74,7 +74,9 @@ def run_agent(*, index: int, run: str, transport: Transport, stop: threading.Eve
                 last_coupled[:] = [data]
                 coupled_pub.put(data)
             if control is not None:
-                control_pub.put(encode(control, tag=tag))
+                data = encode(control, tag=tag)
+                last_control[:] = [data]
+                control_pub.put(data)
             if core.events:
                 wake.put("events")
             if core.neighbours - set(subs):
@@ -86,11 +88,15 @@ def run_agent(*, index: int, run: str, transport: Transport, stop: threading.Eve
             except DecodeError as exc:
                 rejects.count(exc.reason)
                 return
-            if msg.tick >= core.ticks:
-                done.set()
-                wake.put("done")
-                return
             with lock:
+                if core.is_final(msg):
+                    done.set()
+                    wake.put("done")
+                    return
+                if not core.expects_state(msg):
+                    if msg.tick != core.tick:
+                        rejects.count("tick")
+                    return
                 coupled = core.on_state(msg)
                 publish(coupled, core.try_control() if coupled is not None else None)
 
@@ -101,8 +107,20 @@ def run_agent(*, index: int, run: str, transport: Transport, stop: threading.Eve
                 rejects.count(exc.reason)
                 return
             with lock:
-                core.on_coupled(msg)
+                if not core.on_coupled(msg):
+                    rejects.count("tick")
+                    return
                 publish(None, core.try_control())
+
+        last_control: list[bytes] = []
+
+        def on_nudge(sample) -> None:
+            # the plant waits on a tick: re-send what we sent last (receivers drop duplicates)
+            with lock:
+                if last_coupled:
+                    coupled_pub.put(last_coupled[0])
+                if last_control:
+                    control_pub.put(last_control[0])
 
         def on_link(sample) -> None:
             # a new listener of our coupled key: give it the message it may have missed
@@ -119,6 +137,7 @@ def run_agent(*, index: int, run: str, transport: Transport, stop: threading.Eve
 
         state_sub = session.declare_subscriber(keys.state(index), direct(on_state))
         link_watch = session.liveliness().declare_subscriber(keys.links_to(index), on_link)
+        nudge_sub = session.declare_subscriber(keys.nudge(), on_nudge)
         subscribe_neighbours()
         alive = session.liveliness().declare_token(keys.alive("agent", index))
         prev, nxt = ring_neighbours(index, n)
@@ -137,7 +156,7 @@ def run_agent(*, index: int, run: str, transport: Transport, stop: threading.Eve
         stats = dict(core.stats) | {f"rejected_{k}": v for k, v in rejects.counts.items()}
         if stats:
             event_pub.put(json.dumps({"kind": "receive-stats", "robot": index, "tick": core.tick, **stats}))
-        undeclare_all(listeners=[state_sub, link_watch, *subs.values(), watcher],
+        undeclare_all(listeners=[state_sub, link_watch, nudge_sub, *subs.values(), watcher],
                       tokens=[ready, alive, *link_tokens.values()],
                       publishers=[coupled_pub, control_pub, event_pub], lock=lock)
         log.info("agent %d: closing its Zenoh session", index)

@@ -30,6 +30,8 @@ from swarmcore.transport import Transport, direct, zenoh_config
 log = logging.getLogger(__name__)
 PROGRESS = struct.Struct("<Id")  # tick, wall time of that tick [s since epoch]
 HOLD = struct.Struct("<I")  # tick held
+NUDGE = struct.Struct("<I")  # overdue tick
+NUDGE_AFTER_S = 0.5  # [s] a tick this late gets its messages re-sent (a put can be lost before routes exist)
 TRACE_FILE = "trace.npz"
 
 
@@ -72,6 +74,7 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
                       for i in range(1, n + 1)}
         progress_pub = session.declare_publisher(keys.progress())
         hold_pub = session.declare_publisher(keys.hold(), congestion_control=block)
+        nudge_pub = session.declare_publisher(keys.nudge(), congestion_control=block)
         event_pub = session.declare_publisher(keys.event("plant"))
         frame_pub = session.declare_publisher(keys.frame(), congestion_control=block) if spec.record else None
         holding: list[int] = []
@@ -101,6 +104,17 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
                     frame_pub.put(encode_frame(core.frame(), tag=tag))  # the final state, tick K
 
         box.update(core=core, advance=advance)
+
+        def _nudge(tick: int, missing: list[int]) -> None:
+            """Re-send tick's states to the robots it waits for, and ask every agent to re-send its messages."""
+            with lock:
+                if core.tick != tick:
+                    return
+                for msg in core.states():
+                    if msg.index in missing:
+                        state_pubs[msg.index].put(encode(msg, tag=tag))
+            nudge_pub.put(NUDGE.pack(tick))
+            emit({"kind": "nudge", "tick": tick, "waiting_for": missing})
 
         def on_control(sample) -> None:
             i = keys.robot_index(str(sample.key_expr))
@@ -145,10 +159,12 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
             _barrier_loop(core=core, lock=lock, finished=finished, stop=stop, failure=failure, spec=spec,
                           holding=holding, gos=gos, go_arrived=go_arrived, presence=presence, ready=ready,
                           publish_states=publish_states, emit=emit, progress=lambda tick: progress_pub.put(
-                              PROGRESS.pack(tick, time.time())), progress_period_s=progress_period_s)
+                              PROGRESS.pack(tick, time.time())), progress_period_s=progress_period_s,
+                          nudge=lambda tick, missing: _nudge(tick, missing))
             progress_pub.put(PROGRESS.pack(core.tick, time.time()))
         undeclare_all(listeners=[*subs, *watchers], tokens=[alive],
-                      publishers=[progress_pub, hold_pub, event_pub, *state_pubs.values(), frame_pub], lock=lock)
+                      publishers=[progress_pub, hold_pub, nudge_pub, event_pub, *state_pubs.values(), frame_pub],
+                      lock=lock)
     with lock:
         write_trace(out / TRACE_FILE, core=core, tick_wall=tick_wall, rejects=dict(rejects.counts))
     rejects.flush()
@@ -158,9 +174,10 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
 
 
 def _barrier_loop(*, core: PlantCore, lock, finished, stop, failure, spec: PlantSpec, holding, gos, go_arrived,
-                  presence: Presence, ready: Presence, publish_states, emit, progress, progress_period_s) -> None:
-    """Watch the barrier: deadlines, holds at fault ticks, progress; until tick K or stop."""
-    last_tick, last_change, last_progress = -1, time.monotonic(), 0.0
+                  presence: Presence, ready: Presence, publish_states, emit, progress, progress_period_s,
+                  nudge) -> None:
+    """Watch the barrier: deadlines, holds at fault ticks, nudges, progress; until tick K or stop."""
+    last_tick, last_change, last_progress, nudged = -1, time.monotonic(), 0.0, -1
     while not (finished.is_set() or stop.is_set()):
         finished.wait(0.02)
         now = time.monotonic()
@@ -191,6 +208,9 @@ def _barrier_loop(*, core: PlantCore, lock, finished, stop, failure, spec: Plant
             tick, waiting_for = core.tick, core.missing()
         if tick != last_tick:
             last_tick, last_change = tick, now
+        elif now - last_change > NUDGE_AFTER_S and nudged != tick and waiting_for:
+            nudged = tick
+            nudge(tick, waiting_for)
         elif now - last_change > spec.tick_deadline_s:
             failure.append(f"tick {tick}: no control from robots {waiting_for} within {spec.tick_deadline_s:g} s")
             break

@@ -12,6 +12,7 @@
 ``swarm/<run>/eventlog``            orchestrator -> recorder: every event of the run (JSON)
 ``swarm/<run>/hold`` / ``go``       plant <-> orchestrator: hold the barrier at a fault tick
 ``swarm/<run>/link/<j>/<i>``        liveliness: agent i listens to agent j's coupled key
+``swarm/<run>/nudge``               plant -> agents: a tick is overdue, re-send what you sent for it
 ``swarm/<run>/summary``             orchestrator -> recorder: summary.json at the end (JSON)
 """
 
@@ -83,6 +84,9 @@ class Keys:
 
     def eventlog(self) -> str:
         return f"{self.root}/eventlog"
+
+    def nudge(self) -> str:
+        return f"{self.root}/nudge"
 
     def hold(self) -> str:
         return f"{self.root}/hold"

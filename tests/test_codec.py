@@ -1,0 +1,94 @@
+"""The wire codec: round trips, and every malformed input rejected with a reason, never an exception."""
+
+import math
+import struct
+
+import numpy as np
+import pytest
+from hypothesis import given, strategies as st
+
+from swarmcore.codec import (
+    SIZES, ControlMsg, CoupledMsg, DecodeError, Frame, Kind, StateMsg, decode, decode_frame, encode,
+    encode_frame, frame_size, run_tag,
+)
+
+TAG = run_tag("abc123")
+finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
+vec = st.tuples(finite, finite)
+index = st.integers(1, 65535)
+tick = st.integers(0, 2**32 - 1)
+
+messages = st.one_of(
+    st.builds(StateMsg, index=index, tick=tick, q=vec, v=vec, prev=st.integers(0, 65535),
+              next=st.integers(0, 65535), flags=st.integers(0, 255)),
+    st.builds(CoupledMsg, index=index, tick=tick, w=vec, dw=vec, E=vec),
+    st.builds(ControlMsg, index=index, tick=tick, tau=vec, eps=vec, E=vec),
+)
+KIND = {StateMsg: Kind.STATE, CoupledMsg: Kind.COUPLED, ControlMsg: Kind.CONTROL}
+
+
+@given(messages)
+def test_round_trip(msg):
+    data = encode(msg, tag=TAG)
+    assert len(data) == SIZES[KIND[type(msg)]]
+    assert decode(data, kind=KIND[type(msg)], index=msg.index, tag=TAG) == msg
+
+
+@given(st.binary(max_size=300), st.sampled_from(list(KIND.values())), index)
+def test_random_bytes_are_rejected_with_a_reason(data, kind, i):
+    try:
+        decode(data, kind=kind, index=i, tag=TAG)
+    except DecodeError as exc:
+        assert exc.reason in {"size", "magic", "version", "kind", "index", "run", "nonfinite"}
+
+
+@given(messages, st.integers(1, 20))
+def test_truncated_and_over_long_payloads(msg, cut):
+    data = encode(msg, tag=TAG)
+    for bad in (data[:-cut], data + b"\0" * cut):
+        with pytest.raises(DecodeError) as info:
+            decode(bad, kind=KIND[type(msg)], index=msg.index, tag=TAG)
+        assert info.value.reason == "size"
+
+
+def corrupt(data: bytes, offset: int, fmt: str, value) -> bytes:
+    out = bytearray(data)
+    struct.pack_into(fmt, out, offset, value)
+    return bytes(out)
+
+
+@pytest.mark.parametrize("where,fmt,value,reason", [
+    (0, "<2s", b"XX", "magic"), (2, "<B", 9, "version"), (3, "<B", 2, "kind"), (4, "<H", 4, "index"),
+    (6, "<I", run_tag("other-run"), "run"), (16, "<d", math.nan, "nonfinite"), (24, "<d", math.inf, "nonfinite"),
+])
+def test_each_defect_has_its_reason(where, fmt, value, reason):
+    data = encode(ControlMsg(index=3, tick=7, tau=(1.0, 2.0), eps=(0.0, 0.0), E=(0.0, 0.0)), tag=TAG)
+    with pytest.raises(DecodeError) as info:
+        decode(corrupt(data, where, fmt, value), kind=Kind.CONTROL, index=3, tag=TAG)
+    assert info.value.reason == reason
+
+
+def test_frame_round_trip_and_rejects():
+    n = 4
+    rng = np.random.default_rng(0)
+    frame = Frame(tick=5, controlled=np.array([1, 0, 1, 1], bool), alive=np.array([1, 1, 0, 1], bool),
+                  q=rng.normal(size=(n, 2)), v=rng.normal(size=(n, 2)), tau=rng.normal(size=(n, 2)),
+                  eps=rng.normal(size=(n, 2)), E=rng.normal(size=(n, 2)))
+    data = encode_frame(frame, tag=TAG)
+    assert len(data) == frame_size(n)
+    back = decode_frame(data, robots=n, tag=TAG)
+    assert back.tick == 5 and np.array_equal(back.controlled, frame.controlled)
+    assert np.array_equal(back.alive, frame.alive) and np.array_equal(back.q, frame.q)
+    for bad, reason in ((data[:-1], "size"), (corrupt(data, 6, "<I", 1), "run"),
+                        (corrupt(data, len(data) - 8, "<d", math.nan), "nonfinite")):
+        with pytest.raises(DecodeError) as info:
+            decode_frame(bad, robots=n, tag=TAG)
+        assert info.value.reason == reason
+
+
+@given(st.binary(max_size=2000), st.integers(3, 30))
+def test_random_frames_are_rejected_with_a_reason(data, n):
+    try:
+        decode_frame(data, robots=n, tag=TAG)
+    except DecodeError as exc:
+        assert exc.reason in {"size", "magic", "version", "kind", "run", "nonfinite"}
