@@ -22,7 +22,7 @@ from swarmcore.process import fetch_spec, undeclare_all
 from swarmcore.rejects import RejectCounter
 from swarmcore.simulation import controller_references, formation_references
 from swarmcore.specs import AgentSpec
-from swarmcore.transport import Transport, direct, zenoh_config
+from swarmcore.transport import Transport, direct, open_session
 
 log = logging.getLogger(__name__)
 SUPERVISOR_GRACE_S = 3.0  # [s] how long the orchestrator may be out of sight before this agent gives up
@@ -48,7 +48,7 @@ def run_agent(*, index: int, run: str, transport: Transport, stop: threading.Eve
             wake.put(("lost", j))
 
     presence = Presence(keys, on_presence)
-    with zenoh.open(zenoh_config(transport)) as session:
+    with open_session(transport) as session:
         watcher = presence.subscribe(session)
         spec = fetch_spec(session, key=keys.config("agent", index), presence=presence,
                           parse=AgentSpec.from_json, timeout_s=spec_timeout_s, stop=stop)

@@ -5,7 +5,20 @@ from __future__ import annotations
 import socket
 from dataclasses import dataclass
 
+from swarmcore.errors import ConfigError
 from swarmcore.transport import Transport
+
+
+def check_port_free(port: int) -> None:
+    """A one-line ConfigError if ``port`` cannot be listened on (before anything is started or written)."""
+    if not 1 <= port <= 65535:
+        raise ConfigError(f"--port {port}: must be 1..65535")
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError as exc:
+            raise ConfigError(f"--port {port}: cannot listen there ({exc.strerror}); choose another or omit --port") \
+                from None
 
 
 def free_ports(count: int) -> list[int]:

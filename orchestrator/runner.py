@@ -25,7 +25,7 @@ import numpy as np
 
 from orchestrator.children import Child, ChildGroup
 from orchestrator.faults import FaultExecutor, link_reach, receive_windows
-from orchestrator.layout import LocalLayout
+from orchestrator.layout import LocalLayout, check_port_free
 from orchestrator.outdir import default_out_dir, prepare_out_dir
 from orchestrator.progress import ProgressView
 from orchestrator.summary import survivor_metrics, summary_dict, trajectory_metrics, write_json
@@ -37,7 +37,7 @@ from swarmcore.metrics import RobotMetrics
 from swarmcore.scenario import Scenario, load_scenario, scenario_to_toml
 from swarmcore.simulation import Trajectory, formation_references, initial_state
 from swarmcore.specs import AgentSpec, PlantSpec, RecorderSpec, scenario_sections
-from swarmcore.transport import Transport, zenoh_config
+from swarmcore.transport import Transport, open_session
 
 log = logging.getLogger(__name__)
 PROGRESS = struct.Struct("<Id")
@@ -146,6 +146,8 @@ def run(scenario: Scenario | str | Path, *, out: Path | str | None = None, force
         raise ConfigError("--viewer connect needs a URL, e.g. rerun+http://127.0.0.1:9876/proxy")
     if viewer != "none" and not record:
         raise ConfigError("--viewer needs the recorder: drop --no-record")
+    if port is not None:
+        check_port_free(port)
     if not isinstance(scenario, Scenario):
         scenario = load_scenario(scenario)
     if faults or policy is not None:
@@ -305,7 +307,7 @@ class _Run:
         if self.viewer == "web":
             log.info("web viewer: http://127.0.0.1:%d/?url=rerun%%2Bhttp://127.0.0.1:%d/proxy",
                      layout.web, layout.viewer)
-        with zenoh.open(zenoh_config(layout.hub_transport())) as session:
+        with open_session(layout.hub_transport()) as session:
             self.session = session
             event_pub = session.declare_publisher(keys.eventlog())
             handles = [session.declare_queryable(keys.all_config(), self.on_query),

@@ -25,7 +25,7 @@ from swarmcore.liveliness import Presence
 from swarmcore.process import fetch_spec, undeclare_all
 from swarmcore.rejects import RejectCounter
 from swarmcore.specs import PlantSpec
-from swarmcore.transport import Transport, direct, zenoh_config
+from swarmcore.transport import Transport, direct, open_session
 
 log = logging.getLogger(__name__)
 PROGRESS = struct.Struct("<Id")  # tick, wall time of that tick [s since epoch]
@@ -60,7 +60,7 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
 
     presence = Presence(keys, on_agent)
     ready = Presence.ready_agents(keys)
-    with zenoh.open(zenoh_config(transport)) as session:
+    with open_session(transport) as session:
         watchers = [presence.subscribe(session), ready.subscribe(session)]
         spec = fetch_spec(session, key=keys.config("plant"), presence=presence, parse=PlantSpec.from_json,
                           timeout_s=spec_timeout_s, stop=stop)

@@ -15,7 +15,7 @@ from swarmcore.liveliness import Presence
 from swarmcore.process import fetch_spec
 from swarmcore.rejects import RejectCounter
 from swarmcore.specs import RecorderSpec
-from swarmcore.transport import Transport, direct, zenoh_config
+from swarmcore.transport import Transport, direct, open_session
 
 log = logging.getLogger(__name__)
 FLUSH_PERIOD_S = 0.5  # [s] how often received frames are written
@@ -52,7 +52,7 @@ def run_recorder(*, run: str, transport: Transport, stop: threading.Event, spec_
     frames: list[bytes] = []
     events: list[dict] = []
     summary: list[str] = []
-    with zenoh.open(zenoh_config(transport)) as session:
+    with open_session(transport) as session:
         watcher = presence.subscribe(session)
         spec = fetch_spec(session, key=keys.config("recorder"), presence=presence, parse=RecorderSpec.from_json,
                           timeout_s=spec_timeout_s, stop=stop)

@@ -85,7 +85,11 @@ def zenoh_config(transport: Transport):
     """A :class:`zenoh.Config` for these settings."""
     import zenoh
 
-    conf = zenoh.Config.from_file(str(transport.config_file)) if transport.config_file else zenoh.Config()
+    try:
+        conf = zenoh.Config.from_file(str(transport.config_file)) if transport.config_file else zenoh.Config()
+    except zenoh.ZError as exc:
+        raise ConfigError(f"--config {transport.config_file}: not a valid Zenoh configuration "
+                          f"({str(exc).splitlines()[0][:200]})") from None
     conf.insert_json5("mode", json.dumps(transport.mode))
     conf.insert_json5("scouting/multicast/enabled", json.dumps(transport.multicast))
     conf.insert_json5("scouting/gossip/enabled", json.dumps(transport.gossip))
@@ -104,3 +108,14 @@ def direct(callback):
     import zenoh
 
     return zenoh.handlers.Callback(callback, indirect=False)
+
+
+def open_session(transport: Transport):
+    """``zenoh.open`` for these settings; a Zenoh refusal (endpoint in use, bad config) is a one-line ConfigError."""
+    import zenoh
+
+    try:
+        return zenoh.open(zenoh_config(transport))
+    except zenoh.ZError as exc:
+        first = str(exc).split(" at /", 1)[0].splitlines()[0]
+        raise ConfigError(f"cannot open a Zenoh session ({' '.join(transport.listen)}): {first}") from None

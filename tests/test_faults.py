@@ -111,3 +111,14 @@ def test_the_example_in_docs_faults_md_runs_as_written(swarm, monkeypatch):
     assert len(tests) == 2
     for test in tests:
         test(swarm)
+
+
+def test_garbage_on_every_robot_key_changes_nothing(swarm):
+    scenario = swarm.scenario(SEVEN, swarm={"robots": 5, "duration": 1.0})
+    clean = swarm.run(scenario, name="clean", record=False)
+    flood = [Garbage(robot=r, at=0.1, rate=300.0, duration=0.8) for r in range(1, 6)]
+    flooded = swarm.run(scenario, faults=flood, name="flooded", record=False)
+    assert np.array_equal(clean.trajectory.q, flooded.trajectory.q)
+    assert np.array_equal(clean.trajectory.v, flooded.trajectory.v)
+    rejected = sum(v for e in flooded.events_of("receive-stats") for k, v in e.items() if k.startswith("rejected"))
+    assert rejected > 0 and flooded.summary["rejected_messages"] > 0

@@ -1,0 +1,135 @@
+"""Broken scenario files and command lines: one line naming the problem, exit 2, no traceback, nothing left
+that looks like a finished run."""
+
+from __future__ import annotations
+
+import socket
+import subprocess
+import sys
+
+import pytest
+
+from tests.conftest import ROOT, small_scenario_text
+
+GOOD = small_scenario_text(robots=4, duration=0.2)
+
+
+def scenario_with(tmp_path, old: str, new: str) -> str:
+    text = GOOD.replace(old, new)
+    assert text != GOOD or old == new
+    path = tmp_path / "s.toml"
+    path.write_text(text)
+    return str(path)
+
+
+def swarm(*args, cwd=ROOT, timeout=60):
+    return subprocess.run([sys.executable, "-m", "orchestrator.cli", *map(str, args)], capture_output=True,
+                          text=True, cwd=cwd, timeout=timeout)
+
+
+FILES = [  # (old, new, what the message must name)
+    ("robots = 4", "robots = 2", "robots = 2: must be an integer >= 3"),
+    ("robots = 4", 'robots = "4"', 'robots = "4": must be an integer'),
+    ("dt = 0.005", "dt = -0.005", "dt = -0.005: must be > 0"),
+    ("duration = 0.2", "duration = 0.2013", "whole number of steps"),
+    ("seed = 3", "seed = -1", "seed = -1: must be >= 0"),
+    ('mode = "sync"', 'mode = "async"', 'mode = "async": must be one of'),
+    ("a0 = 4.0", "a0 = 0.0", "a0 = 0.0: must be > 0"),
+    ("angle_offset = 9.0", "angle_offset = 0.0", "lies on an axis"),
+    ('shape = "ellipse"', 'shape = "blob"', 'shape = "blob": must be one of'),
+    ("[control]", "[control]\nk_r = 0", "k_r = 0.0: must be > 0"),
+    ("[control]", "[control]\ngain = 3", "unknown key 'gain'"),
+    ("[swarm]", "[swarms]\nx = 1\n[swarm]", "unknown table [swarms]"),
+    ("position_noise = 0.05", "position_noise = [1]", "position_noise = [1]: must be a number"),
+    ("[initial]", '[[faults]]\nkind = "kill"\nrobot = 7\nat = 0.1\n[initial]', "robot = 7: must be a robot index 1..4"),
+    ("[initial]", '[[faults]]\nkind = "kill"\nrobot = 2\nat = 5.0\n[initial]', "at = 5.0: must be a time in (0, 0.2) s"),
+    ("[initial]", '[[faults]]\nkind = "melt"\nrobot = 2\nat = 0.1\n[initial]', "kind = 'melt': must be one of"),
+    ("[initial]", '[policy]\nneighbour = "pray"\n[initial]', "neighbour = 'pray'"),
+    ("[swarm]", "[swarm\n", "not valid TOML"),
+]
+
+
+@pytest.mark.parametrize("old,new,needle", FILES, ids=[f[2][:30] for f in FILES])
+def test_broken_scenario_files(tmp_path, old, new, needle):
+    out = tmp_path / "run"
+    r = swarm("run", scenario_with(tmp_path, old, new), "--out", out)
+    assert_one_line_error(r, needle)
+    assert not out.exists()
+
+
+def assert_one_line_error(r, needle):
+    assert r.returncode == 2, (r.returncode, r.stderr)
+    lines = [line for line in r.stderr.strip().splitlines() if line]
+    assert len(lines) == 1 and needle in lines[0], r.stderr
+    assert "Traceback" not in r.stderr
+
+
+@pytest.fixture
+def busy_port():
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    s.listen()
+    yield s.getsockname()[1]
+    s.close()
+
+
+def test_command_lines(tmp_path, busy_port):
+    good = scenario_with(tmp_path, "seed = 3", "seed = 3")
+    not_a_run = tmp_path / "notes"
+    not_a_run.mkdir()
+    (not_a_run / "keep.txt").write_text("mine")
+    a_file = tmp_path / "file.txt"
+    a_file.write_text("x")
+    cases = [
+        (["run", tmp_path / "missing.toml"], "no such scenario file"),
+        (["run", tmp_path], "cannot read the scenario file"),
+        (["run", good, "--out", not_a_run], "directory exists and is not empty"),
+        (["run", good, "--out", a_file], "exists and is not a directory"),
+        (["run", good, "--out", tmp_path / "r1", "--port", busy_port], f"--port {busy_port}: cannot listen there"),
+        (["run", good, "--out", tmp_path / "r2", "--port", 70000], "--port 70000: must be 1..65535"),
+        (["run", good, "--out", tmp_path / "r3", "--viewer", "hologram"], "--viewer 'hologram': must be one of none, spawn, connect, web"),
+        (["run", good, "--out", tmp_path / "r4", "--viewer", "connect"], "use none, spawn, web, or connect URL"),
+        (["run", good, "--out", tmp_path / "r5", "--tick-deadline", "0"], "--tick-deadline 0.0: must be > 0"),
+        (["run", good, "--out", tmp_path / "r6", "--no-record", "--viewer", "web"], "--viewer needs the recorder"),
+        (["agent", "--index", "0", "--run", "abc"], "--index 0: must be a robot index >= 1"),
+        (["agent", "--index", "2", "--run", "a/b"], "--run 'a/b': must be 1-64 letters"),
+        (["agent", "--index", "2", "--run", "abc", "--connect", "localhost"], "endpoint 'localhost': must look like"),
+        (["agent", "--index", "2", "--run", "abc", "--spec-timeout", "-1"], "--spec-timeout -1.0: must be > 0"),
+        (["agent", "--index", "2", "--run", "abc", "--config", tmp_path / "none.json5"], "no such Zenoh configuration"),
+        (["agent", "--index", "2", "--run", "abc", "--listen", f"tcp/127.0.0.1:{busy_port}"], "cannot open a Zenoh session"),
+        (["plant", "--run", "abc", "--out", tmp_path / "nowhere"], "not a directory"),
+        (["inspect", tmp_path / "missing.rrd"], "missing.rrd"),
+        (["bench", "--sizes", "five"], "--sizes 'five': must be comma-separated integers"),
+        (["compare", good, "--policies", "--out", tmp_path / "c1"], "--policies needs a scenario with [[faults]]"),
+    ]
+    for args, needle in cases:
+        r = swarm(*args)
+        assert_one_line_error(r, needle)
+    assert (not_a_run / "keep.txt").read_text() == "mine"
+    assert not any((tmp_path / f"r{k}").exists() for k in range(1, 7))
+
+
+@pytest.mark.integration
+def test_agent_index_out_of_range_is_refused_by_the_running_orchestrator(tmp_path):
+    from tests.procs import children_of, cmdline, wait_until
+
+    scenario = tmp_path / "long.toml"
+    scenario.write_text(small_scenario_text(robots=3, duration=30.0))
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    run = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "run", str(scenario), "--out", str(tmp_path / "run"),
+                            "--port", str(port), "--no-progress", "--no-record"], cwd=ROOT, stdout=subprocess.PIPE,
+                           stderr=subprocess.PIPE, text=True)
+    try:
+        log = tmp_path / "run" / "logs" / "plant.log"
+        wait_until(lambda: log.exists() and "tick 0" in log.read_text(), 30, "tick 0")
+        child = children_of(run.pid)[0]  # its command line carries the run id
+        argv = cmdline(child).split()
+        rid = argv[argv.index("--run") + 1]
+        r = swarm("agent", "--index", "9", "--run", rid, "--connect", f"tcp/127.0.0.1:{port}", "--spec-timeout", "10")
+        assert_one_line_error(r, "no such process in run")
+        assert "robots are 1..3" in r.stderr
+    finally:
+        run.terminate()
+        run.communicate(timeout=15)
