@@ -15,7 +15,7 @@ import time
 import numpy as np
 
 from agents.core import AgentCore, ReceiveFaults
-from swarmcore.codec import DecodeError, Kind, decode, encode, run_tag
+from swarmcore.codec import Kind, decode, encode, run_tag
 from swarmcore.keys import Keys, ring_neighbours
 from swarmcore.liveliness import Presence
 from swarmcore.process import fetch_spec, undeclare_all
@@ -83,10 +83,8 @@ def run_agent(*, index: int, run: str, transport: Transport, stop: threading.Eve
                 wake.put("subscribe")
 
         def on_state(sample) -> None:
-            try:
-                msg = decode(sample.payload.to_bytes(), kind=Kind.STATE, index=index, tag=tag)
-            except DecodeError as exc:
-                rejects.count(exc.reason)
+            msg = rejects.decoded(decode, sample.payload.to_bytes(), kind=Kind.STATE, index=index, tag=tag)
+            if msg is None:
                 return
             with lock:
                 if core.is_final(msg):
@@ -101,10 +99,8 @@ def run_agent(*, index: int, run: str, transport: Transport, stop: threading.Eve
                 publish(coupled, core.try_control() if coupled is not None else None)
 
         def on_coupled(sample, j: int) -> None:
-            try:
-                msg = decode(sample.payload.to_bytes(), kind=Kind.COUPLED, index=j, tag=tag)
-            except DecodeError as exc:
-                rejects.count(exc.reason)
+            msg = rejects.decoded(decode, sample.payload.to_bytes(), kind=Kind.COUPLED, index=j, tag=tag)
+            if msg is None:
                 return
             with lock:
                 if not core.on_coupled(msg):

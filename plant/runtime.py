@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from plant.core import PlantCore
-from swarmcore.codec import DecodeError, Kind, decode, encode, encode_frame, run_tag
+from swarmcore.codec import Kind, decode, encode, encode_frame, run_tag
 from swarmcore.errors import RunError
 from swarmcore.keys import Keys
 from swarmcore.liveliness import Presence
@@ -121,10 +121,8 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
             if i is None or not 1 <= i <= n:
                 rejects.count("key")
                 return
-            try:
-                msg = decode(sample.payload.to_bytes(), kind=Kind.CONTROL, index=i, tag=tag)
-            except DecodeError as exc:
-                rejects.count(exc.reason)
+            msg = rejects.decoded(decode, sample.payload.to_bytes(), kind=Kind.CONTROL, index=i, tag=tag)
+            if msg is None:
                 return
             with lock:
                 if core.on_control(msg):

@@ -9,7 +9,7 @@ import threading
 import time
 from datetime import timedelta
 
-from swarmcore.codec import DecodeError, decode_frame, run_tag
+from swarmcore.codec import decode_frame, run_tag
 from swarmcore.keys import Keys
 from swarmcore.liveliness import Presence
 from swarmcore.process import fetch_spec
@@ -94,13 +94,8 @@ def run_recorder(*, run: str, transport: Transport, stop: threading.Event, spec_
                 batch, new_events = frames[:], events[:]
                 frames.clear()
                 events.clear()
-            decoded = []
-            for data in batch:
-                try:
-                    decoded.append(decode_frame(data, robots=scenario.swarm.robots, tag=tag))
-                except DecodeError as exc:
-                    rejects.count(exc.reason)
-            writer.write_frames(decoded)
+            decoded = [rejects.decoded(decode_frame, data, robots=scenario.swarm.robots, tag=tag) for data in batch]
+            writer.write_frames([f for f in decoded if f is not None])
             for event in new_events:
                 writer.write_event(event)
 

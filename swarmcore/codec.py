@@ -104,24 +104,30 @@ def encode(msg: StateMsg | CoupledMsg | ControlMsg, *, tag: int) -> bytes:
     return out
 
 
-def decode(data: bytes, *, kind: Kind, index: int, tag: int) -> StateMsg | CoupledMsg | ControlMsg:
-    """Decode and validate a message expected to be ``kind`` from robot ``index`` of run ``tag``.
-
-    Raises :class:`DecodeError` with a reason: size, magic, version, kind, index, run, nonfinite.
-    """
-    if len(data) != SIZES[kind]:
-        raise DecodeError("size", f"{len(data)} bytes, expected {SIZES[kind]}")
-    magic, version, got_kind, got_index, got_tag, tick, _ = _HEADER.unpack_from(data)
+def _check_header(data: bytes, *, size: int, kind: Kind, tag: int) -> tuple[int, int]:
+    """Size, magic, version, kind and run tag of any message; returns (index or n, tick)."""
+    if len(data) != size:
+        raise DecodeError("size", f"{len(data)} bytes, expected {size}")
+    magic, version, got_kind, index, got_tag, tick, _ = _HEADER.unpack_from(data)
     if magic != MAGIC:
         raise DecodeError("magic")
     if version != VERSION:
         raise DecodeError("version", f"{version}, expected {VERSION}")
     if got_kind != kind:
         raise DecodeError("kind", f"{got_kind}, expected {int(kind)}")
-    if got_index != index:
-        raise DecodeError("index", f"{got_index} on the key of robot {index}")
     if got_tag != tag:
         raise DecodeError("run", "message of another run")
+    return index, tick
+
+
+def decode(data: bytes, *, kind: Kind, index: int, tag: int) -> StateMsg | CoupledMsg | ControlMsg:
+    """Decode and validate a message expected to be ``kind`` from robot ``index`` of run ``tag``.
+
+    Raises :class:`DecodeError` with a reason: size, magic, version, kind, index, run, nonfinite.
+    """
+    got_index, tick = _check_header(data, size=SIZES[kind], kind=kind, tag=tag)
+    if got_index != index:
+        raise DecodeError("index", f"{got_index} on the key of robot {index}")
     body = _BODY[kind].unpack_from(data, _HEADER.size)
     if not all(map(math.isfinite, body)):
         raise DecodeError("nonfinite")
@@ -171,17 +177,9 @@ def encode_frame(frame: Frame, *, tag: int) -> bytes:
 
 def decode_frame(data: bytes, *, robots: int, tag: int) -> Frame:
     """Decode and validate a frame of a run with ``robots`` robots; raises :class:`DecodeError`."""
-    if len(data) != frame_size(robots):
-        raise DecodeError("size", f"{len(data)} bytes, expected {frame_size(robots)}")
-    magic, version, kind, n, got_tag, tick, _ = _HEADER.unpack_from(data)
-    if magic != MAGIC:
-        raise DecodeError("magic")
-    if version != VERSION:
-        raise DecodeError("version", f"{version}, expected {VERSION}")
-    if kind != Kind.FRAME or n != robots:
-        raise DecodeError("kind")
-    if got_tag != tag:
-        raise DecodeError("run", "frame of another run")
+    n, tick = _check_header(data, size=frame_size(robots), kind=Kind.FRAME, tag=tag)
+    if n != robots:
+        raise DecodeError("kind", f"frame of {n} robots, expected {robots}")
     offset = _HEADER.size
     status = np.frombuffer(data, dtype=np.uint8, count=robots, offset=offset)
     controlled, alive = (status & 1).astype(bool), (status & 2).astype(bool)

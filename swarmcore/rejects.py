@@ -20,6 +20,16 @@ class RejectCounter:
             self._last_logged[reason] = now
             self.log.warning("%s: rejected message (%s), %d so far", self.where, reason, self.counts[reason])
 
+    def decoded(self, decoder, data: bytes, **expected):
+        """``decoder(data, **expected)``, or None after counting the reason it was rejected."""
+        from swarmcore.codec import DecodeError
+
+        try:
+            return decoder(data, **expected)
+        except DecodeError as exc:
+            self.count(exc.reason)
+            return None
+
     def flush(self) -> None:
         if self.counts:
             self.log.info("%s: rejected messages by reason: %s", self.where, dict(self.counts))
