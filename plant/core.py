@@ -83,7 +83,7 @@ class PlantCore:
 
     @property
     def complete(self) -> bool:
-        return self.live <= self.received
+        return len(self.received) == len(self.live)  # received only ever holds live robots
 
     def missing(self) -> list[int]:
         return sorted(self.live - self.received)
@@ -95,6 +95,7 @@ class PlantCore:
             self._ring = None
         self.live.discard(i)
         self.fresh.discard(i)
+        self.received.discard(i)
         return bool(self.live) and self.complete and not self.done
 
     def join(self, i: int) -> None:

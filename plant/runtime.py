@@ -116,11 +116,7 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
             nudge_pub.put(NUDGE.pack(tick))
             emit({"kind": "nudge", "tick": tick, "waiting_for": missing})
 
-        def on_control(sample) -> None:
-            i = keys.robot_index(str(sample.key_expr))
-            if i is None or not 1 <= i <= n:
-                rejects.count("key")
-                return
+        def on_control(sample, i: int) -> None:
             msg = rejects.decoded(decode, sample.payload.to_bytes(), kind=Kind.CONTROL, index=i, tag=tag)
             if msg is None:
                 return
@@ -137,8 +133,9 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
             except (ValueError, KeyError, TypeError):
                 rejects.count("go")
 
-        subs = [session.declare_subscriber(keys.all_controls(), direct(on_control)),
-                session.declare_subscriber(keys.go(), on_go)]
+        subs = [session.declare_subscriber(keys.control(i), direct(lambda s, i=i: on_control(s, i)))
+                for i in range(1, n + 1)]  # one per robot: the index comes with the subscription, not the key
+        subs.append(session.declare_subscriber(keys.go(), on_go))
         alive = session.liveliness().declare_token(keys.alive("plant"))
         everyone = {("agent", i) for i in range(1, n + 1)}
         missing = ready.wait_for(everyone, timeout=spec_timeout_s, stop=stop)
