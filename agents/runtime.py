@@ -143,8 +143,15 @@ def run_agent(*, index: int, run: str, transport: Transport, stop: threading.Eve
         if not missing and not stop.is_set():
             ready = session.liveliness().declare_token(keys.ready(index))
             log.info("agent %d ready (neighbours %d and %d)", index, prev, nxt)
+            def supervisor_alive() -> bool:
+                # ask, rather than trust the last liveliness sample: after a freeze the DELETE of the
+                # old link can arrive after the PUT of the new one
+                return any(r.ok is not None for r in session.liveliness().get(keys.alive("orchestrator"),
+                                                                              timeout=1.0))
+
             if _serve(wake=wake, core=core, lock=lock, done=done, stop=stop, presence=presence,
-                      subscribe=subscribe_neighbours, publish=publish, event_pub=event_pub):
+                      subscribe=subscribe_neighbours, publish=publish, event_pub=event_pub,
+                      supervisor_alive=supervisor_alive):
                 lost_supervisor.set()
         elif missing:
             log.error("agent %d: never saw %s", index, sorted(m for m in missing))
@@ -163,7 +170,8 @@ def run_agent(*, index: int, run: str, transport: Transport, stop: threading.Eve
     return 0 if done.is_set() or stop.is_set() else 1
 
 
-def _serve(*, wake, core: AgentCore, lock, done, stop, presence: Presence, subscribe, publish, event_pub) -> bool:
+def _serve(*, wake, core: AgentCore, lock, done, stop, presence: Presence, subscribe, publish, event_pub,
+           supervisor_alive) -> bool:
     """The main thread: neighbour losses, new subscriptions, events; until done or stop.
 
     Returns True if the orchestrator stayed out of sight for SUPERVISOR_GRACE_S (it died, or we are cut
@@ -172,7 +180,9 @@ def _serve(*, wake, core: AgentCore, lock, done, stop, presence: Presence, subsc
     supervisor_gone_at: float | None = None
     while not (done.is_set() or stop.is_set()):
         if supervisor_gone_at is not None and time.monotonic() - supervisor_gone_at > SUPERVISOR_GRACE_S:
-            return True
+            if not supervisor_alive():
+                return True
+            supervisor_gone_at = None
         try:
             item = wake.get(timeout=0.2)
         except queue.Empty:

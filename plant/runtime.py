@@ -58,8 +58,17 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
                     if core.lose(i):
                         box["advance"]()
 
+    pending_join: set[int] = set()  # agents back (ready again) that join at the next tick boundary
+
+    def on_ready(member, up) -> None:
+        role, i = member
+        if up and "core" in box and i not in box["core"].live:
+            with lock:
+                pending_join.add(i)
+
     presence = Presence(keys, on_agent)
     ready = Presence.ready_agents(keys)
+    ready.on_change = on_ready
     with open_session(transport) as session:
         watchers = [presence.subscribe(session), ready.subscribe(session)]
         spec = fetch_spec(session, key=keys.config("plant"), presence=presence, parse=PlantSpec.from_json,
@@ -83,6 +92,12 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
             event_pub.put(json.dumps(event))
 
         def publish_states() -> None:
+            """Release the agents into the current tick (lock held); late returners join here."""
+            for i in sorted(pending_join):
+                if i not in core.live and presence.has(("agent", i)) and ready.has(("agent", i)):
+                    core.join(i)
+                    emit({"kind": "rejoined", "robot": i, "tick": core.tick})
+            pending_join.clear()
             tick_wall[core.tick] = time.time()
             for msg in core.states():
                 state_pubs[msg.index].put(encode(msg, tag=tag))
@@ -192,7 +207,7 @@ def _barrier_loop(*, core: PlantCore, lock, finished, stop, failure, spec: Plant
                         emit({"kind": "lost", "robot": i, "tick": k})
                         core.lose(i)
                 for i in go.get("ready", []):
-                    if ready.has(("agent", i)) and presence.has(("agent", i)):
+                    if i not in core.live and ready.has(("agent", i)) and presence.has(("agent", i)):
                         core.join(i)
                         emit({"kind": "rejoined", "robot": i, "tick": k})
                 holding.pop(0)
