@@ -7,7 +7,7 @@ import logging
 import sys
 from pathlib import Path
 
-from swarmcore.errors import ConfigError, SwarmError
+from swarmcore.errors import ConfigError, SwarmError, report
 from swarmcore.scenario import load_scenario
 from orchestrator.outdir import default_out_dir, prepare_out_dir
 
@@ -82,12 +82,8 @@ def main(argv: list[str] | None = None) -> int:
     logging.captureWarnings(True)
     try:
         return args.handler(args)
-    except ConfigError as exc:
-        print(f"swarm: error: {exc}", file=sys.stderr)
-        return 2
     except SwarmError as exc:
-        print(f"swarm: error: {exc}", file=sys.stderr)
-        return 1
+        return report(exc, program="swarm")
     except KeyboardInterrupt:
         print("swarm: interrupted", file=sys.stderr)
         return 130

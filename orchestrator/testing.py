@@ -67,7 +67,7 @@ class SwarmHarness:
 
     def close(self) -> list[int]:
         """Kill any process a run left behind; returns their pids (an empty list is the expected answer)."""
-        left = [pid for r in self.results for pid in r.pids if _running(pid)]
+        left = [pid for r in self.results for pid in r.pids if process_running(pid)]
         for pid in left:
             try:
                 os.kill(pid, signal.SIGKILL)
@@ -76,7 +76,8 @@ class SwarmHarness:
         return left
 
 
-def _running(pid: int) -> bool:
+def process_running(pid: int) -> bool:
+    """True if ``pid`` exists and is not a zombie (from /proc)."""
     try:
         stat = Path(f"/proc/{pid}/stat").read_text()
     except OSError:

@@ -8,7 +8,7 @@ import sys
 import threading
 from collections.abc import Callable
 
-from swarmcore.errors import ConfigError, SwarmError
+from swarmcore.errors import ConfigError, SwarmError, report
 from swarmcore.keys import valid_run_id
 from swarmcore.process import exit_with_parent, stop_on_signals
 from swarmcore.transport import Transport, add_transport_args, transport_from_args, use_lean_runtime
@@ -41,9 +41,5 @@ def serve(args: argparse.Namespace, name: str, body: Callable[[Transport, thread
         if "signal" in received:
             return EXIT_SIGNAL.get(received["signal"], 1)
         return status
-    except ConfigError as exc:
-        print(f"{name}: error: {exc}", file=sys.stderr)
-        return 2
     except SwarmError as exc:
-        print(f"{name}: error: {exc}", file=sys.stderr)
-        return 1
+        return report(exc, program=name)

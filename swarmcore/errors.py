@@ -11,3 +11,11 @@ class ConfigError(SwarmError, ValueError):
 
 class RunError(SwarmError, RuntimeError):
     """A distributed run failed (a process died, a deadline passed, a peer never joined)."""
+
+
+def report(exc: SwarmError, *, program: str) -> int:
+    """Print ``program: error: <one line>`` to stderr; the exit status: 2 for bad input, 1 otherwise."""
+    import sys
+
+    print(f"{program}: error: {exc}", file=sys.stderr)
+    return 2 if isinstance(exc, ConfigError) else 1

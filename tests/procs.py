@@ -7,6 +7,8 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from orchestrator.testing import process_running as is_running  # noqa: F401  (one definition, shared)
+
 
 def children_of(pid: int) -> list[int]:
     """Direct children of ``pid`` (from /proc)."""
@@ -21,15 +23,6 @@ def children_of(pid: int) -> list[int]:
             if ppid == pid:
                 out.append(int(entry.name))
     return out
-
-
-def is_running(pid: int) -> bool:
-    """True if ``pid`` exists and is not a zombie."""
-    try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-    except OSError:
-        return False
-    return stat.rsplit(")", 1)[1].split()[0] != "Z"
 
 
 def cmdline(pid: int) -> str:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -79,59 +80,58 @@ def test_no_orphans_after_a_normal_run(tmp_path):
     assert not [k for k in kids if is_running(k)]
 
 
-@pytest.mark.parametrize("signum,status", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
-def test_signal_to_orchestrator_stops_every_child(tmp_path, signum, status):
-    path = write(tmp_path, "long", small_scenario_text(robots=4, duration=60.0))
+@contextlib.contextmanager
+def long_run(tmp_path, robots: int):
+    """A run far longer than the test, started through the CLI; yields (process, children) at tick 0.
+
+    Always cleans up: whatever the test did, no process of the run survives it.
+    """
+    path = write(tmp_path, "long", small_scenario_text(robots=robots, duration=60.0))
     proc = start_cli(tmp_path, path, tmp_path / "run")
     try:
         wait_until(lambda: started(tmp_path / "run"), 30, "tick 0")
-        kids = children_of(proc.pid)
-        assert len(kids) == 6  # plant, recorder, 4 agents
-        proc.send_signal(signum)
-        out, err = wait_exit(proc, timeout=10)
-        assert proc.returncode == status, err
-        wait_until(lambda: not [k for k in kids if is_running(k)], 2.0, "children to stop")
-        assert "interrupted" in err and "Traceback" not in err
-        assert not (tmp_path / "run" / "summary.json").exists()
+        yield proc, children_of(proc.pid)
     finally:
         kill_all(children_of(proc.pid))
         proc.kill()
         proc.communicate()
 
 
-def test_child_crash_is_reported_and_cleaned_up(tmp_path):
-    path = write(tmp_path, "long", small_scenario_text(robots=4, duration=60.0))
-    proc = start_cli(tmp_path, path, tmp_path / "run")
+def all_stopped(kids, timeout_s: float, what: str) -> None:
     try:
-        wait_until(lambda: started(tmp_path / "run"), 30, "tick 0")
-        kids = children_of(proc.pid)
+        wait_until(lambda: not [k for k in kids if is_running(k)], timeout_s, what)
+    except AssertionError as exc:
+        raise AssertionError(f"{exc}: still running {[cmdline(k) for k in kids if is_running(k)]}") from None
+
+
+@pytest.mark.parametrize("signum,status", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_signal_to_orchestrator_stops_every_child(tmp_path, signum, status):
+    with long_run(tmp_path, robots=4) as (proc, kids):
+        assert len(kids) == 6  # plant, recorder, 4 agents
+        proc.send_signal(signum)
+        out, err = wait_exit(proc, timeout=10)
+        assert proc.returncode == status, err
+        all_stopped(kids, 2.0, "children to stop")
+        assert "interrupted" in err and "Traceback" not in err
+        assert not (tmp_path / "run" / "summary.json").exists()
+
+
+def test_child_crash_is_reported_and_cleaned_up(tmp_path):
+    with long_run(tmp_path, robots=4) as (proc, kids):
         victim = next(k for k in kids if "--index 3" in cmdline(k))
         os.kill(victim, signal.SIGKILL)
         out, err = wait_exit(proc, timeout=15)
         assert proc.returncode == 1
         assert "agent-3" in err and "-9" in err and len(err.strip().splitlines()) <= 2
-        wait_until(lambda: not [k for k in kids if is_running(k)], 2.0, "children to stop")
+        all_stopped(kids, 2.0, "children to stop")
         assert (tmp_path / "run" / "FAILED").exists() and not (tmp_path / "run" / "summary.json").exists()
-    finally:
-        kill_all(children_of(proc.pid))
-        proc.kill()
-        proc.communicate()
 
 
 def test_orchestrator_killed_takes_children_with_it(tmp_path):
-    path = write(tmp_path, "long", small_scenario_text(robots=3, duration=60.0))
-    proc = start_cli(tmp_path, path, tmp_path / "run")
-    try:
-        wait_until(lambda: started(tmp_path / "run"), 30, "tick 0")
-        kids = children_of(proc.pid)
+    with long_run(tmp_path, robots=3) as (proc, kids):
         proc.kill()
         proc.communicate()
-        try:
-            wait_until(lambda: not [k for k in kids if is_running(k)], 3.0, "children to exit with their parent")
-        except AssertionError as exc:
-            raise AssertionError(f"{exc}: still running {[cmdline(k) for k in kids if is_running(k)]}") from None
-    finally:
-        kill_all(kids)
+        all_stopped(kids, 3.0, "children to exit with their parent")
 
 
 def test_two_concurrent_runs_do_not_interfere(tmp_path):
