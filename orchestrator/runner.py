@@ -37,7 +37,7 @@ from swarmcore.metrics import RobotMetrics
 from swarmcore.scenario import Scenario, load_scenario, scenario_to_toml
 from swarmcore.simulation import Trajectory, formation_references, initial_state
 from swarmcore.specs import AgentSpec, PlantSpec, RecorderSpec, scenario_sections
-from swarmcore.transport import Transport, open_session
+from swarmcore.transport import open_session
 
 log = logging.getLogger(__name__)
 PROGRESS = struct.Struct("<Id")
@@ -293,7 +293,6 @@ class _Run:
     # ------------------------------------------------------------ the run
 
     def execute(self) -> RunResult:
-        import zenoh
 
         sc, keys, layout = self.scenario, self.keys, self.layout
         n, K = sc.swarm.robots, sc.swarm.ticks

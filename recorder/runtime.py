@@ -40,7 +40,6 @@ def sinks_for(spec: RecorderSpec):
 def run_recorder(*, run: str, transport: Transport, stop: threading.Event, spec_timeout_s: float = 30.0) -> int:
     """Record the run until its summary arrives (or ``stop``); returns 0 if no tick is missing."""
     import rerun as rr
-    import zenoh
 
     from recorder.layout import default_blueprint
     from recorder.writer import RunWriter

@@ -13,7 +13,7 @@ import rerun as rr
 
 from recorder import layout as L
 from swarmcore.codec import Frame
-from swarmcore.formation import Reference, desired_position, formation_radii
+from swarmcore.formation import Reference, desired_position
 from swarmcore.jet import Jet
 from swarmcore.metrics import error_series
 from swarmcore.scenario import Scenario
@@ -69,7 +69,7 @@ class RunWriter:
         self.rec.log(L.ROBOTS, rr.Points2D.from_fields(labels=labels, show_labels=True, radii=[0.06] * n),
                      static=True)
         self.rec.log(L.TARGETS, rr.Points2D.from_fields(radii=[0.03] * n, colors=[TARGET] * n), static=True)
-        for name, prefix in L.SERIES.items():
+        for prefix in L.SERIES.values():
             for i in range(1, n + 1):
                 self.rec.log(f"{prefix}/{i}", rr.SeriesLines(names=f"robot {i}", widths=1.0), static=True)
         self._time(0)

@@ -50,10 +50,6 @@ class Presence:
         return cls(keys, pattern=keys.all_ready(),
                    parse=lambda key: ("agent", i) if (i := keys.robot_index(key)) is not None else None)
 
-    def count(self, role: str) -> int:
-        with self.changed:
-            return sum(1 for r, _ in self.present if r == role)
-
     def has(self, member: Member) -> bool:
         with self.changed:
             return member in self.present

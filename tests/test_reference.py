@@ -1,19 +1,21 @@
 import json
-import subprocess
-import sys
 
-import numpy as np
 import pytest
 
 from swarmcore.scenario import load_scenario, parse_scenario
 from orchestrator.compare import compare
 from orchestrator.reference import gain_condition_warning, run_reference
+from swarmcore.metrics import error_series
+from swarmcore.simulation import controller_references, formation_references
+from tests.conftest import ROOT
+
+
+PAPER = ROOT / "scenarios" / "paper.toml"
 
 
 @pytest.fixture(scope="module")
-def paper_table(request):
-    from tests.conftest import ROOT
-    return compare(load_scenario(ROOT / "scenarios" / "paper.toml"))
+def paper_table():
+    return compare(load_scenario(PAPER))
 
 
 def test_table1_claim_holds_on_the_paper_scenario(paper_table):
@@ -24,15 +26,11 @@ def test_table1_claim_holds_on_the_paper_scenario(paper_table):
 def test_every_error_converges(paper_table):
     for m in paper_table.sync + paper_table.nonsync:
         assert m.final_position_error < 1e-3
-    ref = run_reference(load_scenario(__import__("tests.conftest").conftest.ROOT / "scenarios" / "paper.toml"))
-    final = ref.trajectory.q[-1]
-    from orchestrator.summary import trajectory_metrics
-    from swarmcore.metrics import error_series
-    from swarmcore.simulation import controller_references, formation_references
+    ref = run_reference(load_scenario(PAPER))
     f = formation_references(ref.scenario)
     s = error_series(q=ref.trajectory.q, controller=controller_references(ref.scenario, f), formation=f)
     assert s.sync[-1].max() < 1e-3 and s.position[-1].max() < 1e-3
-    assert final.shape == (20, 2)
+    assert ref.trajectory.q[-1].shape == (20, 2)
 
 
 def test_summary_schema(tmp_path):
