@@ -25,7 +25,6 @@ from swarmcore.specs import AgentSpec
 from swarmcore.transport import Transport, direct, open_session
 
 log = logging.getLogger(__name__)
-SUPERVISOR_GRACE_S = 3.0  # [s] how long the orchestrator may be out of sight before this agent gives up
 
 
 def run_agent(*, index: int, run: str, transport: Transport, stop: threading.Event,
@@ -151,7 +150,7 @@ def run_agent(*, index: int, run: str, transport: Transport, stop: threading.Eve
 
             if _serve(wake=wake, core=core, lock=lock, done=done, stop=stop, presence=presence,
                       subscribe=subscribe_neighbours, publish=publish, event_pub=event_pub,
-                      supervisor_alive=supervisor_alive):
+                      supervisor_alive=supervisor_alive, grace_s=spec.supervisor_grace_s):
                 lost_supervisor.set()
         elif missing:
             log.error("agent %d: never saw %s", index, sorted(m for m in missing))
@@ -171,15 +170,15 @@ def run_agent(*, index: int, run: str, transport: Transport, stop: threading.Eve
 
 
 def _serve(*, wake, core: AgentCore, lock, done, stop, presence: Presence, subscribe, publish, event_pub,
-           supervisor_alive) -> bool:
+           supervisor_alive, grace_s: float) -> bool:
     """The main thread: neighbour losses, new subscriptions, events; until done or stop.
 
-    Returns True if the orchestrator stayed out of sight for SUPERVISOR_GRACE_S (it died, or we are cut
+    Returns True if the orchestrator stayed out of sight for ``grace_s`` (it died, or we are cut
     off for good); a shorter absence, e.g. while this process was frozen, is ridden out.
     """
     supervisor_gone_at: float | None = None
     while not (done.is_set() or stop.is_set()):
-        if supervisor_gone_at is not None and time.monotonic() - supervisor_gone_at > SUPERVISOR_GRACE_S:
+        if supervisor_gone_at is not None and time.monotonic() - supervisor_gone_at > grace_s:
             if not supervisor_alive():
                 return True
             supervisor_gone_at = None

@@ -16,6 +16,10 @@ def add_runtime_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, default=None, help="run directory (default: runs/<scenario>-<time>)")
     p.add_argument("--force", action="store_true", help="allow writing into an existing non-empty --out")
     p.add_argument("--port", type=int, default=None, help="loopback port to listen on (default: a free one)")
+    p.add_argument("--hosts", type=Path, default=None, metavar="FILE",
+                   help="host file: which processes run on which machine (docs/multi-host.md)")
+    p.add_argument("--startup-timeout", type=float, default=60.0, metavar="S",
+                   help="fail if not every process has joined after this long [s] (default 60)")
     p.add_argument("--tick-deadline", type=float, default=5.0, metavar="S",
                    help="fail if one tick's controls take longer than this [s] (default 5)")
     p.add_argument("--no-progress", action="store_true", help="no progress output")
@@ -58,13 +62,16 @@ def _cmd_run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--port {args.port}: must be 1..65535")
     if args.tick_deadline <= 0:
         raise ConfigError(f"--tick-deadline {args.tick_deadline!r}: must be > 0")
+    if args.startup_timeout <= 0:
+        raise ConfigError(f"--startup-timeout {args.startup_timeout!r}: must be > 0")
     mode, *rest = args.viewer
     if (mode == "connect") != bool(rest) or len(rest) > 1:
         raise ConfigError(f"--viewer {' '.join(args.viewer)}: use none, spawn, web, or connect URL")
     try:
         result = run(args.scenario, out=args.out, force=args.force, port=args.port,
                      progress=not args.no_progress, tick_deadline_s=args.tick_deadline,
-                     record=not args.no_record, viewer=mode, viewer_url=rest[0] if rest else None)
+                     record=not args.no_record, viewer=mode, viewer_url=rest[0] if rest else None,
+                     hosts=args.hosts, startup_timeout_s=args.startup_timeout)
     except RunInterrupted as exc:
         import sys
         print(f"swarm: {exc}", file=sys.stderr)

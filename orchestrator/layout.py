@@ -6,7 +6,7 @@ import socket
 from dataclasses import dataclass
 
 from swarmcore.errors import ConfigError
-from swarmcore.transport import Transport
+from swarmcore.transport import LEASE_MS, Transport
 
 
 def check_port_free(port: int) -> None:
@@ -35,47 +35,92 @@ def free_ports(count: int) -> list[int]:
             s.close()
 
 
-@dataclass(frozen=True, slots=True)
-class LocalLayout:
-    """Who listens where and who connects to whom, for a run on this machine.
+def endpoint(address: str, port: int) -> str:
+    """A Zenoh TCP locator (IPv6 addresses bracketed)."""
+    return f"tcp/[{address}]:{port}" if ":" in address else f"tcp/{address}:{port}"
 
-    Every process listens on its own loopback port; agent i connects to the
-    orchestrator, the plant and agent i+1 (so each ring link exists once), the
-    plant to the orchestrator, the recorder to the orchestrator and the plant.
-    Gossip is off: these are all the links there are.
+
+@dataclass(frozen=True, slots=True)
+class Place:
+    """Where one process listens, and how it is started (None: by hand)."""
+
+    address: str
+    port: int
+    launcher: tuple[str, ...] | None = ()  # argv prefix, e.g. ("ip", "netns", "exec", "h1")
+    host: str = "local"
+
+    @property
+    def endpoint(self) -> str:
+        return endpoint(self.address, self.port)
+
+
+@dataclass(frozen=True, slots=True)
+class Layout:
+    """Who listens where and who connects to whom, for one run.
+
+    Every process listens on its own endpoint; agent i connects to the
+    orchestrator, the plant and agents i+1 .. i+reach (so each ring link exists
+    once, and a rewire around lost robots finds a direct link), the plant to the
+    orchestrator, the recorder to the orchestrator and the plant. Gossip is off:
+    these are all the links there are.
     """
 
-    hub: int
-    plant: int
-    recorder: int
-    viewer: int  # gRPC port for a spawned viewer or the web viewer's data server
+    hub: Place
+    plant: Place
+    recorder: Place
+    agents: tuple[Place, ...]  # agent i at [i-1]
+    viewer: int  # gRPC port for a spawned viewer or the web viewer's data server (recorder's host)
     web: int  # HTTP port of the web viewer
-    agents: tuple[int, ...]  # port of agent i at [i-1]
     reach: int = 1  # agent i links to agents i+1 .. i+reach (faults need robots beyond the neighbours)
+    supervisor_grace_s: float = 3.0  # [s] how long a process may lose sight of the orchestrator
+    lease_ms: int = LEASE_MS  # [ms] Zenoh lease of every session
 
     @staticmethod
-    def allocate(robots: int, hub: int | None = None, reach: int = 1) -> LocalLayout:
+    def local(robots: int, hub: int | None = None, reach: int = 1) -> Layout:
+        """Everything on this machine, on free loopback ports."""
         ports = free_ports(robots + 5)
-        return LocalLayout(hub=hub or ports[0], plant=ports[1], recorder=ports[2], viewer=ports[3], web=ports[4],
-                           agents=tuple(ports[5:]), reach=reach)
+        here = "127.0.0.1"
+        return Layout(hub=Place(here, hub or ports[0]), plant=Place(here, ports[1]),
+                      recorder=Place(here, ports[2]), viewer=ports[3], web=ports[4],
+                      agents=tuple(Place(here, p) for p in ports[5:]), reach=min(reach, max(robots - 1, 1)))
 
     @staticmethod
-    def endpoint(port: int) -> str:
-        return f"tcp/127.0.0.1:{port}"
+    def from_hosts(plan, robots: int, reach: int = 1) -> Layout:
+        """The processes placed as the host file says; ports counted up from each host's base_port.
+
+        A host cut off takes all its robots along: the reach covers its longest block of ring
+        neighbours, so the robots on either side have a direct link to rewire over.
+        """
+        plan.check_robots(robots)
+        next_port = {h.name: h.base_port for h in plan.hosts}
+
+        def place(host) -> Place:
+            port = next_port[host.name]
+            next_port[host.name] += 1
+            return Place(host.address, port, launcher=host.launcher(), host=host.name)
+
+        plant = place(plan.plant_host)
+        recorder = place(plan.recorder_host)
+        viewer, web = place(plan.recorder_host).port, place(plan.recorder_host).port
+        agents = tuple(place(plan.host_of_robot(i)) for i in range(1, robots + 1))
+        reach = min(max(reach, plan.longest_block() + 1), max(robots - 1, 1))
+        return Layout(hub=Place(plan.address, plan.port, host="orchestrator"), plant=plant, recorder=recorder,
+                      agents=agents, viewer=viewer, web=web, reach=reach,
+                      supervisor_grace_s=plan.supervisor_grace_s, lease_ms=plan.lease_ms)
 
     def hub_transport(self) -> Transport:
-        return Transport(listen=(self.endpoint(self.hub),), gossip=False)
+        return Transport(lease_ms=self.lease_ms, listen=(self.hub.endpoint,), gossip=False)
 
     def plant_transport(self) -> Transport:
-        return Transport(listen=(self.endpoint(self.plant),), connect=(self.endpoint(self.hub),), gossip=False)
+        return Transport(lease_ms=self.lease_ms, listen=(self.plant.endpoint,), connect=(self.hub.endpoint,), gossip=False)
 
     def recorder_transport(self) -> Transport:
-        connect = (self.endpoint(self.hub), self.endpoint(self.plant))
-        return Transport(listen=(self.endpoint(self.recorder),), connect=connect, gossip=False)
+        connect = (self.hub.endpoint, self.plant.endpoint)
+        return Transport(lease_ms=self.lease_ms, listen=(self.recorder.endpoint,), connect=connect, gossip=False)
 
     def agent_transport(self, i: int) -> Transport:
         n = len(self.agents)
         ahead = [(i - 1 + step) % n + 1 for step in range(1, self.reach + 1)]
-        connect = (self.endpoint(self.hub), self.endpoint(self.plant),
-                   *(self.endpoint(self.agents[j - 1]) for j in ahead if j != i))
-        return Transport(listen=(self.endpoint(self.agents[i - 1]),), connect=connect, gossip=False)
+        connect = (self.hub.endpoint, self.plant.endpoint,
+                   *(self.agents[j - 1].endpoint for j in ahead if j != i))
+        return Transport(lease_ms=self.lease_ms, listen=(self.agents[i - 1].endpoint,), connect=connect, gossip=False)

@@ -25,7 +25,8 @@ import numpy as np
 
 from orchestrator.children import Child, ChildGroup
 from orchestrator.faults import FaultExecutor, link_reach, receive_windows
-from orchestrator.layout import LocalLayout, check_port_free
+from orchestrator.hosts import HostPlan, load_hosts
+from orchestrator.layout import Layout, Place, check_port_free
 from orchestrator.outdir import default_out_dir, prepare_out_dir
 from orchestrator.progress import ProgressView
 from orchestrator.summary import survivor_metrics, summary_dict, trajectory_metrics, write_json
@@ -100,6 +101,7 @@ class _Events:
     tick: int | None = None
     lock: threading.Lock = field(default_factory=threading.Lock)
     publish: Any = None  # called with each event's JSON once the session is up
+    echo: bool = False  # log each event after tick 0 (with the progress output)
 
     def add(self, kind: str, **detail: Any) -> None:
         self.record({"kind": kind, "tick": self.tick, **detail})
@@ -108,6 +110,8 @@ class _Events:
         event = {**event, "wall_s": round(time.monotonic() - self.t0, 6)}
         with self.lock:
             self.items.append(event)
+        if self.echo and event.get("tick") is not None:  # after tick 0: worth a line of its own
+            log.info("event %s", " ".join(f"{k}={v}" for k, v in event.items() if k != "wall_s"))
         if self.publish is not None:
             self.publish(json.dumps(event))
 
@@ -118,7 +122,8 @@ VIEWERS = ("none", "spawn", "connect", "web")
 def run(scenario: Scenario | str | Path, *, out: Path | str | None = None, force: bool = False,
         port: int | None = None, progress: bool = True, record: bool = True, viewer: str = "none",
         viewer_url: str | None = None, faults: list[Fault] | tuple[Fault, ...] = (), policy: Policy | None = None,
-        tick_deadline_s: float = 5.0, startup_timeout_s: float = 60.0) -> RunResult:
+        tick_deadline_s: float = 5.0, startup_timeout_s: float = 60.0,
+        hosts: HostPlan | str | Path | None = None) -> RunResult:
     """Run a scenario distributed: one plant process and one process per robot.
 
     Parameters
@@ -133,6 +138,8 @@ def run(scenario: Scenario | str | Path, *, out: Path | str | None = None, force
     policy : lost-neighbour / uncontrolled-robot policy (default: the scenario's).
     tick_deadline_s : longest the plant waits for one tick's controls before failing the run [s].
     startup_timeout_s : longest wait for every process to join [s].
+    hosts : a host file (or :class:`~orchestrator.hosts.HostPlan`) placing the processes on several
+        machines or network namespaces (``docs/multi-host.md``); default: all on this machine.
 
     Raises
     ------
@@ -146,10 +153,16 @@ def run(scenario: Scenario | str | Path, *, out: Path | str | None = None, force
         raise ConfigError("--viewer connect needs a URL, e.g. rerun+http://127.0.0.1:9876/proxy")
     if viewer != "none" and not record:
         raise ConfigError("--viewer needs the recorder: drop --no-record")
+    if port is not None and hosts is not None:
+        raise ConfigError("--port and --hosts: give one (the host file's [orchestrator] port sets the port)")
     if port is not None:
         check_port_free(port)
+    if hosts is not None and not isinstance(hosts, HostPlan):
+        hosts = load_hosts(hosts)
     if not isinstance(scenario, Scenario):
         scenario = load_scenario(scenario)
+    if hosts is not None:
+        hosts.check_robots(scenario.swarm.robots)
     if faults or policy is not None:
         scenario = scenario.with_faults(tuple(faults), policy=policy)
     out_dir = prepare_out_dir(Path(out) if out is not None else default_out_dir(scenario.name), force=force)
@@ -159,7 +172,8 @@ def run(scenario: Scenario | str | Path, *, out: Path | str | None = None, force
     received: dict[str, int] = {}
     restore = _install_signal_handlers(stop, received)
     try:
-        layout = LocalLayout.allocate(scenario.swarm.robots, hub=port, reach=link_reach(scenario))
+        n, reach = scenario.swarm.robots, link_reach(scenario)
+        layout = Layout.local(n, hub=port, reach=reach) if hosts is None else Layout.from_hosts(hosts, n, reach)
         job = _Run(scenario=scenario, out_dir=out_dir, layout=layout,
                    record=record, viewer=viewer, viewer_url=viewer_url, show_progress=progress,
                    tick_deadline_s=tick_deadline_s, startup_timeout_s=startup_timeout_s, stop=stop)
@@ -192,7 +206,7 @@ class _Run:
 
     scenario: Scenario
     out_dir: Path
-    layout: LocalLayout
+    layout: Layout
     record: bool
     viewer: str
     viewer_url: str | None
@@ -208,12 +222,14 @@ class _Run:
         self.keys = Keys(self.run_id)
         self.children = ChildGroup(self.out_dir / "logs")
         self.holds: list[int] = []
+        self.manual: list[str] = []  # commands of the processes started by hand (host file)
         self.session = None
         self.executor = FaultExecutor(
             scenario=self.scenario, keys=self.keys, pid_of=self._agent_pid, respawn=self._respawn,
             put=lambda key, payload: self.session.put(key, payload),
             record_event=self.events.add, current_tick=lambda: self.events.tick, stop=self.stop)
         self.specs = self._specs()
+        self.events.echo = self.show_progress
 
     def _agent_pid(self, robot: int) -> int | None:
         child = self.children.latest(f"agent-{robot}")
@@ -221,8 +237,16 @@ class _Run:
 
     def _respawn(self, robot: int) -> None:
         common = ["--run", self.run_id, "--spec-timeout", str(self.startup_timeout_s)]
-        self.children.spawn(f"agent-{robot}", [sys.executable, "-m", "agents", "--index", str(robot), *common,
-                                               *self.layout.agent_transport(robot).to_args()])
+        self._start(f"agent-{robot}", self.layout.agents[robot - 1],
+                    ["agents", "--index", str(robot), *common, *self.layout.agent_transport(robot).to_args()])
+
+    def _start(self, name: str, place: Place, argv: list[str]) -> None:
+        """Spawn ``python -m argv`` where ``place`` says; a process started by hand gets its command logged."""
+        if place.launcher is None:
+            command = "swarm " + " ".join(["agent" if argv[0] == "agents" else argv[0], *argv[1:]])
+            self.manual.append(f"# on {place.host}:\n{command}")
+            return
+        self.children.spawn(name, [*place.launcher, sys.executable, "-m", *argv])
 
     def on_hold(self, sample) -> None:
         data = sample.payload.to_bytes()
@@ -248,7 +272,8 @@ class _Run:
             loss, delay = receive_windows(sc, i)
             specs[self.keys.config("agent", i)] = AgentSpec(index=i, scenario=sections,
                                                             neighbour_policy=sc.policy.neighbour,
-                                                            loss=loss, delay=delay).to_json()
+                                                            loss=loss, delay=delay,
+                                                            supervisor_grace_s=self.layout.supervisor_grace_s).to_json()
         q0, v0 = initial_state(sc, formation_references(sc))
         specs[self.keys.config("plant")] = PlantSpec(
             robots=sc.swarm.robots, dt=sc.swarm.dt, ticks=sc.swarm.ticks, q0=q0.tolist(), v0=v0.tolist(),
@@ -302,7 +327,7 @@ class _Run:
         failure: str | None = None
         result: RunResult | None = None
         log.info("run %s: %d robots, %d ticks; listening on %s; output in %s", self.run_id, n, K,
-                 layout.endpoint(layout.hub), self.out_dir)
+                 layout.hub.endpoint, self.out_dir)
         if self.viewer == "web":
             log.info("web viewer: http://127.0.0.1:%d/?url=rerun%%2Bhttp://127.0.0.1:%d/proxy",
                      layout.web, layout.viewer)
@@ -319,7 +344,8 @@ class _Run:
             try:
                 self._spawn_all()
                 self.events.add("launch", processes=len(self.children.children))
-                failure = self._supervise(view)
+                self._announce_manual()
+                failure = self._supervise(view, presence)
                 if failure is None and not self.stop.is_set():
                     agents_done = self.children.wait(5.0, only=lambda c: c.name.startswith("agent-"))
                     if not agents_done:
@@ -350,11 +376,32 @@ class _Run:
             raise RunError("run stopped before the end")
         return result
 
-    def _supervise(self, view: ProgressView) -> str | None:
+    def _announce_manual(self) -> None:
+        if not self.manual:
+            return
+        path = self.out_dir / "manual-commands.txt"
+        path.write_text("\n".join(self.manual) + "\n", encoding="utf-8")
+        log.info("waiting up to %g s for %d process(es) started by hand; their commands are in %s:\n%s",
+                 self.startup_timeout_s, len(self.manual), path, "\n".join(self.manual))
+
+    def _missing(self, presence: Presence) -> list[str]:
+        """Processes not (yet) holding their liveliness token."""
+        expected = [("plant", None), *(("agent", i) for i in range(1, self.scenario.swarm.robots + 1))]
+        if self.record:
+            expected.append(("recorder", None))
+        gone = [m for m in expected if m not in presence.present]
+        return [role if i is None else f"{role}-{i}" + _where(self.layout.agents[i - 1]) for role, i in gone]
+
+    def _supervise(self, view: ProgressView, presence: Presence) -> str | None:
         """Wait for the plant to finish, acting at fault holds; a message if a process dies unexpectedly."""
         plant = self.children.children["plant"]
         last_tick = -1
+        started = time.monotonic()
         while not self.stop.is_set():
+            if not self.tick0_wall and time.monotonic() - started > self.startup_timeout_s:
+                missing = self._missing(presence)
+                return (f"not every process joined within {self.startup_timeout_s:g} s; missing: "
+                        + (", ".join(missing) if missing else "none (they joined but the plant never started)"))
             while self.holds:
                 tick = self.holds.pop(0)
                 self.events.tick = tick  # the plant is held here: events now happen at exactly this tick
@@ -373,15 +420,14 @@ class _Run:
         return None
 
     def _spawn_all(self) -> None:
-        py, layout = sys.executable, self.layout
+        layout = self.layout
         common = ["--run", self.run_id, "--spec-timeout", str(self.startup_timeout_s)]
         if self.record:
-            self.children.spawn("recorder", [py, "-m", "recorder", *common, *layout.recorder_transport().to_args()])
-        self.children.spawn("plant", [py, "-m", "plant", "--out", str(self.out_dir), *common,
-                                      *layout.plant_transport().to_args()])
+            self._start("recorder", layout.recorder, ["recorder", *common, *layout.recorder_transport().to_args()])
+        self._start("plant", layout.plant, ["plant", "--out", str(self.out_dir), *common,
+                                            *layout.plant_transport().to_args()])
         for i in range(1, self.scenario.swarm.robots + 1):
-            self.children.spawn(f"agent-{i}", [py, "-m", "agents", "--index", str(i), *common,
-                                               *layout.agent_transport(i).to_args()])
+            self._respawn(i)
 
     def _finish(self, launch: float) -> RunResult:
         sc, out_dir, children = self.scenario, self.out_dir, self.children
@@ -438,6 +484,10 @@ def fault_rates(tick_wall: np.ndarray, *, first: int, last: int, span: int = 100
 
     return {"ticks_per_s_before_faults": rate(first - span, first - 1),
             "ticks_per_s_after_faults": rate(last + 5, last + 5 + span)}
+
+
+def _where(place: Place) -> str:
+    return "" if place.host == "local" else f" (host {place.host})"
 
 
 def _death_message(child: Child) -> str:

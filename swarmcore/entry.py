@@ -11,7 +11,7 @@ from collections.abc import Callable
 from swarmcore.errors import ConfigError, SwarmError, report
 from swarmcore.keys import valid_run_id
 from swarmcore.process import exit_with_parent, stop_on_signals
-from swarmcore.transport import Transport, add_transport_args, transport_from_args, use_lean_runtime
+from swarmcore.transport import Transport, add_transport_args, transport_from_args, use_lean_runtime, zenoh_logs_to_process_log
 
 EXIT_SIGNAL = {2: 130, 15: 143}  # SIGINT, SIGTERM
 
@@ -34,6 +34,7 @@ def serve(args: argparse.Namespace, name: str, body: Callable[[Transport, thread
             raise ConfigError(f"--spec-timeout {args.spec_timeout!r}: must be > 0")
         transport = transport_from_args(args)
         use_lean_runtime()
+        zenoh_logs_to_process_log()
         exit_with_parent()
         stop = threading.Event()
         received = stop_on_signals(stop)

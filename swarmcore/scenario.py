@@ -7,15 +7,33 @@ naming the key, the value and what is allowed. See ``docs/scenarios.md``.
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from swarmcore.control import Gains
 from swarmcore.errors import ConfigError
-from swarmcore.faults import Fault, Policy, fault_to_dict, parse_faults, parse_policy, validate_faults
-from swarmcore.formation import Circle, Ellipse, Formation, Stage, Superellipse, robots_on_axis
+from swarmcore.faults import (
+    Fault,
+    Policy,
+    fault_to_dict,
+    parse_faults,
+    parse_policy,
+    validate_faults,
+)
+from swarmcore.formation import (
+    Circle,
+    Ellipse,
+    Formation,
+    Stage,
+    Superellipse,
+    robots_on_axis,
+)
+from swarmcore.tomltable import Table as _Table
+from swarmcore.tomltable import non_negative as _non_negative
+from swarmcore.tomltable import one_of as _one_of
+from swarmcore.tomltable import positive as _positive
+from swarmcore.tomltable import read_toml
 
 SHAPES = ("ellipse", "circle", "superellipse")
 MODES = ("sync", "nonsync")
@@ -137,92 +155,10 @@ def _curve(shape: str, exponent: float):
 
 # ---------------------------------------------------------------- validation
 
-Check = Callable[[Any], str | None]  # returns what is allowed when the value is wrong
-
-
-def _positive(x: Any) -> str | None:
-    return None if x > 0 else "must be > 0"
-
-
-def _non_negative(x: Any) -> str | None:
-    return None if x >= 0 else "must be >= 0"
-
-
-def _one_of(choices: tuple[str, ...]) -> Check:
-    return lambda x: None if x in choices else "must be one of " + ", ".join(f'"{c}"' for c in choices)
-
-
-class _Table:
-    """Reads one TOML table strictly: known keys, right types, checked values."""
-
-    def __init__(self, raw: Any, *, name: str, source: str) -> None:
-        self.name, self.source = name, source
-        if not isinstance(raw, dict):
-            self.fail(None, raw, "must be a table")
-        self.raw = dict(raw)
-        self.seen: set[str] = set()
-
-    def fail(self, key: str | None, value: Any, allowed: str) -> None:
-        where = f"[{self.name}]" + (f" {key}" if key else "")
-        raise ConfigError(f"{self.source}: {where} = {_show(value)}: {allowed}")
-
-    def get(self, key: str, kind: type, default: Any = ..., check: Check | None = None) -> Any:
-        self.seen.add(key)
-        if key not in self.raw:
-            if default is ...:
-                raise ConfigError(f"{self.source}: [{self.name}] {key} is missing: it is required")
-            return default
-        value = self.raw[key]
-        if kind is bool:
-            ok = isinstance(value, bool)
-        elif kind is float:
-            ok = isinstance(value, (int, float)) and not isinstance(value, bool)
-            value = float(value) if ok else value
-        else:
-            ok = isinstance(value, kind) and not isinstance(value, bool)
-        if not ok:
-            self.fail(key, value, f"must be {_KIND_NAMES[kind]}")
-        if kind is float and not math.isfinite(value):
-            self.fail(key, value, "must be a finite number")
-        if check is not None and (allowed := check(value)) is not None:
-            self.fail(key, value, allowed)
-        return value
-
-    def done(self) -> None:
-        unknown = sorted(set(self.raw) - self.seen)
-        if unknown:
-            key = unknown[0]
-            allowed = ", ".join(sorted(self.seen))
-            raise ConfigError(f"{self.source}: [{self.name}] unknown key {key!r}: allowed keys are {allowed}")
-
-
-_KIND_NAMES = {int: "an integer", float: "a number", str: "a string", bool: "true or false", list: "an array"}
-
-
-def _show(value: Any) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, str):
-        return f'"{value}"'
-    if isinstance(value, dict):
-        return "{...}"
-    return repr(value)
-
-
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario file."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: no such scenario file") from None
-    except (IsADirectoryError, PermissionError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{path}: cannot read the scenario file ({exc.__class__.__name__})") from None
-    try:
-        raw = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
-    return parse_scenario(raw, source=str(path), name=path.stem)
+    return parse_scenario(read_toml(path, what="scenario file"), source=str(path), name=path.stem)
 
 
 def parse_scenario(raw: dict[str, Any], *, source: str = "scenario", name: str = "scenario") -> Scenario:

@@ -24,6 +24,7 @@ class AgentSpec:
     neighbour_policy: str = "rewire"
     loss: list | None = None  # [start tick, end tick, probability] of this robot's receive-path loss
     delay: list | None = None  # [start tick, end tick, ticks] of this robot's receive-path delay
+    supervisor_grace_s: float = 3.0  # [s] how long the orchestrator may be out of sight before giving up
 
     def to_json(self) -> bytes:
         return json.dumps({"version": SPEC_VERSION, **asdict(self)}).encode()

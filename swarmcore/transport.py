@@ -35,6 +35,7 @@ class Transport:
     config_file: Path | None = None
     multicast: bool = False
     gossip: bool = True
+    lease_ms: int = LEASE_MS
 
     def to_args(self) -> list[str]:
         """The same settings as command-line flags (for starting a child process)."""
@@ -47,6 +48,8 @@ class Transport:
             args += ["--config", str(self.config_file)]
         if not self.gossip:
             args.append("--no-gossip")
+        if self.lease_ms != LEASE_MS:
+            args += ["--lease-ms", str(self.lease_ms)]
         return args
 
 
@@ -62,16 +65,21 @@ def add_transport_args(parser: argparse.ArgumentParser) -> None:
                    help="a Zenoh JSON5 configuration file, applied before the flags above")
     g.add_argument("--no-gossip", dest="gossip", action="store_false",
                    help="do not discover peers through gossip: connect only to the --connect endpoints")
+    g.add_argument("--lease-ms", type=int, default=LEASE_MS, metavar="MS",
+                   help=f"a silent peer is dropped after this long (default {LEASE_MS}; docs/multi-host.md)")
 
 
 def transport_from_args(args: argparse.Namespace) -> Transport:
     for e in [*args.connect, *args.listen]:
         if "/" not in e:
             raise ConfigError(f"endpoint {e!r}: must look like PROTOCOL/ADDRESS:PORT, e.g. tcp/127.0.0.1:7447")
+    if not 100 <= args.lease_ms <= 600_000:
+        raise ConfigError(f"--lease-ms {args.lease_ms}: must be 100..600000")
     if args.config is not None and not args.config.is_file():
         raise ConfigError(f"--config {args.config}: no such Zenoh configuration file")
     return Transport(mode=args.mode, connect=tuple(args.connect),
-                     listen=tuple(args.listen) or ("tcp/127.0.0.1:0",), config_file=args.config, gossip=args.gossip)
+                     listen=tuple(args.listen) or ("tcp/127.0.0.1:0",), config_file=args.config, gossip=args.gossip,
+                     lease_ms=args.lease_ms)
 
 
 def use_lean_runtime() -> None:
@@ -79,6 +87,20 @@ def use_lean_runtime() -> None:
     import os
 
     os.environ.setdefault("ZENOH_RUNTIME", LEAN_RUNTIME)
+
+
+#: Zenoh's warnings and errors, minus two that every gossip-off start prints and that mean nothing here.
+ZENOH_LOG = "warn,zenoh::net::routing::hat::peer=error,zenoh::net::runtime::orchestrator=error"
+
+
+def zenoh_logs_to_process_log() -> None:
+    """Zenoh's own warnings and errors into this child process's log (``RUST_LOG`` overrides).
+
+    zenoh-python writes them to stdout, which a child started by ``swarm run`` sends to its log file.
+    """
+    import zenoh
+
+    zenoh.init_log_from_env_or(ZENOH_LOG)
 
 
 def zenoh_config(transport: Transport):
@@ -96,7 +118,7 @@ def zenoh_config(transport: Transport):
     conf.insert_json5("connect/endpoints", json.dumps(list(transport.connect)))
     conf.insert_json5("listen/endpoints", json.dumps(list(transport.listen)))
     conf.insert_json5("connect/retry", "{period_init_ms: 100, period_max_ms: 200}")
-    conf.insert_json5("transport/link/tx/lease", str(LEASE_MS))
+    conf.insert_json5("transport/link/tx/lease", str(transport.lease_ms))
     return conf
 
 

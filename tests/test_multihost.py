@@ -1,0 +1,129 @@
+"""Multi-host runs: host files, and real network namespaces standing in for machines.
+
+``pytest -k multihost`` selects every test here. The namespace tests need root
+(CI runs as root); elsewhere they are skipped with the reason.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from orchestrator import run
+from orchestrator.hosts import parse_hosts
+from orchestrator.layout import Layout, free_ports
+from orchestrator.netns import NetnsLab, unavailable
+from swarmcore.errors import ConfigError, RunError
+from tests.conftest import ROOT, small_scenario_text
+
+NO_NETNS = unavailable()
+needs_netns = pytest.mark.skipif(NO_NETNS is not None, reason=f"multi-host namespace tests skipped: {NO_NETNS}")
+
+
+def hosts_doc(**extra_host) -> dict:
+    return {"orchestrator": {"address": "127.0.0.1"},
+            "host": [{"name": "a", "address": "127.0.0.1", "plant": True, "robots": "1-3"},
+                     {"name": "b", "address": "127.0.0.1", "robots": [4, 5], **extra_host}]}
+
+
+def test_multihost_host_file_places_processes():
+    plan = parse_hosts(hosts_doc(base_port=8000))
+    layout = Layout.from_hosts(plan, robots=5)
+    assert [p.host for p in layout.agents] == ["a", "a", "a", "b", "b"]
+    assert [p.port for p in layout.agents[3:]] == [8000, 8001]
+    assert layout.plant.host == "a" and layout.recorder.host == "a"
+    # a host cut off takes its block of ring neighbours: robot 3 must reach robot 1 directly (and 5 -> 4 ... 3)
+    assert layout.reach == 4
+    assert layout.hub.endpoint == "tcp/127.0.0.1:7447"
+
+
+@pytest.mark.parametrize(("doc", "message"), [
+    ({"host": [{"name": "a", "address": "127.0.0.1", "plant": True}]}, "[orchestrator] address is missing"),
+    (hosts_doc(address="10.0.0"), "must be an IP address"),
+    (hosts_doc(robots="1-x"), "robots"),
+    (hosts_doc(start="ssh"), 'must be one of "local", "netns", "manual"'),
+    (hosts_doc(start="netns"), "needs netns"),
+    (hosts_doc(plant=True), "exactly one host runs the plant"),
+    (hosts_doc(colour="red"), "unknown key 'colour'"),
+    (hosts_doc(robots=[3, 4, 5]), "robot 3 is on both"),
+    ({**hosts_doc(), "extra": {}}, "unknown table [extra]"),
+])
+def test_multihost_bad_host_file(doc, message):
+    with pytest.raises(ConfigError) as err:
+        plan = parse_hosts(doc, source="hosts.toml")
+        plan.check_robots(5)
+    assert message in str(err.value) and "\n" not in str(err.value)
+
+
+def test_multihost_missing_robots_are_named(tmp_path):
+    """Robots placed on a host started by hand that never joins: the run ends naming them."""
+    scenario = tmp_path / "s.toml"
+    scenario.write_text(small_scenario_text(robots=4, duration=0.1))
+    hub, here, far = free_ports(3)
+    hosts = tmp_path / "hosts.toml"
+    hosts.write_text(f"""
+[orchestrator]
+address = "127.0.0.1"
+port = {hub}
+[[host]]
+name = "here"
+address = "127.0.0.1"
+plant = true
+robots = "1-2"
+base_port = {here}
+[[host]]
+name = "faraway"
+address = "127.0.0.1"
+start = "manual"
+robots = "3-4"
+base_port = {far}
+""")
+    with pytest.raises(RunError) as err:
+        run(scenario, out=tmp_path / "run", progress=False, record=False, hosts=hosts, startup_timeout_s=4.0)
+    message = str(err.value)
+    assert "agent-3 (host faraway)" in message and "agent-4 (host faraway)" in message
+    assert "agent-1" not in message and "\n" not in message
+    commands = (tmp_path / "run" / "manual-commands.txt").read_text()
+    assert "swarm agent --index 3" in commands and f"--connect tcp/127.0.0.1:{hub}" in commands
+
+
+@pytest.fixture(scope="module")
+def lab():
+    if NO_NETNS is not None:
+        pytest.skip(f"multi-host namespace tests skipped: {NO_NETNS}")
+    with NetnsLab(hosts=("h0", "h1", "h2")) as made:
+        yield made
+
+
+def run_in_lab(lab, tmp_path, scenario, hosts_text, *extra):
+    hosts = tmp_path / "hosts.toml"
+    hosts.write_text(hosts_text)
+    out = tmp_path / "run"
+    done = subprocess.run([*lab.exec_argv("h0"), sys.executable, "-m", "orchestrator", "run", str(scenario),
+                           "--hosts", str(hosts), "--out", str(out), "--no-progress", "--startup-timeout", "60",
+                           *extra], cwd=ROOT, capture_output=True, text=True, timeout=180)
+    assert done.returncode == 0, done.stderr[-3000:]
+    return out
+
+
+@needs_netns
+@pytest.mark.integration
+def test_multihost_namespaces_equal_single_host(lab, tmp_path):
+    """Plant on h0, robots on h1 and h2: the same trajectory as the single-host run, to 1e-9."""
+    scenario = tmp_path / "s.toml"
+    scenario.write_text(small_scenario_text(robots=6, duration=0.5))
+    out = run_in_lab(lab, tmp_path, scenario, lab.host_file(plant="h0", robots={"h1": "1-3", "h2": "4-6"}))
+    single = run(scenario, out=tmp_path / "single", progress=False, record=False)
+    with np.load(out / "trace.npz") as trace:
+        assert np.allclose(trace["q"], single.trajectory.q, rtol=0, atol=1e-9)
+        assert np.allclose(trace["v"], single.trajectory.v, rtol=0, atol=1e-9)
+    summary = json.loads((out / "summary.json").read_text())
+    for ra, rb in zip(summary["per_robot"], single.summary["per_robot"], strict=True):
+        assert ra["final_position_error"] == pytest.approx(rb["final_position_error"], abs=1e-9)
+    assert (out / "recording.rrd").stat().st_size > 0
+    # (each process listens on its host's address, which exists only inside that namespace: a process
+    # started anywhere else could not have opened its session)
