@@ -253,6 +253,14 @@ class AgentCore:
             return None
         return _pair(msg.w[0], msg.w[1], msg.dw[0], msg.dw[1]), True
 
+    def waiting_on(self) -> set[int]:
+        """Neighbours whose message for the current tick is still missing (empty when not waiting)."""
+        k = self.tick
+        if k is None or self.own is None or k <= self.last_control_tick:
+            return set()
+        prev, nxt, _ = self.links
+        return {j for side, j in ((PREV, prev), (NEXT, nxt)) if self._side_value(side, k) is None}
+
     def try_control(self) -> ControlMsg | None:
         """tau_i for the current tick once both neighbours are heard; None until then."""
         k = self.tick

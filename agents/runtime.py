@@ -18,7 +18,7 @@ from agents.core import AgentCore, ReceiveFaults
 from swarmcore.codec import Kind, decode, encode, run_tag
 from swarmcore.keys import Keys, ring_neighbours
 from swarmcore.liveliness import Presence
-from swarmcore.process import fetch_spec, undeclare_all
+from swarmcore.process import Sender, fetch_spec, undeclare_all
 from swarmcore.rejects import RejectCounter
 from swarmcore.simulation import controller_references, formation_references
 from swarmcore.specs import AgentSpec
@@ -67,19 +67,29 @@ def run_agent(*, index: int, run: str, transport: Transport, stop: threading.Eve
         event_pub = session.declare_publisher(keys.event(f"agent/{index}"))
         last_coupled: list[bytes] = []
 
-        def publish(coupled, control) -> None:
+        def outbox(coupled, control) -> list:
+            """What to put for these results (lock held); the caller puts them after releasing the lock.
+
+            A put may wait for room in Zenoh's queue, which Zenoh's own threads drain; waiting with the
+            lock held would stall those threads' callbacks behind us (a deadlock until Zenoh gives up).
+            """
+            items = []
             if coupled is not None:
                 data = encode(coupled, tag=tag)
                 last_coupled[:] = [data]
-                coupled_pub.put(data)
+                items.append((coupled_pub, data))
             if control is not None:
                 data = encode(control, tag=tag)
                 last_control[:] = [data]
-                control_pub.put(data)
+                items.append((control_pub, data))
             if core.events:
                 wake.put("events")
             if core.neighbours - set(subs):
                 wake.put("subscribe")
+            return items
+
+        sender = Sender()
+        send = sender.send
 
         def on_state(sample) -> None:
             msg = rejects.decoded(decode, sample.payload.to_bytes(), kind=Kind.STATE, index=index, tag=tag)
@@ -95,7 +105,8 @@ def run_agent(*, index: int, run: str, transport: Transport, stop: threading.Eve
                         rejects.count("tick")
                     return
                 coupled = core.on_state(msg)
-                publish(coupled, core.try_control() if coupled is not None else None)
+                items = outbox(coupled, core.try_control() if coupled is not None else None)
+            send(items)
 
         def on_coupled(sample, j: int) -> None:
             msg = rejects.decoded(decode, sample.payload.to_bytes(), kind=Kind.COUPLED, index=j, tag=tag)
@@ -105,22 +116,22 @@ def run_agent(*, index: int, run: str, transport: Transport, stop: threading.Eve
                 if not core.on_coupled(msg):
                     rejects.count("tick")
                     return
-                publish(None, core.try_control())
+                items = outbox(None, core.try_control())
+            send(items)
 
         last_control: list[bytes] = []
 
         def on_nudge(sample) -> None:
             # the plant waits on a tick: re-send what we sent last (receivers drop duplicates)
             with lock:
-                if last_coupled:
-                    coupled_pub.put(last_coupled[0])
-                if last_control:
-                    control_pub.put(last_control[0])
+                items = [(coupled_pub, d) for d in last_coupled] + [(control_pub, d) for d in last_control]
+            send(items)
 
         def on_link(sample) -> None:
             # a new listener of our coupled key: give it the message it may have missed
-            if sample.kind == zenoh.SampleKind.PUT and last_coupled:
-                coupled_pub.put(last_coupled[0])
+            with lock:
+                items = [(coupled_pub, d) for d in last_coupled] if sample.kind == zenoh.SampleKind.PUT else []
+            send(items)
 
         subs: dict[int, object] = {}
         link_tokens: dict[int, object] = {}
@@ -149,7 +160,7 @@ def run_agent(*, index: int, run: str, transport: Transport, stop: threading.Eve
                                                                               timeout=1.0))
 
             if _serve(wake=wake, core=core, lock=lock, done=done, stop=stop, presence=presence,
-                      subscribe=subscribe_neighbours, publish=publish, event_pub=event_pub,
+                      subscribe=subscribe_neighbours, outbox=outbox, send=send, event_pub=event_pub,
                       supervisor_alive=supervisor_alive, grace_s=spec.supervisor_grace_s):
                 lost_supervisor.set()
         elif missing:
@@ -160,7 +171,7 @@ def run_agent(*, index: int, run: str, transport: Transport, stop: threading.Eve
             event_pub.put(json.dumps({"kind": "receive-stats", "robot": index, "tick": core.tick, **stats}))
         undeclare_all(listeners=[state_sub, link_watch, nudge_sub, *subs.values(), watcher],
                       tokens=[ready, alive, *link_tokens.values()],
-                      publishers=[coupled_pub, control_pub, event_pub], lock=lock)
+                      publishers=[coupled_pub, control_pub, event_pub], lock=lock, sender=sender)
         log.info("agent %d: closing its Zenoh session", index)
     rejects.flush()
     if lost_supervisor.is_set():
@@ -169,7 +180,7 @@ def run_agent(*, index: int, run: str, transport: Transport, stop: threading.Eve
     return 0 if done.is_set() or stop.is_set() else 1
 
 
-def _serve(*, wake, core: AgentCore, lock, done, stop, presence: Presence, subscribe, publish, event_pub,
+def _serve(*, wake, core: AgentCore, lock, done, stop, presence: Presence, subscribe, outbox, send, event_pub,
            supervisor_alive, grace_s: float) -> bool:
     """The main thread: neighbour losses, new subscriptions, events; until done or stop.
 
@@ -185,6 +196,13 @@ def _serve(*, wake, core: AgentCore, lock, done, stop, presence: Presence, subsc
         try:
             item = wake.get(timeout=0.2)
         except queue.Empty:
+            # stuck on a neighbour that is gone? (its loss was heard before this tick's state, which
+            # the plant sent while it still counted that robot in)
+            with lock:
+                stuck = core.waiting_on()
+            for j in stuck:
+                if not presence.has(("agent", j)):
+                    wake.put(("lost", j))
             continue
         if isinstance(item, tuple) and item[0] == "supervisor":
             supervisor_gone_at = None if item[1] else time.monotonic()
@@ -193,12 +211,14 @@ def _serve(*, wake, core: AgentCore, lock, done, stop, presence: Presence, subsc
             live = {j for role, j in presence.present if role == "agent"}
             with lock:
                 core.neighbour_lost(item[1], live)
-                publish(None, core.try_control())
+                items = outbox(None, core.try_control())
+            send(items)
         with lock:
             events, core.events = core.events, []
         for event in events:
             event_pub.put(json.dumps(event))
         subscribe()
         with lock:
-            publish(None, core.try_control())
+            items = outbox(None, core.try_control())
+        send(items)
     return False

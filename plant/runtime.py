@@ -22,7 +22,7 @@ from swarmcore.codec import Kind, decode, encode, encode_frame, run_tag
 from swarmcore.errors import RunError
 from swarmcore.keys import Keys
 from swarmcore.liveliness import Presence
-from swarmcore.process import fetch_spec, undeclare_all
+from swarmcore.process import Sender, fetch_spec, undeclare_all
 from swarmcore.rejects import RejectCounter
 from swarmcore.specs import PlantSpec
 from swarmcore.transport import Transport, direct, open_session
@@ -50,13 +50,17 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
 
     def on_agent(member, up) -> None:
         role, i = member
+        if role == "agent" and up and "core" in box and i not in box["core"].live:
+            with lock:
+                pending_join.add(i)
         if role == "agent" and not up and "core" in box:
+            items: list = []
             with lock:
                 core = box["core"]
                 if i in core.live:
                     emit({"kind": "lost", "robot": i, "tick": core.tick})
-                    if core.lose(i):
-                        box["advance"]()
+                    items = box["advance"]() if core.lose(i) else []
+            send(items)
 
     pending_join: set[int] = set()  # agents back (ready again) that join at the next tick boundary
 
@@ -91,32 +95,44 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
         def emit(event: dict) -> None:
             event_pub.put(json.dumps(event))
 
-        def publish_states() -> None:
-            """Release the agents into the current tick (lock held); late returners join here."""
+        sender = Sender()
+        send = sender.send
+
+        def publish_states() -> list:
+            """Release the agents into the current tick (lock held); late returners join here.
+
+            Returns the puts, made by the caller once the lock is released (see :func:`send`).
+            """
             for i in sorted(pending_join):
-                if i not in core.live and presence.has(("agent", i)) and ready.has(("agent", i)):
+                if i in core.live or not ready.has(("agent", i)):
+                    pending_join.discard(i)  # back already, or its ready token went away again
+                elif presence.has(("agent", i)):  # both tokens seen (they arrive in either order)
                     core.join(i)
                     emit({"kind": "rejoined", "robot": i, "tick": core.tick})
-            pending_join.clear()
+                    pending_join.discard(i)
             tick_wall[core.tick] = time.time()
-            for msg in core.states():
-                state_pubs[msg.index].put(encode(msg, tag=tag))
+            items = [(state_pubs[msg.index], encode(msg, tag=tag)) for msg in core.states()]
             if core.done:
                 finished.set()
+            return items
 
-        def advance() -> None:
-            """The barrier of the current tick is complete (lock held): step, release the agents, then record."""
+        def advance() -> list:
+            """The barrier of the current tick is complete (lock held): step, release the agents, then record.
+
+            Returns the puts, in order (states first: the frame is off the critical path).
+            """
             frame = core.frame() if frame_pub is not None else None
             core.step()
             if core.tick in hold_ticks and not core.done:
                 holding.append(core.tick)
-                hold_pub.put(HOLD.pack(core.tick))
+                items = [(hold_pub, HOLD.pack(core.tick))]
             else:
-                publish_states()
-            if frame is not None:  # off the critical path: the agents are already working on the next tick
-                frame_pub.put(encode_frame(frame, tag=tag))
+                items = publish_states()
+            if frame is not None:
+                items.append((frame_pub, encode_frame(frame, tag=tag)))
                 if core.done:
-                    frame_pub.put(encode_frame(core.frame(), tag=tag))  # the final state, tick K
+                    items.append((frame_pub, encode_frame(core.frame(), tag=tag)))  # the final state, tick K
+            return items
 
         box.update(core=core, advance=advance)
 
@@ -125,9 +141,8 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
             with lock:
                 if core.tick != tick:
                     return
-                for msg in core.states():
-                    if msg.index in missing:
-                        state_pubs[msg.index].put(encode(msg, tag=tag))
+                items = [(state_pubs[msg.index], encode(msg, tag=tag)) for msg in core.states() if msg.index in missing]
+            send(items)
             nudge_pub.put(NUDGE.pack(tick))
             emit({"kind": "nudge", "tick": tick, "waiting_for": missing})
 
@@ -136,8 +151,8 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
             if msg is None:
                 return
             with lock:
-                if core.on_control(msg):
-                    advance()
+                items = advance() if core.on_control(msg) else []
+            send(items)
 
         def on_go(sample) -> None:
             try:
@@ -163,18 +178,19 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
             with lock:
                 if 0 in hold_ticks:
                     holding.append(0)
-                    hold_pub.put(HOLD.pack(0))
+                    items = [(hold_pub, HOLD.pack(0))]
                 else:
-                    publish_states()
+                    items = publish_states()
+            send(items)
             _barrier_loop(core=core, lock=lock, finished=finished, stop=stop, failure=failure, spec=spec,
                           holding=holding, gos=gos, go_arrived=go_arrived, presence=presence, ready=ready,
-                          publish_states=publish_states, emit=emit, progress=lambda tick: progress_pub.put(
+                          publish_states=publish_states, send=send, emit=emit, progress=lambda tick: progress_pub.put(
                               PROGRESS.pack(tick, time.time())), progress_period_s=progress_period_s,
                           nudge=lambda tick, missing: _nudge(tick, missing))
             progress_pub.put(PROGRESS.pack(core.tick, time.time()))
         undeclare_all(listeners=[*subs, *watchers], tokens=[alive],
                       publishers=[progress_pub, hold_pub, nudge_pub, event_pub, *state_pubs.values(), frame_pub],
-                      lock=lock)
+                      lock=lock, sender=sender)
     with lock:
         write_trace(out / TRACE_FILE, core=core, tick_wall=tick_wall, rejects=dict(rejects.counts))
     rejects.flush()
@@ -184,7 +200,7 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
 
 
 def _barrier_loop(*, core: PlantCore, lock, finished, stop, failure, spec: PlantSpec, holding, gos, go_arrived,
-                  presence: Presence, ready: Presence, publish_states, emit, progress, progress_period_s,
+                  presence: Presence, ready: Presence, publish_states, send, emit, progress, progress_period_s,
                   nudge) -> None:
     """Watch the barrier: deadlines, holds at fault ticks, nudges, progress; until tick K or stop."""
     last_tick, last_change, last_progress, nudged = -1, time.monotonic(), 0.0, -1
@@ -211,7 +227,8 @@ def _barrier_loop(*, core: PlantCore, lock, finished, stop, failure, spec: Plant
                         core.join(i)
                         emit({"kind": "rejoined", "robot": i, "tick": k})
                 holding.pop(0)
-                publish_states()
+                items = publish_states()
+            send(items)
             last_change = time.monotonic()
             continue
         with lock:

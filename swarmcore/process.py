@@ -69,12 +69,49 @@ def fetch_spec(session, *, key: str, presence: Presence, parse: Callable[[bytes]
     raise RunError(f"no spec at {key} within {timeout_s:g} s: is the orchestrator of this run reachable?")
 
 
-def undeclare_all(*, listeners: list, tokens: list, publishers: list, lock=None) -> None:
+class Sender:
+    """Puts made outside the state lock, and a close that waits for those in flight.
+
+    A put may wait for room in Zenoh's queue, which Zenoh's own threads drain. Holding the
+    state lock meanwhile would stall those threads' callbacks behind it (a deadlock until
+    Zenoh closes the link), so callers compute under the lock and put after releasing it.
+    """
+
+    def __init__(self) -> None:
+        self._changed = threading.Condition()
+        self._busy = 0
+        self._closed = False
+
+    def send(self, items) -> None:
+        """Put each ``(publisher, payload)``; nothing once closed."""
+        with self._changed:
+            if self._closed:
+                return
+            self._busy += 1
+        try:
+            for publisher, data in items:
+                publisher.put(data)
+        finally:
+            with self._changed:
+                self._busy -= 1
+                self._changed.notify_all()
+
+    def close(self, timeout_s: float = 10.0) -> None:
+        """No new puts; wait (bounded) for those in flight, so their publishers can be undeclared."""
+        with self._changed:
+            self._closed = True
+            self._changed.wait_for(lambda: self._busy == 0, timeout=timeout_s)
+
+
+def undeclare_all(*, listeners: list, tokens: list, publishers: list, lock=None, sender: Sender | None = None) -> None:
     """Undeclare in a safe order: subscribers and queryables first (no new callbacks), then
-    liveliness tokens, then publishers, the last under ``lock`` so no callback is still putting."""
+    liveliness tokens, then publishers, the last once ``sender`` has no put in flight and under
+    ``lock`` so no callback is still putting."""
     for handle in [*listeners, *tokens]:
         if handle is not None:
             handle.undeclare()
+    if sender is not None:
+        sender.close()
     if lock is None:
         for handle in publishers:
             if handle is not None:
