@@ -127,3 +127,52 @@ def test_multihost_namespaces_equal_single_host(lab, tmp_path):
     assert (out / "recording.rrd").stat().st_size > 0
     # (each process listens on its host's address, which exists only inside that namespace: a process
     # started anywhere else could not have opened its session)
+
+
+@needs_netns
+@pytest.mark.integration
+def test_multihost_partition_rewire_and_rejoin(lab, tmp_path):
+    """Cut h2 (robots 4-6) off mid-run, restore it: the rest rewires, the robots come back, all converge."""
+    from orchestrator.inspect import inspect_recording
+
+    scenario = tmp_path / "s.toml"
+    scenario.write_text(small_scenario_text(robots=6, duration=10.0))
+    hosts = tmp_path / "hosts.toml"
+    hosts.write_text(lab.host_file(plant="h0", robots={"h1": "1-3", "h2": "4-6"}))
+    out = tmp_path / "run"
+    proc = subprocess.Popen([*lab.exec_argv("h0"), sys.executable, "-m", "orchestrator", "run", str(scenario),
+                             "--hosts", str(hosts), "--out", str(out), "--startup-timeout", "60",
+                             "--tick-deadline", "30"], cwd=ROOT, stderr=subprocess.PIPE, text=True)
+    stage, lost, log = "running", set(), []
+    try:
+        for line in proc.stderr:  # the orchestrator's progress and event lines drive the cut and the restore
+            log.append(line)
+            if stage == "running" and " 20% tick" in line:
+                lab.cut("h2")
+                stage = "cut"
+            elif stage == "cut" and "kind=lost" in line:
+                lost.add(int(line.split("robot=")[1].split()[0]))
+                if lost >= {4, 5, 6}:
+                    stage = "lost"
+            elif stage == "lost" and "% tick" in line:  # the swarm went on without them for a while
+                lab.restore("h2")
+                stage = "restored"
+        assert proc.wait(timeout=120) == 0, "".join(log[-30:])
+    finally:
+        lab.restore("h2")
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        proc.stderr.close()
+    assert stage == "restored", "".join(log[-30:])
+    summary = json.loads((out / "summary.json").read_text())
+    kinds = [(e["kind"], e.get("robot")) for e in summary["events"]]
+    assert {("lost", r) for r in (4, 5, 6)} <= set(kinds)
+    assert {("rejoined", r) for r in (4, 5, 6)} <= set(kinds)
+    rewired = {e["robot"]: e for e in summary["events"] if e["kind"] == "rewired" and e["robot"] in (1, 3)}
+    assert set(rewired) == {1, 3}  # the robots next to the cut closed the ring over it
+    assert all(summary["per_robot"][i]["alive"] for i in range(6))
+    assert summary["survivors"]["robots"] == [1, 2, 3, 4, 5, 6]
+    assert summary["survivors"]["final_position_error"] < 1e-2  # everyone converged again
+    recorded = [e.text for e in inspect_recording(out / "recording.rrd").events]
+    assert any("lost" in t and "4" in t for t in recorded) and any("rejoined" in t for t in recorded)
