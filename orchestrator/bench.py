@@ -17,8 +17,9 @@ from pathlib import Path
 from typing import Any
 
 from orchestrator.runner import run
+from swarmcore.errors import ConfigError, RunError
 from swarmcore.faults import Kill
-from swarmcore.scenario import Scenario, load_scenario, parse_scenario
+from swarmcore.scenario import Scenario, load_scenario, parse_scenario, scenario_to_toml
 from swarmcore.simulation import simulate
 
 log = logging.getLogger(__name__)
@@ -32,8 +33,6 @@ def sized(base: Scenario, robots: int, duration: float) -> Scenario:
 
 def _as_doc(scenario: Scenario) -> dict:
     import tomllib
-
-    from swarmcore.scenario import scenario_to_toml
 
     return tomllib.loads(scenario_to_toml(scenario))
 
@@ -57,9 +56,42 @@ def distributed(scenario: Scenario, work: Path, name: str, **options: Any) -> di
             **{k: v for k, v in t.items() if "faults" in k}}
 
 
+def multihost(scenario: Scenario, work: Path, repeats: int) -> dict[str, Any]:
+    """The same scenario on three namespace hosts (plant; half the robots; the other half) and on one."""
+    import subprocess
+    import sys
+
+    from orchestrator.netns import NetnsLab
+
+    n = scenario.swarm.robots
+    path = work / "multihost.toml"
+    path.write_text(scenario_to_toml(scenario), encoding="utf-8")
+    rates, single = [], []
+    with NetnsLab(hosts=("h0", "h1", "h2")) as lab:
+        hosts = work / "hosts.toml"
+        hosts.write_text(lab.host_file(plant="h0", robots={"h1": f"1-{n // 2}", "h2": f"{n // 2 + 1}-{n}"}))
+        for r in range(repeats):
+            out = work / f"multihost-{r}"
+            done = subprocess.run([*lab.exec_argv("h0"), sys.executable, "-m", "orchestrator", "run", str(path),
+                                   "--hosts", str(hosts), "--out", str(out), "--no-progress", "--no-record"],
+                                  capture_output=True, text=True)
+            if done.returncode != 0:
+                raise RunError(f"multi-host bench run failed: {done.stderr.strip().splitlines()[-1:]}")
+            rates.append(json.loads((out / "summary.json").read_text())["timing"]["ticks_per_s"])
+            single.append(distributed(scenario, work, f"single-{r}", record=False)["ticks_per_s"])
+    return {"robots": n, "hosts": 3, "ticks_per_s_3_hosts": statistics.median(rates),
+            "ticks_per_s_1_host": statistics.median(single),
+            "ratio": round(statistics.median(rates) / statistics.median(single), 3)}
+
+
 def bench(*, scenario_path: Path, sizes: tuple[int, ...], duration: float, repeats: int,
-          out_json: Path | None) -> dict[str, Any]:
+          out_json: Path | None, with_multihost: bool = False) -> dict[str, Any]:
     base = load_scenario(scenario_path)
+    if with_multihost:
+        from orchestrator.netns import unavailable
+
+        if (why := unavailable()) is not None:
+            raise ConfigError(f"--multihost: {why}")
     results: dict[str, Any] = {"scenario": str(scenario_path), "duration_s": duration, "sizes": {}}
     with tempfile.TemporaryDirectory(prefix="swarm-bench-") as tmp:
         work = Path(tmp)
@@ -85,6 +117,9 @@ def bench(*, scenario_path: Path, sizes: tuple[int, ...], duration: float, repea
         sc = sized(base, kill_n, duration)
         kill = distributed(sc, work, "kill", faults=[Kill(robot=3, at=duration / 2)], record=False)
         results["kill"] = {"robots": kill_n, **kill}
+        if with_multihost:
+            results["multihost"] = multihost(sized(base, kill_n, duration), work, repeats)
+            log.info("multi-host: %s", results["multihost"])
     if out_json is not None:
         out_json.write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")
     return results
@@ -103,4 +138,8 @@ def table(results: dict[str, Any]) -> str:
     lines.append("")
     lines.append(f"kill (n={k['robots']}): {k.get('ticks_per_s_before_faults')} ticks/s before, "
                  f"{k.get('ticks_per_s_after_faults')} after")
+    if (m := results.get("multihost")) is not None:
+        lines.append(f"multi-host (n={m['robots']}, plant + 2 robot hosts as network namespaces): "
+                     f"{m['ticks_per_s_3_hosts']:.0f} ticks/s vs {m['ticks_per_s_1_host']:.0f} on one host "
+                     f"(ratio {m['ratio']:.2f})")
     return "\n".join(lines)

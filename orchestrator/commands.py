@@ -34,6 +34,8 @@ def add_runtime_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--duration", type=float, default=2.0, help="simulated seconds per run (default 2)")
     p.add_argument("--repeats", type=int, default=1, help="runs per configuration; medians are reported")
     p.add_argument("--json", type=Path, default=Path("bench.json"), help="where to write the figures")
+    p.add_argument("--multihost", action="store_true",
+                   help="also run n=20 on three network-namespace hosts next to one host (needs root)")
     p.set_defaults(handler=_cmd_bench)
 
     p = sub.add_parser("recorder", help="run the recorder process (normally started by `swarm run`)")
@@ -96,7 +98,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     if any(n < 3 for n in sizes) or args.duration <= 0 or args.repeats < 1:
         raise ConfigError("--sizes must be >= 3, --duration > 0 and --repeats >= 1")
     results = bench(scenario_path=args.scenario, sizes=sizes, duration=args.duration, repeats=args.repeats,
-                    out_json=args.json)
+                    out_json=args.json, with_multihost=args.multihost)
     print(table(results))
     print(f"wrote {args.json}")
     return 0
