@@ -18,6 +18,10 @@ def add_runtime_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--port", type=int, default=None, help="loopback port to listen on (default: a free one)")
     p.add_argument("--hosts", type=Path, default=None, metavar="FILE",
                    help="host file: which processes run on which machine (docs/multi-host.md)")
+    p.add_argument("--secure", action="store_true",
+                   help="TLS with per-process certificates and an access-control policy (docs/security.md)")
+    p.add_argument("--run-id", default=None, metavar="ID",
+                   help="the run's id, in every Zenoh key (default: random)")
     p.add_argument("--startup-timeout", type=float, default=60.0, metavar="S",
                    help="fail if not every process has joined after this long [s] (default 60)")
     p.add_argument("--tick-deadline", type=float, default=5.0, metavar="S",
@@ -73,7 +77,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
         result = run(args.scenario, out=args.out, force=args.force, port=args.port,
                      progress=not args.no_progress, tick_deadline_s=args.tick_deadline,
                      record=not args.no_record, viewer=mode, viewer_url=rest[0] if rest else None,
-                     hosts=args.hosts, startup_timeout_s=args.startup_timeout)
+                     hosts=args.hosts, startup_timeout_s=args.startup_timeout, secure=args.secure,
+                     run_id=args.run_id)
     except RunInterrupted as exc:
         import sys
         print(f"swarm: {exc}", file=sys.stderr)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import socket
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from swarmcore.errors import ConfigError
 from swarmcore.transport import LEASE_MS, Transport
@@ -35,9 +35,9 @@ def free_ports(count: int) -> list[int]:
             s.close()
 
 
-def endpoint(address: str, port: int) -> str:
-    """A Zenoh TCP locator (IPv6 addresses bracketed)."""
-    return f"tcp/[{address}]:{port}" if ":" in address else f"tcp/{address}:{port}"
+def endpoint(address: str, port: int, scheme: str = "tcp") -> str:
+    """A Zenoh locator, ``tcp/...`` or ``tls/...`` (IPv6 addresses bracketed)."""
+    return f"{scheme}/[{address}]:{port}" if ":" in address else f"{scheme}/{address}:{port}"
 
 
 @dataclass(frozen=True, slots=True)
@@ -48,10 +48,11 @@ class Place:
     port: int
     launcher: tuple[str, ...] | None = ()  # argv prefix, e.g. ("ip", "netns", "exec", "h1")
     host: str = "local"
+    scheme: str = "tcp"  # "tls" in a --secure run
 
     @property
     def endpoint(self) -> str:
-        return endpoint(self.address, self.port)
+        return endpoint(self.address, self.port, self.scheme)
 
 
 @dataclass(frozen=True, slots=True)
@@ -107,6 +108,12 @@ class Layout:
         return Layout(hub=Place(plan.address, plan.port, host="orchestrator"), plant=plant, recorder=recorder,
                       agents=agents, viewer=viewer, web=web, reach=reach,
                       supervisor_grace_s=plan.supervisor_grace_s, lease_ms=plan.lease_ms)
+
+    def secured(self) -> Layout:
+        """The same layout over TLS links."""
+        tls = lambda p: replace(p, scheme="tls")  # noqa: E731
+        return replace(self, hub=tls(self.hub), plant=tls(self.plant), recorder=tls(self.recorder),
+                       agents=tuple(tls(p) for p in self.agents))
 
     def hub_transport(self) -> Transport:
         return Transport(lease_ms=self.lease_ms, listen=(self.hub.endpoint,), gossip=False)

@@ -17,7 +17,7 @@ import struct
 import sys
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -29,16 +29,17 @@ from orchestrator.hosts import HostPlan, load_hosts
 from orchestrator.layout import Layout, Place, check_port_free
 from orchestrator.outdir import default_out_dir, prepare_out_dir
 from orchestrator.progress import ProgressView
+from orchestrator.secure import RunSecrets
 from orchestrator.summary import survivor_metrics, summary_dict, trajectory_metrics, write_json
 from swarmcore.errors import ConfigError, RunError
 from swarmcore.faults import Fault, Policy, fault_to_dict
-from swarmcore.keys import Keys
+from swarmcore.keys import Keys, valid_run_id
 from swarmcore.liveliness import Presence
 from swarmcore.metrics import RobotMetrics
 from swarmcore.scenario import Scenario, load_scenario, scenario_to_toml
 from swarmcore.simulation import Trajectory, formation_references, initial_state
 from swarmcore.specs import AgentSpec, PlantSpec, RecorderSpec, scenario_sections
-from swarmcore.transport import open_session
+from swarmcore.transport import Transport, open_session
 
 log = logging.getLogger(__name__)
 PROGRESS = struct.Struct("<Id")
@@ -123,7 +124,7 @@ def run(scenario: Scenario | str | Path, *, out: Path | str | None = None, force
         port: int | None = None, progress: bool = True, record: bool = True, viewer: str = "none",
         viewer_url: str | None = None, faults: list[Fault] | tuple[Fault, ...] = (), policy: Policy | None = None,
         tick_deadline_s: float = 5.0, startup_timeout_s: float = 60.0,
-        hosts: HostPlan | str | Path | None = None) -> RunResult:
+        hosts: HostPlan | str | Path | None = None, secure: bool = False, run_id: str | None = None) -> RunResult:
     """Run a scenario distributed: one plant process and one process per robot.
 
     Parameters
@@ -140,6 +141,8 @@ def run(scenario: Scenario | str | Path, *, out: Path | str | None = None, force
     startup_timeout_s : longest wait for every process to join [s].
     hosts : a host file (or :class:`~orchestrator.hosts.HostPlan`) placing the processes on several
         machines or network namespaces (``docs/multi-host.md``); default: all on this machine.
+    secure : TLS with per-process certificates and an access-control policy (``docs/security.md``).
+    run_id : the run's id, in every key (default: random); 1-64 letters, digits, '-' or '_'.
 
     Raises
     ------
@@ -153,6 +156,8 @@ def run(scenario: Scenario | str | Path, *, out: Path | str | None = None, force
         raise ConfigError("--viewer connect needs a URL, e.g. rerun+http://127.0.0.1:9876/proxy")
     if viewer != "none" and not record:
         raise ConfigError("--viewer needs the recorder: drop --no-record")
+    if run_id is not None and not valid_run_id(run_id):
+        raise ConfigError(f"--run-id {run_id!r}: must be 1-64 letters, digits, '-' or '_'")
     if port is not None and hosts is not None:
         raise ConfigError("--port and --hosts: give one (the host file's [orchestrator] port sets the port)")
     if port is not None:
@@ -174,7 +179,12 @@ def run(scenario: Scenario | str | Path, *, out: Path | str | None = None, force
     try:
         n, reach = scenario.swarm.robots, link_reach(scenario)
         layout = Layout.local(n, hub=port, reach=reach) if hosts is None else Layout.from_hosts(hosts, n, reach)
-        job = _Run(scenario=scenario, out_dir=out_dir, layout=layout,
+        run_id = run_id or secrets.token_hex(4)
+        vault = None
+        if secure:
+            layout = layout.secured()
+            vault = RunSecrets(out_dir / "secrets", root=Keys(run_id).root, robots=n)
+        job = _Run(run_id=run_id, vault=vault, scenario=scenario, out_dir=out_dir, layout=layout,
                    record=record, viewer=viewer, viewer_url=viewer_url, show_progress=progress,
                    tick_deadline_s=tick_deadline_s, startup_timeout_s=startup_timeout_s, stop=stop)
         return job.execute()
@@ -214,7 +224,8 @@ class _Run:
     tick_deadline_s: float
     startup_timeout_s: float
     stop: threading.Event
-    run_id: str = field(default_factory=lambda: secrets.token_hex(4))
+    run_id: str
+    vault: RunSecrets | None = None  # credentials of a --secure run
     events: _Events = field(default_factory=_Events)
     tick0_wall: list[float] = field(default_factory=list)
 
@@ -238,7 +249,22 @@ class _Run:
     def _respawn(self, robot: int) -> None:
         common = ["--run", self.run_id, "--spec-timeout", str(self.startup_timeout_s)]
         self._start(f"agent-{robot}", self.layout.agents[robot - 1],
-                    ["agents", "--index", str(robot), *common, *self.layout.agent_transport(robot).to_args()])
+                    ["agents", "--index", str(robot), *common,
+                     *self._secured(f"agent-{robot}", self.layout.agent_transport(robot)).to_args()])
+
+    def _secured(self, name: str, transport: Transport) -> Transport:
+        """``transport`` with this process's credentials and policy, in a --secure run."""
+        if self.vault is None:
+            return transport
+        return replace(transport, config_file=self.vault.issued[name].config)
+
+    def _issue_credentials(self) -> None:
+        """Every process's credentials (a --secure run), then the CA key is forgotten."""
+        places = {"orchestrator": self.layout.hub, "plant": self.layout.plant, "recorder": self.layout.recorder,
+                  **{f"agent-{i}": p for i, p in enumerate(self.layout.agents, start=1)}}
+        for name, place in places.items():
+            self.vault.issue(name, addresses=(place.address,))
+        self.vault.forget_ca_key()
 
     def _start(self, name: str, place: Place, argv: list[str]) -> None:
         """Spawn ``python -m argv`` where ``place`` says; a process started by hand gets its command logged."""
@@ -331,7 +357,10 @@ class _Run:
         if self.viewer == "web":
             log.info("web viewer: http://127.0.0.1:%d/?url=rerun%%2Bhttp://127.0.0.1:%d/proxy",
                      layout.web, layout.viewer)
-        with open_session(layout.hub_transport()) as session:
+        if self.vault is not None:
+            self._issue_credentials()
+        hub = self._secured("orchestrator", layout.hub_transport())
+        with open_session(hub) as session:
             self.session = session
             event_pub = session.declare_publisher(keys.eventlog())
             handles = [session.declare_queryable(keys.all_config(), self.on_query),
@@ -423,9 +452,10 @@ class _Run:
         layout = self.layout
         common = ["--run", self.run_id, "--spec-timeout", str(self.startup_timeout_s)]
         if self.record:
-            self._start("recorder", layout.recorder, ["recorder", *common, *layout.recorder_transport().to_args()])
+            self._start("recorder", layout.recorder,
+                        ["recorder", *common, *self._secured("recorder", layout.recorder_transport()).to_args()])
         self._start("plant", layout.plant, ["plant", "--out", str(self.out_dir), *common,
-                                            *layout.plant_transport().to_args()])
+                                            *self._secured("plant", layout.plant_transport()).to_args()])
         for i in range(1, self.scenario.swarm.robots + 1):
             self._respawn(i)
 

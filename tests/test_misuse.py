@@ -80,6 +80,9 @@ def test_command_lines(tmp_path, busy_port):
     (not_a_run / "keep.txt").write_text("mine")
     a_file = tmp_path / "file.txt"
     a_file.write_text("x")
+    half_hosts = tmp_path / "hosts.toml"
+    half_hosts.write_text('[orchestrator]\naddress = "127.0.0.1"\n[[host]]\nname = "a"\naddress = "127.0.0.1"\n'
+                          'plant = true\nrobots = "1-2"\n')
     cases = [
         (["run", tmp_path / "missing.toml"], "no such scenario file"),
         (["run", tmp_path], "cannot read the scenario file"),
@@ -91,6 +94,11 @@ def test_command_lines(tmp_path, busy_port):
         (["run", good, "--out", tmp_path / "r4", "--viewer", "connect"], "use none, spawn, web, or connect URL"),
         (["run", good, "--out", tmp_path / "r5", "--tick-deadline", "0"], "--tick-deadline 0.0: must be > 0"),
         (["run", good, "--out", tmp_path / "r6", "--no-record", "--viewer", "web"], "--viewer needs the recorder"),
+        (["run", good, "--out", tmp_path / "r7", "--run-id", "a/b"], "--run-id 'a/b': must be 1-64 letters"),
+        (["run", good, "--out", tmp_path / "r8", "--hosts", tmp_path / "nohosts.toml"], "no such host file"),
+        (["run", good, "--out", tmp_path / "r9", "--hosts", half_hosts], "no host runs robot(s) 3-4"),
+        (["run", good, "--out", tmp_path / "r10", "--hosts", half_hosts, "--port", "7000"], "--port and --hosts"),
+        (["run", good, "--out", tmp_path / "r11", "--startup-timeout", "0"], "--startup-timeout 0.0: must be > 0"),
         (["agent", "--index", "0", "--run", "abc"], "--index 0: must be a robot index >= 1"),
         (["agent", "--index", "2", "--run", "a/b"], "--run 'a/b': must be 1-64 letters"),
         (["agent", "--index", "2", "--run", "abc", "--connect", "localhost"], "endpoint 'localhost': must look like"),
@@ -106,7 +114,7 @@ def test_command_lines(tmp_path, busy_port):
         r = swarm(*args)
         assert_one_line_error(r, needle)
     assert (not_a_run / "keep.txt").read_text() == "mine"
-    assert not any((tmp_path / f"r{k}").exists() for k in range(1, 7))
+    assert not any((tmp_path / f"r{k}").exists() for k in range(1, 12))
 
 
 @pytest.mark.integration

@@ -1,0 +1,208 @@
+"""``--secure``: rogue peers on the network, with and without stolen credentials.
+
+The rogue here is a real Zenoh peer in this test process. It knows everything
+but the credentials: the run id, the key space, every endpoint. It forges
+*valid* messages (right layout, right run tag, the current tick, learned from
+the states it overhears) with a huge control, so any that got through would
+be used and would change the trajectory. The insecure run at the end shows
+that the same attack does get through without ``--secure``.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from orchestrator import run
+from orchestrator.layout import free_ports
+from orchestrator.reference import run_reference
+from orchestrator.secure import access_policy
+from swarmcore.codec import ControlMsg, CoupledMsg, Kind, decode, encode, run_tag
+from swarmcore.keys import Keys
+from swarmcore.scenario import load_scenario
+from tests.conftest import small_scenario_text
+
+pytestmark = pytest.mark.integration
+ROBOTS = 5
+HUGE = (500.0, -500.0)  # [m/s^2] a forged control this large would throw the robot off its ellipse
+
+
+def setup_run(tmp_path: Path, run_id: str):
+    scenario = tmp_path / "s.toml"
+    scenario.write_text(small_scenario_text(robots=ROBOTS, duration=1.5))
+    hub, base = free_ports(2)
+    hosts = tmp_path / "hosts.toml"
+    hosts.write_text(f'[orchestrator]\naddress = "127.0.0.1"\nport = {hub}\n'
+                     f'[[host]]\nname = "here"\naddress = "127.0.0.1"\nplant = true\nrobots = "1-{ROBOTS}"\n'
+                     f"base_port = {base}\n")
+    ports = {"plant": base, **{f"agent-{i}": base + 1 + i for i in range(1, ROBOTS + 1)}}  # recorder: base + 1
+    return scenario, hosts, ports
+
+
+class Rogue:
+    """A Zenoh peer that dials the plant and robots 3..5, forges robot 4's messages on every state it hears."""
+
+    def __init__(self, *, run_id: str, endpoints: list[str], tls: dict | None) -> None:
+        import zenoh
+
+        conf = zenoh.Config()
+        conf.insert_json5("mode", '"peer"')
+        conf.insert_json5("scouting/multicast/enabled", "false")
+        conf.insert_json5("connect/endpoints", json.dumps(endpoints))
+        conf.insert_json5("listen/endpoints", "[]")
+        conf.insert_json5("connect/retry", "{period_init_ms: 50, period_max_ms: 100}")
+        if tls is not None:
+            conf.insert_json5("transport/link/tls", json.dumps(tls))
+        self.keys, self.tag = Keys(run_id), run_tag(run_id)
+        self.heard = 0
+        self.forged = 0
+        self.most_peers = 0  # the most links it ever had
+        self.session = zenoh.open(conf)
+        self.sub = self.session.declare_subscriber(self.keys.state(4), self.on_state)
+
+    def on_state(self, sample) -> None:
+        try:
+            msg = decode(sample.payload.to_bytes(), kind=Kind.STATE, index=4, tag=self.tag)
+        except Exception:  # noqa: BLE001  (a rogue does not care)
+            return
+        self.heard += 1
+        self.forge(msg.tick)
+
+    def forge(self, tick: int) -> None:
+        self.session.put(self.keys.control(4), encode(ControlMsg(index=4, tick=tick, tau=HUGE, eps=(0.0, 0.0),
+                                                                 E=(0.0, 0.0)), tag=self.tag))
+        self.session.put(self.keys.coupled(4), encode(CoupledMsg(index=4, tick=tick, w=HUGE, dw=HUGE, E=HUGE),
+                                                      tag=self.tag))
+        self.forged += 1
+
+    def flood_until(self, done: threading.Event) -> None:
+        """Also forge blindly (the rogue without credentials hears nothing): ticks 0.. at random."""
+        tick = 0
+        while not done.wait(0.002):
+            self.forge(tick % 300)
+            if tick % 50 == 0:
+                self.most_peers = max(self.most_peers, len(list(self.session.info.peers_zid())))
+            tick += 1
+
+    def close(self) -> None:
+        self.sub.undeclare()
+        self.session.close()
+
+
+def attack(tmp_path: Path, *, secure: bool, rogues) -> tuple:
+    run_id = f"rogue-{'secure' if secure else 'open'}"
+    scenario, hosts, ports = setup_run(tmp_path, run_id)
+    box: dict = {}
+    started = threading.Event()
+
+    def target():
+        try:
+            box["result"] = run(scenario, out=tmp_path / "run", progress=False, record=False, hosts=hosts,
+                                secure=secure, run_id=run_id)
+        except BaseException as exc:  # noqa: BLE001  (re-raised below, in the test's thread)
+            box["error"] = exc
+        finally:
+            started.set()
+
+    thread = threading.Thread(target=target)
+    thread.start()
+    made = []
+    done = threading.Event()
+    try:
+        made = [factory(run_id, ports) for factory in rogues]
+        floods = [threading.Thread(target=r.flood_until, args=(done,)) for r in made]
+        for f in floods:
+            f.start()
+        thread.join(timeout=120)
+        done.set()
+        for f in floods:
+            f.join()
+    finally:
+        done.set()
+        thread.join(timeout=120)
+        for r in made:
+            r.close()
+    return box, made, load_scenario(scenario)
+
+
+def endpoints(ports: dict, scheme: str) -> list[str]:
+    return [f"{scheme}/127.0.0.1:{ports[name]}" for name in ("plant", "agent-3", "agent-4", "agent-5")]
+
+
+def wait_for_file(path: Path, done_after_s: float = 30.0) -> None:
+    import time
+
+    deadline = time.monotonic() + done_after_s
+    while not path.exists():  # the orchestrator writes the credentials before it starts anything
+        assert time.monotonic() < deadline, f"{path} never appeared"
+        time.sleep(0.01)
+
+
+def test_secure_run_shuts_out_rogues_with_and_without_stolen_credentials(tmp_path):
+    secrets = tmp_path / "run" / "secrets"
+
+    def nobody(run_id, ports):  # TLS, trusting the run's (public) CA, but no certificate of its own
+        wait_for_file(secrets / "ca.pem")
+        return Rogue(run_id=run_id, endpoints=endpoints(ports, "tls") + endpoints(ports, "tcp"),
+                     tls={"root_ca_certificate": str(secrets / "ca.pem")})
+
+    def robot3(run_id, ports):  # robot 3's own certificate and key, stolen from its host
+        wait_for_file(secrets / "robot-3.json5")
+        return Rogue(run_id=run_id, endpoints=endpoints(ports, "tls"),
+                     tls={"root_ca_certificate": str(secrets / "ca.pem"),
+                          "connect_certificate": str(secrets / "robot-3.pem"),
+                          "connect_private_key": str(secrets / "robot-3.key"), "enable_mtls": True})
+
+    outcome, (anonymous, stolen), scenario = attack(tmp_path, secure=True, rogues=[nobody, robot3])
+    if "error" in outcome:
+        raise outcome["error"]
+    result = outcome["result"]
+    ref = run_reference(scenario)
+    assert np.allclose(result.trajectory.q, ref.trajectory.q, rtol=0, atol=1e-9)  # nothing forged was used
+    assert result.summary["rejected_messages"] == 0  # ... nor even reached a decoder
+    assert anonymous.most_peers == 0  # no link at all without a certificate
+    assert stolen.most_peers >= 1 and stolen.heard > 0  # robot 3's credentials do get in, and overhear ...
+    assert anonymous.forged > 0  # (both rogues really tried)
+    # ... and the refusal of the anonymous one is in the listeners' logs (Zenoh reports TLS refusals)
+    assert "peer sent no certificates" in (result.log_dir / "plant.log").read_text(errors="replace")
+    # credentials: one per process, private parts readable by the owner only
+    modes = {p.name: p.stat().st_mode & 0o777 for p in secrets.iterdir()}
+    assert modes["robot-3.key"] == 0o600 and modes["plant.json5"] == 0o600 and modes["ca.pem"] == 0o644
+    assert not any(name.startswith("ca.") and name.endswith(".key") for name in modes)  # no CA key kept
+    assert (secrets.stat().st_mode & 0o777) == 0o700
+
+
+def test_open_run_lets_the_same_rogue_in(tmp_path):
+    """The control experiment: without --secure the forged messages for robot 4 get in.
+
+    They are used (the trajectory leaves the reference) or they wreck the run (robot 4's neighbours
+    take the forged coupled errors and the lock-step stalls): either way, the attack lands.
+    """
+    def plain(run_id, ports):
+        return Rogue(run_id=run_id, endpoints=endpoints(ports, "tcp"), tls=None)
+
+    outcome, (rogue,), scenario = attack(tmp_path, secure=False, rogues=[plain])
+    assert rogue.heard > 0 and rogue.most_peers >= 1
+    if "error" in outcome:
+        assert "plant" in str(outcome["error"])
+        return
+    ref = run_reference(scenario)
+    assert not np.allclose(outcome["result"].trajectory.q, ref.trajectory.q, rtol=0, atol=1e-6)
+
+
+def test_access_policy_grants_each_identity_its_own_keys():
+    policy = access_policy(root="swarm/r", robots=3)
+    rules = {r["id"]: r for r in policy["rules"]}
+    assert policy["default_permission"] == "deny"
+    assert rules["robot-2"]["key_exprs"] == ["swarm/r/robot/2/coupled", "swarm/r/robot/2/control",
+                                             "swarm/r/event/agent/2"]
+    assert "swarm/r/robot/*/state" in rules["plant"]["key_exprs"]
+    assert all(r["flows"] == ["ingress"] for k, r in rules.items() if k != "egress")
+    granted = {p["subjects"][0]: p["rules"] for p in policy["policies"]}
+    assert "robot-1" not in granted["robot-2"] and "plant" not in granted["robot-2"]
+    assert {s["id"] for s in policy["subjects"]} == {"orchestrator", "plant", "recorder", "robot-1", "robot-2",
+                                                     "robot-3"}
