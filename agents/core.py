@@ -266,8 +266,11 @@ class AgentCore:
         k = self.tick
         if k is None or self.own is None or k <= self.last_control_tick:
             return None
-        prev_val, next_val = self._side_value(PREV, k), self._side_value(NEXT, k)
-        if prev_val is None or next_val is None:
+        prev_val = self._side_value(PREV, k)
+        if prev_val is None:
+            return None
+        next_val = self._side_value(NEXT, k)
+        if next_val is None:
             return None
         refs = self.samples[k]
         tau, eps, eps_prev = [0.0, 0.0], [0.0, 0.0], [0.0, 0.0]

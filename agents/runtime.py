@@ -25,6 +25,7 @@ from swarmcore.specs import AgentSpec
 from swarmcore.transport import Transport, direct, open_session
 
 log = logging.getLogger(__name__)
+STUCK_S = 1.0  # [s] waiting this long on a neighbour without a liveliness token: treat it as lost
 
 
 def run_agent(*, index: int, run: str, transport: Transport, stop: threading.Event,
@@ -61,9 +62,12 @@ def run_agent(*, index: int, run: str, transport: Transport, stop: threading.Eve
                          dt=scenario.swarm.dt, policy=spec.neighbour_policy, faults=faults)
         core_box.append(core)
         rejects = RejectCounter(log, where=f"agent {index}")
-        block = zenoh.CongestionControl.BLOCK
-        coupled_pub = session.declare_publisher(keys.coupled(index), congestion_control=block, express=True)
-        control_pub = session.declare_publisher(keys.control(index), congestion_control=block, express=True)
+        # put from Zenoh's own thread (the callbacks): never wait for queue room there, where it never
+        # comes (swarmcore.process.Courier); a message that cannot be queued is dropped, and the
+        # plant's nudge has it re-sent
+        drop = zenoh.CongestionControl.DROP
+        coupled_pub = session.declare_publisher(keys.coupled(index), congestion_control=drop, express=True)
+        control_pub = session.declare_publisher(keys.control(index), congestion_control=drop, express=True)
         event_pub = session.declare_publisher(keys.event(f"agent/{index}"))
         last_coupled: list[bytes] = []
 
@@ -188,6 +192,7 @@ def _serve(*, wake, core: AgentCore, lock, done, stop, presence: Presence, subsc
     off for good); a shorter absence, e.g. while this process was frozen, is ridden out.
     """
     supervisor_gone_at: float | None = None
+    stuck_at: list = [None, 0.0]  # the tick this agent has been waiting on a neighbour at, since when
     while not (done.is_set() or stop.is_set()):
         if supervisor_gone_at is not None and time.monotonic() - supervisor_gone_at > grace_s:
             if not supervisor_alive():
@@ -196,13 +201,18 @@ def _serve(*, wake, core: AgentCore, lock, done, stop, presence: Presence, subsc
         try:
             item = wake.get(timeout=0.2)
         except queue.Empty:
-            # stuck on a neighbour that is gone? (its loss was heard before this tick's state, which
-            # the plant sent while it still counted that robot in)
+            # stuck a while on a neighbour that is gone? (its loss was heard before this tick's state,
+            # which the plant sent while it still counted that robot in). Not at once: just after a
+            # network comes back, tokens arrive a little after the data.
             with lock:
-                stuck = core.waiting_on()
-            for j in stuck:
-                if not presence.has(("agent", j)):
-                    wake.put(("lost", j))
+                stuck, tick = core.waiting_on(), core.tick
+            now = time.monotonic()
+            if not stuck or tick != stuck_at[0]:
+                stuck_at[:] = [tick if stuck else None, now]
+            elif now - stuck_at[1] > STUCK_S:
+                for j in stuck:
+                    if not presence.has(("agent", j)):
+                        wake.put(("lost", j))
             continue
         if isinstance(item, tuple) and item[0] == "supervisor":
             supervisor_gone_at = None if item[1] else time.monotonic()

@@ -22,7 +22,7 @@ from swarmcore.codec import Kind, decode, encode, encode_frame, run_tag
 from swarmcore.errors import RunError
 from swarmcore.keys import Keys
 from swarmcore.liveliness import Presence
-from swarmcore.process import Sender, fetch_spec, undeclare_all
+from swarmcore.process import Courier, Sender, fetch_spec, undeclare_all
 from swarmcore.rejects import RejectCounter
 from swarmcore.specs import PlantSpec
 from swarmcore.transport import Transport, direct, open_session
@@ -82,8 +82,11 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
         hold_ticks = set(spec.hold_ticks)
         tick_wall = np.full(K + 1, np.nan)  # wall time at which each tick's states went out
         rejects = RejectCounter(log, where="plant")
-        block = zenoh.CongestionControl.BLOCK
-        state_pubs = {i: session.declare_publisher(keys.state(i), congestion_control=block, express=True)
+        # states go out from Zenoh's own thread (the control callback): never wait for queue room
+        # there (see Courier); a state that cannot be queued is dropped, and re-sent by the nudge
+        block, drop = zenoh.CongestionControl.BLOCK, zenoh.CongestionControl.DROP
+        courier = Courier("plant-courier")  # frames and holds: must arrive, so a thread of their own
+        state_pubs = {i: session.declare_publisher(keys.state(i), congestion_control=drop, express=True)
                       for i in range(1, n + 1)}
         progress_pub = session.declare_publisher(keys.progress())
         hold_pub = session.declare_publisher(keys.hold(), congestion_control=block)
@@ -119,19 +122,20 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
         def advance() -> list:
             """The barrier of the current tick is complete (lock held): step, release the agents, then record.
 
-            Returns the puts, in order (states first: the frame is off the critical path).
+            Returns the states to put; the frame and a hold go by courier (off the critical path).
             """
             frame = core.frame() if frame_pub is not None else None
             core.step()
             if core.tick in hold_ticks and not core.done:
                 holding.append(core.tick)
-                items = [(hold_pub, HOLD.pack(core.tick))]
+                courier.put(hold_pub, HOLD.pack(core.tick))
+                items = []
             else:
                 items = publish_states()
             if frame is not None:
-                items.append((frame_pub, encode_frame(frame, tag=tag)))
+                courier.put(frame_pub, encode_frame(frame, tag=tag))
                 if core.done:
-                    items.append((frame_pub, encode_frame(core.frame(), tag=tag)))  # the final state, tick K
+                    courier.put(frame_pub, encode_frame(core.frame(), tag=tag))  # the final state, tick K
             return items
 
         box.update(core=core, advance=advance)
@@ -178,7 +182,8 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
             with lock:
                 if 0 in hold_ticks:
                     holding.append(0)
-                    items = [(hold_pub, HOLD.pack(0))]
+                    courier.put(hold_pub, HOLD.pack(0))
+                    items = []
                 else:
                     items = publish_states()
             send(items)
@@ -188,6 +193,7 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
                               PROGRESS.pack(tick, time.time())), progress_period_s=progress_period_s,
                           nudge=lambda tick, missing: _nudge(tick, missing))
             progress_pub.put(PROGRESS.pack(core.tick, time.time()))
+        courier.close()
         undeclare_all(listeners=[*subs, *watchers], tokens=[alive],
                       publishers=[progress_pub, hold_pub, nudge_pub, event_pub, *state_pubs.values(), frame_pub],
                       lock=lock, sender=sender)

@@ -93,15 +93,17 @@ def run_tag(run: str) -> int:
 
 
 def encode(msg: StateMsg | CoupledMsg | ControlMsg, *, tag: int) -> bytes:
+    """The message's bytes: header, body (and for a state, its ring links)."""
     kind = _KIND_OF[type(msg)]
-    values = []
-    for name in _FIELDS[kind]:
-        x, y = getattr(msg, name)
-        values += (x, y)
-    out = _HEADER.pack(MAGIC, VERSION, kind, msg.index, tag, msg.tick, 0) + _BODY[kind].pack(*values)
+    header = _HEADER.pack(MAGIC, VERSION, kind, msg.index, tag, msg.tick, 0)
     if kind == Kind.STATE:
-        out += _RING.pack(msg.prev, msg.next, msg.flags)
-    return out
+        (qx, qy), (vx, vy) = msg.q, msg.v
+        return header + _BODY[kind].pack(qx, qy, vx, vy) + _RING.pack(msg.prev, msg.next, msg.flags)
+    if kind == Kind.COUPLED:
+        (a, b), (c, d), (e, f) = msg.w, msg.dw, msg.E
+    else:
+        (a, b), (c, d), (e, f) = msg.tau, msg.eps, msg.E
+    return header + _BODY[kind].pack(a, b, c, d, e, f)
 
 
 def _check_header(data: bytes, *, size: int, kind: Kind, tag: int) -> tuple[int, int]:
@@ -131,12 +133,10 @@ def decode(data: bytes, *, kind: Kind, index: int, tag: int) -> StateMsg | Coupl
     body = _BODY[kind].unpack_from(data, _HEADER.size)
     if not all(map(math.isfinite, body)):
         raise DecodeError("nonfinite")
-    names = _FIELDS[kind]
-    pairs = {name: (body[2 * j], body[2 * j + 1]) for j, name in enumerate(names)}
     if kind == Kind.STATE:
         prev, nxt, flags = _RING.unpack_from(data, _HEADER.size + _BODY[kind].size)
-        return StateMsg(index=got_index, tick=tick, prev=prev, next=nxt, flags=flags, **pairs)
-    return _TYPES[kind](index=got_index, tick=tick, **pairs)
+        return StateMsg(got_index, tick, body[0:2], body[2:4], prev, nxt, flags)
+    return _TYPES[kind](got_index, tick, body[0:2], body[2:4], body[4:6])
 
 
 # ---------------------------------------------------------------- frames

@@ -5,6 +5,7 @@ from __future__ import annotations
 import ctypes
 import logging
 import os
+import queue
 import signal
 import threading
 import time
@@ -84,6 +85,8 @@ class Sender:
 
     def send(self, items) -> None:
         """Put each ``(publisher, payload)``; nothing once closed."""
+        if not items:
+            return
         with self._changed:
             if self._closed:
                 return
@@ -101,6 +104,32 @@ class Sender:
         with self._changed:
             self._closed = True
             self._changed.wait_for(lambda: self._busy == 0, timeout=timeout_s)
+
+
+class Courier:
+    """Puts that must not be lost, made by a thread of their own (never by a Zenoh thread).
+
+    A blocking put waits for room in Zenoh's queue; on the single Zenoh thread a callback runs
+    on, that room never comes (the same thread drains the queue). Here the wait happens on the
+    courier's thread while Zenoh goes on; the backlog waits in an unbounded queue.
+    """
+
+    def __init__(self, name: str) -> None:
+        self._queue: queue.SimpleQueue = queue.SimpleQueue()
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+        self._thread.start()
+
+    def put(self, publisher, data: bytes) -> None:
+        self._queue.put((publisher, data))
+
+    def _run(self) -> None:
+        while (item := self._queue.get()) is not None:
+            item[0].put(item[1])
+
+    def close(self, timeout_s: float = 30.0) -> None:
+        """Deliver what is queued (bounded), then stop."""
+        self._queue.put(None)
+        self._thread.join(timeout_s)
 
 
 def undeclare_all(*, listeners: list, tokens: list, publishers: list, lock=None, sender: Sender | None = None) -> None:

@@ -20,11 +20,12 @@ from pathlib import Path
 from swarmcore.errors import ConfigError
 
 MODES = ("peer", "client", "router")
-#: Every Zenoh pool handed over to ``app``, two worker threads: with n+2 processes on a few
-#: cores, fewer threads mean fewer context switches per message (measured on 2 cores, n = 20:
-#: ~1.5x the tick rate of Zenoh's default pools). Two, not one: a put waiting for queue room
-#: needs a second thread to drain the queue, or it waits until Zenoh closes the link (5 s).
-LEAN_RUNTIME = "(rx: (handover: app), tx: (handover: app), net: (handover: app), acc: (handover: app), app: (worker_threads: 2))"
+#: One Zenoh runtime thread per process (every pool handed over to ``app``): with n+2
+#: processes on a few cores, fewer threads mean fewer context switches per message
+#: (measured on 2 cores, n = 20: 1.5x the tick rate of Zenoh's default pools, 1.25x that of two
+#: worker threads). The price: nothing may wait on that thread for Zenoh itself (a blocking put
+#: with a full queue would wait forever), see swarmcore.process.Courier.
+LEAN_RUNTIME = "(rx: (handover: app), tx: (handover: app), net: (handover: app), acc: (handover: app), app: (worker_threads: 1))"
 LEASE_MS = 1000  # a silent (e.g. SIGSTOPped) peer is dropped after about this long
 
 
