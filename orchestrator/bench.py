@@ -2,7 +2,9 @@
 
 Every figure comes from real runs (real processes, real Zenoh on loopback):
 the in-process reference (the compute floor), the distributed lock-step run
-at several swarm sizes with and without the recorder, and a kill.
+at several swarm sizes with and without the recorder, the bare Zenoh barrier
+of the same layout (the transport's limit, orchestrator/bare.py), a kill, and with
+``--multihost`` three network-namespace hosts.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from orchestrator.bare import run_bare
 from orchestrator.runner import run
 from swarmcore.errors import ConfigError, RunError
 from swarmcore.faults import Kill
@@ -111,6 +114,10 @@ def bench(*, scenario_path: Path, sizes: tuple[int, ...], duration: float, repea
                 "agent_peak_rss_mb_max": max(x["agent_peak_rss_mb_max"] for x in runs),
             })
             row["recording_slowdown"] = round(1 - row["ticks_per_s"] / row["ticks_per_s_no_record"], 3)
+            bare = run_bare(robots=n, ticks=sc.swarm.ticks, work=work / f"bare-{n}")
+            row["bare_ticks_per_s"] = bare["ticks_per_s"]
+            row["ratio_to_bare"] = round(row["ticks_per_s_no_record"] / bare["ticks_per_s"], 3)
+            row["bare_hop_ms"] = bare["hop_ms"]
             results["sizes"][str(n)] = row
             log.info("n=%d: %s", n, row)
         kill_n = 20 if 20 in sizes else sizes[0]
@@ -126,14 +133,20 @@ def bench(*, scenario_path: Path, sizes: tuple[int, ...], duration: float, repea
 
 
 def table(results: dict[str, Any]) -> str:
-    head = ("| n | reference ticks/s | ticks/s | RTF | no-record ticks/s | recording slowdown | launch->tick0 [s] "
-            "| tick p50/p99 [ms] | agent peak RSS [MB] |")
-    lines = [head, "|" + "---:|" * 9]
+    head = ("| n | reference ticks/s | ticks/s | RTF | no-record ticks/s | recording slowdown | bare barrier ticks/s "
+            "| no-record / bare | launch->tick0 [s] | tick p50/p99 [ms] | agent peak RSS [MB] |")
+    lines = [head, "|" + "---:|" * 11]
     for n, r in results["sizes"].items():
         lines.append(f"| {n} | {r['reference_ticks_per_s']:.0f} | {r['ticks_per_s']:.0f} | {r['real_time_factor']:.2f} "
                      f"| {r['ticks_per_s_no_record']:.0f} | {100 * r['recording_slowdown']:.1f}% "
+                     f"| {r['bare_ticks_per_s']:.0f} | {r['ratio_to_bare']:.2f} "
                      f"| {r['launch_to_tick0_s']:.2f} | {r['tick_ms_p50']:.2f}/{r['tick_ms_p99']:.2f} "
                      f"| {r['agent_peak_rss_mb_max']:.1f} |")
+    lines += ["", "bare barrier per-hop latency p50/p99 [ms] (state: plant -> agent, coupled: agent -> neighbour, "
+              "control: agent -> plant):"]
+    for n, r in results["sizes"].items():
+        h = r["bare_hop_ms"]
+        lines.append(f"  n={n}: " + ", ".join(f"{k} {v['p50']:.3f}/{v['p99']:.3f}" for k, v in h.items()))
     k = results["kill"]
     lines.append("")
     lines.append(f"kill (n={k['robots']}): {k.get('ticks_per_s_before_faults')} ticks/s before, "

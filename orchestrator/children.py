@@ -19,7 +19,7 @@ class Child:
     log_path: Path
     started: float = field(default_factory=time.monotonic)
     returncode: int | None = None
-    peak_rss_kb: int | None = None  # ru_maxrss of the reaped process [KiB]
+    peak_rss_kb: int | None = None  # VmHWM while it ran, sampled [KiB] (ru_maxrss would report the parent's)
     cpu_s: float | None = None  # user + system CPU time of the reaped process [s]
 
     @property
@@ -35,10 +35,24 @@ class Child:
                 pid, status, usage = self.pid, 0, None
             if pid == self.pid:
                 self.returncode = os.waitstatus_to_exitcode(status)
-                self.peak_rss_kb = usage.ru_maxrss if usage is not None else None
                 self.cpu_s = usage.ru_utime + usage.ru_stime if usage is not None else None
                 self.popen.returncode = self.returncode
         return self.returncode
+
+    def sample_memory(self) -> None:
+        """Note the process's peak resident memory so far (VmHWM: since its exec, unlike ru_maxrss,
+        which counts the parent's memory at the fork)."""
+        if self.returncode is not None:
+            return
+        try:
+            with open(f"/proc/{self.pid}/status", encoding="ascii", errors="replace") as f:
+                for line in f:
+                    if line.startswith("VmHWM:"):
+                        kb = int(line.split()[1])
+                        self.peak_rss_kb = max(self.peak_rss_kb or 0, kb)
+                        return
+        except (OSError, ValueError):
+            return
 
     def signal(self, signum: int) -> None:
         if self.poll() is None:

@@ -425,7 +425,7 @@ class _Run:
         """Wait for the plant to finish, acting at fault holds; a message if a process dies unexpectedly."""
         plant = self.children.children["plant"]
         last_tick = -1
-        started = time.monotonic()
+        started = sampled = time.monotonic()
         while not self.stop.is_set():
             if not self.tick0_wall and time.monotonic() - started > self.startup_timeout_s:
                 missing = self._missing(presence)
@@ -445,6 +445,10 @@ class _Run:
             if self.events.tick is not None and self.events.tick != last_tick:
                 last_tick = self.events.tick
                 view.update(last_tick)
+            if time.monotonic() - sampled > 0.25:
+                sampled = time.monotonic()
+                for child in self.children.running():
+                    child.sample_memory()
             self.stop.wait(0.01 if self.executor.plan else 0.05)
         return None
 

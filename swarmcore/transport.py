@@ -121,6 +121,7 @@ def zenoh_config(transport: Transport):
     conf.insert_json5("listen/endpoints", json.dumps(list(transport.listen)))
     conf.insert_json5("connect/retry", "{period_init_ms: 100, period_max_ms: 200}")
     conf.insert_json5("transport/link/tx/lease", str(transport.lease_ms))
+
     return conf
 
 
