@@ -101,8 +101,9 @@ class AgentCore:
 
     def __init__(self, *, index: int, robots: int, reference: Reference, gains: Gains, dt: float,
                  policy: str = "rewire", faults: ReceiveFaults = ReceiveFaults(),
-                 absorb_lost_integral: bool = True) -> None:
+                 absorb_lost_integral: bool = True, realtime: bool = False) -> None:
         self.index, self.robots = index, robots
+        self.realtime = realtime  # act on the newest data: no waiting for this tick's neighbour messages
         self.samples = per_axis_samples(reference)  # [tick][axis]
         self.gains, self.dt, self.policy, self.faults = gains, dt, policy, faults
         self.absorb_lost_integral = absorb_lost_integral  # False only to show what a naive rewire does
@@ -132,13 +133,20 @@ class AgentCore:
     # ------------------------------------------------------------ inputs
 
     def expects_state(self, msg: StateMsg) -> bool:
-        """Is this the state the lock-step allows next? (the tick after our last control, or a fresh start)"""
+        """Is this the state the lock-step allows next? (the tick after our last control, or a fresh start)
+
+        On the realtime clock: any state newer than our last control (a slow agent skips ticks).
+        """
+        if self.realtime:
+            return self.last_control_tick < msg.tick <= self.ticks
         if msg.flags & FRESH:
             return self.last_control_tick < msg.tick < self.ticks
         return msg.tick == self.last_control_tick + 1 and msg.tick <= self.ticks
 
     def is_final(self, msg: StateMsg) -> bool:
         """The plant's state at tick K, right after our control for K-1: the run is over."""
+        if self.realtime:
+            return msg.tick == self.ticks
         return msg.tick == self.ticks and msg.tick == self.last_control_tick + 1
 
     def on_state(self, msg: StateMsg) -> CoupledMsg | None:
@@ -232,6 +240,12 @@ class AgentCore:
                 return _pair(own[0].w, own[1].w, own[0].dw, own[1].dw), False
             msg = history[max(history)]
             return _pair(msg.w[0], msg.w[1], msg.dw[0], msg.dw[1]), False
+        if self.realtime:  # the newest message up to this tick, fresh only if it is this tick's
+            newest = max((t for t in history if t <= k), default=None)
+            if newest is None:
+                return None
+            msg = history[newest]
+            return _pair(msg.w[0], msg.w[1], msg.dw[0], msg.dw[1]), newest == k
         lag = self.faults.lag(k)
         if lag:
             older = [t for t in history if t <= k - lag]

@@ -7,6 +7,7 @@ subscribing to a new neighbour after a rewire is done by the main thread.
 from __future__ import annotations
 
 import json
+import os
 import logging
 import queue
 import threading
@@ -25,6 +26,7 @@ from swarmcore.specs import AgentSpec
 from swarmcore.transport import Transport, direct, open_session
 
 log = logging.getLogger(__name__)
+AGENT_NICE_REALTIME = 10  # realtime clock: agents yield the CPU to the plant's timer
 STUCK_S = 1.0  # [s] waiting this long on a neighbour without a liveliness token: treat it as lost
 
 
@@ -59,7 +61,10 @@ def run_agent(*, index: int, run: str, transport: Transport, stop: threading.Eve
                                      delay=tuple(spec.delay) if spec.delay else None,
                                      seed=scenario.swarm.seed, index=index)
         core = AgentCore(index=index, robots=n, reference=reference, gains=scenario.gains(),
-                         dt=scenario.swarm.dt, policy=spec.neighbour_policy, faults=faults)
+                         dt=scenario.swarm.dt, policy=spec.neighbour_policy, faults=faults,
+                         realtime=scenario.swarm.clock == "realtime")
+        if core.realtime:
+            os.nice(AGENT_NICE_REALTIME)  # the plant's clock comes first: a late step is a missed deadline
         core_box.append(core)
         rejects = RejectCounter(log, where=f"agent {index}")
         # put from Zenoh's own thread (the callbacks): never wait for queue room there, where it never

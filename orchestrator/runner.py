@@ -307,7 +307,8 @@ class _Run:
                           for d in sc.disturbances],
             tick_deadline_s=self.tick_deadline_s, record=self.record, neighbour_policy=sc.policy.neighbour,
             uncontrolled_policy=sc.policy.uncontrolled, brake=sc.policy.brake,
-            hold_ticks=self.executor.hold_ticks).to_json()
+            hold_ticks=self.executor.hold_ticks, clock=sc.swarm.clock,
+            max_control_age=sc.swarm.max_control_age).to_json()
         if self.record:
             toml = scenario_to_toml(sc)
             specs[self.keys.config("recorder")] = RecorderSpec(
@@ -469,6 +470,7 @@ class _Run:
             q, v, tau, tick_wall = trace["q"], trace["v"], trace["tau"], trace["tick_wall"]
             alive = trace["alive"] if "alive" in trace else None
             rejected = int(trace["rejected"])
+            clock = realtime_timing(trace, dt=sc.swarm.dt) if "lateness" in trace else {"clock": "lockstep"}
         K = sc.swarm.ticks
         if q.shape[0] != K + 1:
             raise RunError(f"plant trace holds {q.shape[0] - 1} of {K} ticks")
@@ -491,6 +493,7 @@ class _Run:
             "cpu_s": {c.name: round(c.cpu_s or 0.0, 3) for c in children.children.values()
                       if c.cpu_s is not None},
         }
+        timing.update(clock)
         alive_end = alive[-1] if alive is not None else np.ones(sc.swarm.robots, dtype=bool)
         fault_ticks = sorted({f["tick"] for f in self.executor.effective})
         last_fault = fault_ticks[-1] if fault_ticks else 0
@@ -508,6 +511,18 @@ class _Run:
         return RunResult(scenario=sc, run_id=self.run_id, out=out_dir, summary=summary, metrics=metrics,
                          events=self.events.items, trajectory=trajectory,
                          pids=tuple(c.pid for c in children.all()))
+
+
+def realtime_timing(trace, *, dt: float) -> dict[str, Any]:
+    """Deadline misses (a step more than half a period late), lateness and control latency [ms]."""
+    lateness, latency = trace["lateness"], trace["latency"]
+    controlled = trace["controlled"][:-1]
+    misses = int((lateness > dt / 2).sum())
+    pct = lambda a, q: round(float(np.percentile(a, q)) * 1e3, 4) if len(a) else None  # noqa: E731
+    return {"clock": "realtime", "deadline_misses": misses, "deadline_miss_ratio": round(misses / len(lateness), 5),
+            "lateness_ms_p50": pct(lateness, 50), "lateness_ms_p99": pct(lateness, 99),
+            "control_latency_ms_p50": pct(latency, 50), "control_latency_ms_p99": pct(latency, 99),
+            "uncontrolled_robot_ticks": int(controlled.size - controlled.sum())}
 
 
 def fault_rates(tick_wall: np.ndarray, *, first: int, last: int, span: int = 100) -> dict[str, float]:

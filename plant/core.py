@@ -46,6 +46,7 @@ class PlantCore:
         self._ring: dict[int, tuple[int, int, int]] | None = None  # links per live robot, until membership changes
         self.alive_row = np.ones(n, dtype=bool)
         self.received: set[int] = set()
+        self.newest: dict[int, tuple] = {}  # realtime: robot -> (tick, tau, eps, E) of its newest control
 
     @property
     def done(self) -> bool:
@@ -104,6 +105,29 @@ class PlantCore:
             self.live.add(i)
             self.fresh.add(i)
             self._ring = None
+
+    # ------------------------------------------------------------ realtime clock
+
+    def on_control_newest(self, msg: ControlMsg) -> None:
+        """Realtime: keep robot i's newest control (whatever tick it was computed for)."""
+        if msg.index in self.live and msg.tick <= self.tick and msg.tick > self.newest.get(msg.index, (-1,))[0]:
+            self.newest[msg.index] = (msg.tick, msg.tau, msg.eps, msg.E)
+
+    def hold_newest(self) -> int:
+        """Realtime: this tick's controls are the newest ones (zero-order hold), if not too old.
+
+        Returns how many robots had no fresh enough control (they get the uncontrolled policy).
+        """
+        k, stale = self.tick, 0
+        for i in range(1, self.robots + 1):
+            got = self.newest.get(i)
+            if got is not None and k - got[0] <= self.spec.max_control_age:
+                row = i - 1
+                self.tau[k, row], self.eps[k, row], self.E[k, row] = got[1], got[2], got[3]
+                self.received.add(i)
+            elif i in self.live:
+                stale += 1
+        return stale
 
     def frame(self) -> Frame:
         """Every robot at the current tick: state, and the controls received for it."""

@@ -59,7 +59,8 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
                 core = box["core"]
                 if i in core.live:
                     emit({"kind": "lost", "robot": i, "tick": core.tick})
-                    items = box["advance"]() if core.lose(i) else []
+                    completes = core.lose(i)
+                    items = box["advance"]() if completes and not box["realtime"] else []
             send(items)
 
     pending_join: set[int] = set()  # agents back (ready again) that join at the next tick boundary
@@ -138,7 +139,9 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
                     courier.put(frame_pub, encode_frame(core.frame(), tag=tag))  # the final state, tick K
             return items
 
-        box.update(core=core, advance=advance)
+        realtime = spec.clock == "realtime"
+        latencies: list[float] = []  # realtime: state of tick k out -> control for tick k in [s]
+        box.update(core=core, advance=advance, realtime=realtime)
 
         def _nudge(tick: int, missing: list[int]) -> None:
             """Re-send tick's states to the robots it waits for, and ask every agent to re-send its messages."""
@@ -153,6 +156,13 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
         def on_control(sample, i: int) -> None:
             msg = rejects.decoded(decode, sample.payload.to_bytes(), kind=Kind.CONTROL, index=i, tag=tag)
             if msg is None:
+                return
+            if realtime:
+                arrived = time.time()
+                with lock:
+                    core.on_control_newest(msg)
+                    if msg.tick <= core.tick:
+                        latencies.append(arrived - tick_wall[msg.tick])
                 return
             with lock:
                 items = advance() if core.on_control(msg) else []
@@ -187,18 +197,25 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
                 else:
                     items = publish_states()
             send(items)
-            _barrier_loop(core=core, lock=lock, finished=finished, stop=stop, failure=failure, spec=spec,
-                          holding=holding, gos=gos, go_arrived=go_arrived, presence=presence, ready=ready,
-                          publish_states=publish_states, send=send, emit=emit, progress=lambda tick: progress_pub.put(
-                              PROGRESS.pack(tick, time.time())), progress_period_s=progress_period_s,
-                          nudge=lambda tick, missing: _nudge(tick, missing))
+            if realtime:
+                lateness = _realtime_loop(core=core, lock=lock, stop=stop, dt=spec.dt, advance=advance, send=send,
+                                          progress=lambda tick: progress_pub.put(PROGRESS.pack(tick, time.time())),
+                                          progress_period_s=progress_period_s)
+                box["realtime_stats"] = {"lateness": lateness, "latency": np.asarray(latencies)}
+            else:
+                _barrier_loop(core=core, lock=lock, finished=finished, stop=stop, failure=failure, spec=spec,
+                              holding=holding, gos=gos, go_arrived=go_arrived, presence=presence, ready=ready,
+                              publish_states=publish_states, send=send, emit=emit,
+                              progress=lambda tick: progress_pub.put(PROGRESS.pack(tick, time.time())),
+                              progress_period_s=progress_period_s, nudge=lambda tick, missing: _nudge(tick, missing))
             progress_pub.put(PROGRESS.pack(core.tick, time.time()))
         courier.close()
         undeclare_all(listeners=[*subs, *watchers], tokens=[alive],
                       publishers=[progress_pub, hold_pub, nudge_pub, event_pub, *state_pubs.values(), frame_pub],
                       lock=lock, sender=sender)
     with lock:
-        write_trace(out / TRACE_FILE, core=core, tick_wall=tick_wall, rejects=dict(rejects.counts))
+        write_trace(out / TRACE_FILE, core=core, tick_wall=tick_wall, rejects=dict(rejects.counts),
+                    extra=box.get("realtime_stats", {}))
     rejects.flush()
     if failure:
         raise RunError(f"plant: {failure[0]}")
@@ -252,6 +269,32 @@ def _barrier_loop(*, core: PlantCore, lock, finished, stop, failure, spec: Plant
             last_progress = now
 
 
+def _realtime_loop(*, core: PlantCore, lock, stop, dt: float, advance, send, progress,
+                   progress_period_s: float) -> np.ndarray:
+    """Step on the wall clock: tick k+1 at t0 + (k+1) dt, with each robot's newest control (zero-order
+    hold; too old: the uncontrolled policy). Returns each step's lateness behind its deadline [s]."""
+    t0 = time.monotonic()
+    lateness = np.zeros(core.ticks)
+    last_progress = 0.0
+    for k in range(core.ticks):
+        if stop.is_set():
+            break
+        deadline = t0 + (k + 1) * dt
+        wait = deadline - time.monotonic()
+        if wait > 0:
+            stop.wait(wait)  # the clock itself: this is the period, not a synchronization
+        lateness[k] = max(0.0, time.monotonic() - deadline)
+        with lock:
+            core.hold_newest()
+            items = advance()
+        send(items)
+        now = time.monotonic()
+        if now - last_progress >= progress_period_s:
+            progress(core.tick)
+            last_progress = now
+    return lateness
+
+
 def _await(go: dict, *, presence: Presence, ready: Presence, timeout: float, stop) -> None:
     """Wait until the robots the orchestrator acted on are gone or ready (bounded)."""
     gone = {("agent", i) for i in go.get("gone", [])}
@@ -267,11 +310,13 @@ def _await(go: dict, *, presence: Presence, ready: Presence, timeout: float, sto
         presence.wait_for(back, timeout=timeout, stop=stop)
 
 
-def write_trace(path: Path, *, core: PlantCore, tick_wall: np.ndarray, rejects: dict[str, int]) -> None:
-    """States up to the last completed tick, controls, liveness and per-tick wall times (atomic write)."""
+def write_trace(path: Path, *, core: PlantCore, tick_wall: np.ndarray, rejects: dict[str, int],
+                extra: dict[str, np.ndarray] | None = None) -> None:
+    """States up to the last completed tick, controls, liveness and per-tick wall times (atomic write);
+    on the realtime clock also each step's lateness and the control latencies [s]."""
     k = core.tick
     tmp = path.with_name(path.name + ".tmp.npz")
     np.savez(tmp, q=core.q[: k + 1], v=core.v[: k + 1], tau=core.tau[:k], tick_wall=tick_wall[: k + 1],
              alive=core.alive[: k + 1], controlled=core.controlled[: k + 1], ticks=np.array(core.ticks),
-             rejected=np.array(sum(rejects.values())))
+             rejected=np.array(sum(rejects.values())), **(extra or {}))
     tmp.replace(path)

@@ -40,12 +40,17 @@ MODES = ("sync", "nonsync")
 INITIAL_VELOCITIES = ("rest", "desired")
 
 
+CLOCKS = ("lockstep", "realtime")
+
+
 @dataclass(frozen=True, slots=True)
 class SwarmConfig:
     robots: int  # n >= 3, numbered 1..n
     dt: float  # [s] sampling period
     duration: float  # [s] simulated time
     seed: int = 0
+    clock: str = "lockstep"  # "lockstep": tick k+1 waits for every control of tick k; "realtime": the wall clock
+    max_control_age: int = 4  # [ticks] realtime: a robot whose newest control is older is braked (stop policy)
 
     @property
     def ticks(self) -> int:
@@ -123,6 +128,8 @@ class Scenario:
         faults = (*self.faults, *faults)
         validate_faults(faults, robots=self.swarm.robots, duration=self.swarm.duration, dt=self.swarm.dt,
                         source=source)
+        if self.swarm.clock == "realtime" and faults:
+            raise ConfigError(f'{source}: faults need clock = "lockstep" (a realtime run has no fault holds)')
         return replace(self, faults=faults, policy=policy or self.policy)
 
     def gains(self) -> Gains:
@@ -182,6 +189,9 @@ def parse_scenario(raw: dict[str, Any], *, source: str = "scenario", name: str =
         )
     faults = parse_faults(raw.get("faults", []), source=source)
     validate_faults(faults, robots=swarm.robots, duration=swarm.duration, dt=swarm.dt, source=source)
+    if swarm.clock == "realtime" and faults:
+        raise ConfigError(f'{source}: [[faults]] need clock = "lockstep" (a realtime run has no fault holds; '
+                          "a robot that stops sending is braked after max_control_age ticks)")
     policy = parse_policy(raw.get("policy", {}), source=source)
     return Scenario(swarm=swarm, formation=formation, control=control, initial=initial,
                     disturbances=disturbances, faults=faults, policy=policy, name=name)
@@ -192,11 +202,13 @@ def _swarm(t: _Table) -> SwarmConfig:
     dt = t.get("dt", float, check=_positive)
     duration = t.get("duration", float, check=_positive)
     seed = t.get("seed", int, 0, check=_non_negative)
+    clock = t.get("clock", str, "lockstep", check=_one_of(CLOCKS))
+    max_age = t.get("max_control_age", int, 4, check=lambda a: None if a >= 1 else "must be an integer >= 1 [ticks]")
     t.done()
     steps = duration / dt
     if abs(steps - round(steps)) > 1e-6 * max(1.0, steps):
         t.fail("duration", duration, f"must be a whole number of steps of dt = {dt!r} (got {steps:.6g} steps)")
-    return SwarmConfig(robots=robots, dt=dt, duration=duration, seed=seed)
+    return SwarmConfig(robots=robots, dt=dt, duration=duration, seed=seed, clock=clock, max_control_age=max_age)
 
 
 def _formation(t: _Table, source: str) -> FormationConfig:
@@ -280,7 +292,8 @@ def scenario_to_toml(scenario: Scenario) -> str:
     """The resolved scenario (every default filled in) as a TOML document that loads back equal."""
     s, f, c, i = scenario.swarm, scenario.formation, scenario.control, scenario.initial
     lines = ["# resolved scenario written by swarm-sync", "[swarm]",
-             f"robots = {s.robots}", f"dt = {s.dt!r}", f"duration = {s.duration!r}", f"seed = {s.seed}", "",
+             f"robots = {s.robots}", f"dt = {s.dt!r}", f"duration = {s.duration!r}", f"seed = {s.seed}",
+             f'clock = "{s.clock}"', f"max_control_age = {s.max_control_age}", "",
              "[formation]", f'shape = "{f.shape}"', f"a0 = {f.a0!r}", f"af = {f.af!r}", f"b0 = {f.b0!r}",
              f"bf = {f.bf!r}", f"rate = {f.rate!r}", f"angle_offset = {f.angle_offset!r}",
              f"coupling_scale = {f.coupling_scale!r}", f"exponent = {f.exponent!r}", ""]

@@ -51,6 +51,8 @@ class PlantSpec:
     uncontrolled_policy: str = "stop"
     brake: float = 10.0  # [1/s]
     hold_ticks: list[int] = field(default_factory=list)  # ticks at which the orchestrator acts (faults)
+    clock: str = "lockstep"  # or "realtime": the plant steps on the wall clock, holding the newest controls
+    max_control_age: int = 4  # [ticks] realtime: an older newest control means the uncontrolled policy
 
     def to_json(self) -> bytes:
         return json.dumps({"version": SPEC_VERSION, **asdict(self)}).encode()

@@ -129,6 +129,12 @@ def test_multihost_namespaces_equal_single_host(lab, tmp_path):
     # started anywhere else could not have opened its session)
 
 
+def percent(line: str) -> int:
+    """The percentage of a progress line ("INFO orchestrator.progress:  30% tick ..."), else -1."""
+    head, sep, _ = line.partition("% tick")
+    return int(head.rsplit(" ", 1)[-1]) if sep and head.rsplit(" ", 1)[-1].isdigit() else -1
+
+
 @needs_netns
 @pytest.mark.integration
 def test_multihost_partition_rewire_and_rejoin(lab, tmp_path):
@@ -147,14 +153,14 @@ def test_multihost_partition_rewire_and_rejoin(lab, tmp_path):
     try:
         for line in proc.stderr:  # the orchestrator's progress and event lines drive the cut and the restore
             log.append(line)
-            if stage == "running" and " 20% tick" in line:
+            if stage == "running" and percent(line) >= 20:
                 lab.cut("h2")
                 stage = "cut"
             elif stage == "cut" and "kind=lost" in line:
                 lost.add(int(line.split("robot=")[1].split()[0]))
                 if lost >= {4, 5, 6}:
                     stage = "lost"
-            elif stage == "lost" and "% tick" in line:  # the swarm went on without them for a while
+            elif stage == "lost" and percent(line) >= 0:  # the swarm went on without them for a while
                 lab.restore("h2")
                 stage = "restored"
         assert proc.wait(timeout=120) == 0, "".join(log[-30:])
@@ -167,12 +173,12 @@ def test_multihost_partition_rewire_and_rejoin(lab, tmp_path):
     assert stage == "restored", "".join(log[-30:])
     summary = json.loads((out / "summary.json").read_text())
     kinds = [(e["kind"], e.get("robot")) for e in summary["events"]]
-    assert {("lost", r) for r in (4, 5, 6)} <= set(kinds)
-    assert {("rejoined", r) for r in (4, 5, 6)} <= set(kinds)
+    assert {("lost", r) for r in (4, 5, 6)} <= set(kinds), kinds
+    assert {("rejoined", r) for r in (4, 5, 6)} <= set(kinds), kinds
     rewired = {e["robot"]: e for e in summary["events"] if e["kind"] == "rewired" and e["robot"] in (1, 3)}
-    assert set(rewired) == {1, 3}  # the robots next to the cut closed the ring over it
+    assert set(rewired) == {1, 3}, kinds  # the robots next to the cut closed the ring over it
     assert all(summary["per_robot"][i]["alive"] for i in range(6))
     assert summary["survivors"]["robots"] == [1, 2, 3, 4, 5, 6]
-    assert summary["survivors"]["final_position_error"] < 1e-2  # everyone converged again
+    assert summary["survivors"]["final_position_error"] < 1e-2, summary["survivors"]  # everyone converged again
     recorded = [e.text for e in inspect_recording(out / "recording.rrd").events]
     assert any("lost" in t and "4" in t for t in recorded) and any("rejoined" in t for t in recorded)
