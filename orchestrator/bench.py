@@ -59,6 +59,21 @@ def distributed(scenario: Scenario, work: Path, name: str, **options: Any) -> di
             **{k: v for k, v in t.items() if "faults" in k}}
 
 
+def realtime_vs_lockstep(scenario: Scenario, work: Path) -> dict[str, Any]:
+    """The same scenario on the realtime clock and in lock-step: deadlines, latency, formation error."""
+    rt = replace(scenario, swarm=replace(scenario.swarm, clock="realtime"))
+    a = run(rt, out=work / "realtime", progress=False)
+    b = run(scenario, out=work / "realtime-lockstep", progress=False)
+    t = a.summary["timing"]
+    keys = ("deadline_misses", "deadline_miss_ratio", "lateness_ms_p99", "control_latency_ms_p50",
+            "control_latency_ms_p99", "uncontrolled_robot_ticks", "ticks_per_s")
+    return {"robots": scenario.swarm.robots, "rate_hz": round(1 / scenario.swarm.dt, 1), **{k: t[k] for k in keys},
+            "max_formation_error": a.survivors["max_formation_error"],
+            "max_formation_error_lockstep": b.survivors["max_formation_error"],
+            "final_position_error": a.survivors["final_position_error"],
+            "final_position_error_lockstep": b.survivors["final_position_error"]}
+
+
 def multihost(scenario: Scenario, work: Path, repeats: int) -> dict[str, Any]:
     """The same scenario on three namespace hosts (plant; half the robots; the other half) and on one."""
     import subprocess
@@ -124,6 +139,8 @@ def bench(*, scenario_path: Path, sizes: tuple[int, ...], duration: float, repea
         sc = sized(base, kill_n, duration)
         kill = distributed(sc, work, "kill", faults=[Kill(robot=3, at=duration / 2)], record=False)
         results["kill"] = {"robots": kill_n, **kill}
+        results["realtime"] = realtime_vs_lockstep(sized(base, kill_n, duration), work)
+        log.info("realtime: %s", results["realtime"])
         if with_multihost:
             results["multihost"] = multihost(sized(base, kill_n, duration), work, repeats)
             log.info("multi-host: %s", results["multihost"])
@@ -151,6 +168,11 @@ def table(results: dict[str, Any]) -> str:
     lines.append("")
     lines.append(f"kill (n={k['robots']}): {k.get('ticks_per_s_before_faults')} ticks/s before, "
                  f"{k.get('ticks_per_s_after_faults')} after")
+    if (r := results.get("realtime")) is not None:
+        lines.append(f"realtime clock (n={r['robots']}, {r['rate_hz']:.0f} Hz): {100 * r['deadline_miss_ratio']:.2f}% "
+                     f"deadline misses (> dt/2 late), control latency p50/p99 {r['control_latency_ms_p50']:.2f}/"
+                     f"{r['control_latency_ms_p99']:.2f} ms, max formation error {r['max_formation_error']:.2e} m "
+                     f"(lock-step {r['max_formation_error_lockstep']:.2e} m)")
     if (m := results.get("multihost")) is not None:
         lines.append(f"multi-host (n={m['robots']}, plant + 2 robot hosts as network namespaces): "
                      f"{m['ticks_per_s_3_hosts']:.0f} ticks/s vs {m['ticks_per_s_1_host']:.0f} on one host "
