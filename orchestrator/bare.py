@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from orchestrator.children import ONE_BLAS_THREAD
 from orchestrator.layout import Layout
 from swarmcore.keys import Keys, ring_neighbours
 from swarmcore.liveliness import Presence
@@ -44,17 +45,18 @@ def run_bare(*, robots: int, ticks: int, work: Path, timeout_s: float = 120.0) -
     run_id = "bare-" + secrets.token_hex(3)
     common = ["--robots", str(robots), "--run", run_id]
     work.mkdir(parents=True, exist_ok=True)
+    env = {**ONE_BLAS_THREAD, **os.environ}
     logs = [open(work / f"bare-{k}.log", "wb") for k in range(robots + 1)]  # noqa: SIM115 (closed below)
     procs = []
     try:
         for i in range(1, robots + 1):
             procs.append(subprocess.Popen([sys.executable, "-m", "orchestrator.bare", "agent", "--index", str(i),
                                            *common, *_without_hub(layout.agent_transport(i), layout).to_args()],
-                                          stdout=logs[i], stderr=subprocess.STDOUT))
+                                          stdout=logs[i], stderr=subprocess.STDOUT, env=env))
         plant = subprocess.Popen([sys.executable, "-m", "orchestrator.bare", "plant", "--ticks", str(ticks), *common,
                                   "--out", str(work / "bare.json"),
                                   *_without_hub(layout.plant_transport(), layout).to_args()],
-                                 stdout=logs[0], stderr=subprocess.STDOUT)
+                                 stdout=logs[0], stderr=subprocess.STDOUT, env=env)
         procs.append(plant)
         cpu = {}
         deadline = time.monotonic() + timeout_s

@@ -11,6 +11,11 @@ from pathlib import Path
 
 from swarmcore.process import SUPERVISOR_ENV
 
+#: numpy's BLAS starts a thread pool per process at import; with n + 2 processes on a few cores that
+#: costs every process ~0.1 s of CPU at start (measured: halves an agent's import CPU, 0.22 -> 0.11 s)
+#: and the processes' numpy work is far too small to share out. The user's own settings win.
+ONE_BLAS_THREAD = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
 
 @dataclass
 class Child:
@@ -82,7 +87,7 @@ class ChildGroup:
             generation += 1
             name = f"{base}.{generation}"
         log_path = self.log_dir / f"{name}.log"
-        env = {**os.environ, SUPERVISOR_ENV: str(os.getpid()), "PYTHONUNBUFFERED": "1"}
+        env = {**ONE_BLAS_THREAD, **os.environ, SUPERVISOR_ENV: str(os.getpid()), "PYTHONUNBUFFERED": "1"}
         with open(log_path, "ab") as log_file:
             popen = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=log_file, stderr=subprocess.STDOUT,
                                      env=env, start_new_session=True, close_fds=True)

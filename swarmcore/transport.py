@@ -26,6 +26,7 @@ MODES = ("peer", "client", "router")
 #: worker threads). The price: nothing may wait on that thread for Zenoh itself (a blocking put
 #: with a full queue would wait forever), see swarmcore.process.Courier.
 LEAN_RUNTIME = "(rx: (handover: app), tx: (handover: app), net: (handover: app), acc: (handover: app), app: (worker_threads: 1))"
+OPEN_WAIT_MS = 50  # [ms] see zenoh_config
 LEASE_MS = 1000  # a silent (e.g. SIGSTOPped) peer is dropped after about this long
 
 
@@ -120,6 +121,9 @@ def zenoh_config(transport: Transport):
     conf.insert_json5("connect/endpoints", json.dumps(list(transport.connect)))
     conf.insert_json5("listen/endpoints", json.dumps(list(transport.listen)))
     conf.insert_json5("connect/retry", "{period_init_ms: 100, period_max_ms: 200}")
+    # zenoh.open waits up to this long for the --connect peers (default 500 ms); peers started
+    # together are often not listening yet, and the links come up in the background anyway
+    conf.insert_json5("scouting/delay", str(OPEN_WAIT_MS))
     conf.insert_json5("transport/link/tx/lease", str(transport.lease_ms))
 
     return conf
