@@ -56,6 +56,8 @@ def distributed(scenario: Scenario, work: Path, name: str, **options: Any) -> di
     return {"ticks_per_s": t["ticks_per_s"], "real_time_factor": t["real_time_factor"],
             "launch_to_tick0_s": t["launch_to_tick0_s"], "tick_ms_p50": t["tick_ms_p50"],
             "tick_ms_p99": t["tick_ms_p99"], "agent_peak_rss_mb_max": t["agent_peak_rss_mb_max"],
+            "control_latency_ms_p50": t.get("control_latency_ms_p50"),
+            "control_latency_ms_p99": t.get("control_latency_ms_p99"),
             **{k: v for k, v in t.items() if "faults" in k}}
 
 
@@ -127,6 +129,8 @@ def bench(*, scenario_path: Path, sizes: tuple[int, ...], duration: float, repea
                 "tick_ms_p50": med(runs, "tick_ms_p50"),
                 "tick_ms_p99": med(runs, "tick_ms_p99"),
                 "agent_peak_rss_mb_max": max(x["agent_peak_rss_mb_max"] for x in runs),
+                "control_latency_ms_p50": med(plain, "control_latency_ms_p50"),
+                "control_latency_ms_p99": med(plain, "control_latency_ms_p99"),
             })
             row["recording_slowdown"] = round(1 - row["ticks_per_s"] / row["ticks_per_s_no_record"], 3)
             bare = run_bare(robots=n, ticks=sc.swarm.ticks, work=work / f"bare-{n}")
@@ -164,6 +168,9 @@ def table(results: dict[str, Any]) -> str:
     for n, r in results["sizes"].items():
         h = r["bare_hop_ms"]
         lines.append(f"  n={n}: " + ", ".join(f"{k} {v['p50']:.3f}/{v['p99']:.3f}" for k, v in h.items()))
+    lines += ["", "full protocol, state out -> control in (three hops and the agents' work) p50/p99 [ms], no recorder:"]
+    lines += [f"  n={n}: {r['control_latency_ms_p50']:.3f}/{r['control_latency_ms_p99']:.3f}"
+              for n, r in results["sizes"].items()]
     k = results["kill"]
     lines.append("")
     lines.append(f"kill (n={k['robots']}): {k.get('ticks_per_s_before_faults')} ticks/s before, "

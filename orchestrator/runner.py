@@ -470,7 +470,8 @@ class _Run:
             q, v, tau, tick_wall = trace["q"], trace["v"], trace["tau"], trace["tick_wall"]
             alive = trace["alive"] if "alive" in trace else None
             rejected = int(trace["rejected"])
-            clock = realtime_timing(trace, dt=sc.swarm.dt) if "lateness" in trace else {"clock": "lockstep"}
+            clock = (realtime_timing(trace, dt=sc.swarm.dt) if "lateness" in trace
+                     else {"clock": "lockstep", **latency_timing(trace)})
         K = sc.swarm.ticks
         if q.shape[0] != K + 1:
             raise RunError(f"plant trace holds {q.shape[0] - 1} of {K} ticks")
@@ -513,16 +514,27 @@ class _Run:
                          pids=tuple(c.pid for c in children.all()))
 
 
+def _ms_percentile(values: np.ndarray, q: float) -> float | None:
+    return round(float(np.percentile(values, q)) * 1e3, 4) if len(values) else None
+
+
+def latency_timing(trace) -> dict[str, Any]:
+    """Control latency: from the plant sending tick k's states to a control for tick k arriving [ms].
+
+    Three hops (state, coupled, control) and the agents' work: the per-tick round trip of the protocol.
+    """
+    latency = trace["latency"] if "latency" in trace else np.zeros(0)
+    return {"control_latency_ms_p50": _ms_percentile(latency, 50), "control_latency_ms_p99": _ms_percentile(latency, 99)}
+
+
 def realtime_timing(trace, *, dt: float) -> dict[str, Any]:
     """Deadline misses (a step more than half a period late), lateness and control latency [ms]."""
-    lateness, latency = trace["lateness"], trace["latency"]
+    lateness = trace["lateness"]
     controlled = trace["controlled"][:-1]
     misses = int((lateness > dt / 2).sum())
-    pct = lambda a, q: round(float(np.percentile(a, q)) * 1e3, 4) if len(a) else None  # noqa: E731
     return {"clock": "realtime", "deadline_misses": misses, "deadline_miss_ratio": round(misses / len(lateness), 5),
-            "lateness_ms_p50": pct(lateness, 50), "lateness_ms_p99": pct(lateness, 99),
-            "control_latency_ms_p50": pct(latency, 50), "control_latency_ms_p99": pct(latency, 99),
-            "uncontrolled_robot_ticks": int(controlled.size - controlled.sum())}
+            "lateness_ms_p50": _ms_percentile(lateness, 50), "lateness_ms_p99": _ms_percentile(lateness, 99),
+            **latency_timing(trace), "uncontrolled_robot_ticks": int(controlled.size - controlled.sum())}
 
 
 def fault_rates(tick_wall: np.ndarray, *, first: int, last: int, span: int = 100) -> dict[str, float]:

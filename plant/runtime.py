@@ -140,7 +140,7 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
             return items
 
         realtime = spec.clock == "realtime"
-        latencies: list[float] = []  # realtime: state of tick k out -> control for tick k in [s]
+        latencies: list[float] = []  # state of tick k out -> a control for tick k in [s]
         box.update(core=core, advance=advance, realtime=realtime)
 
         def _nudge(tick: int, missing: list[int]) -> None:
@@ -164,7 +164,10 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
                     if msg.tick <= core.tick:
                         latencies.append(arrived - tick_wall[msg.tick])
                 return
+            arrived = time.time()
             with lock:
+                if msg.tick == core.tick:
+                    latencies.append(arrived - tick_wall[msg.tick])
                 items = advance() if core.on_control(msg) else []
             send(items)
 
@@ -201,7 +204,7 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
                 lateness = _realtime_loop(core=core, lock=lock, stop=stop, dt=spec.dt, advance=advance, send=send,
                                           progress=lambda tick: progress_pub.put(PROGRESS.pack(tick, time.time())),
                                           progress_period_s=progress_period_s)
-                box["realtime_stats"] = {"lateness": lateness, "latency": np.asarray(latencies)}
+                box["realtime_stats"] = {"lateness": lateness}
             else:
                 _barrier_loop(core=core, lock=lock, finished=finished, stop=stop, failure=failure, spec=spec,
                               holding=holding, gos=gos, go_arrived=go_arrived, presence=presence, ready=ready,
@@ -215,7 +218,7 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
                       lock=lock, sender=sender)
     with lock:
         write_trace(out / TRACE_FILE, core=core, tick_wall=tick_wall, rejects=dict(rejects.counts),
-                    extra=box.get("realtime_stats", {}))
+                    extra={"latency": np.asarray(latencies), **box.get("realtime_stats", {})})
     rejects.flush()
     if failure:
         raise RunError(f"plant: {failure[0]}")
@@ -313,7 +316,8 @@ def _await(go: dict, *, presence: Presence, ready: Presence, timeout: float, sto
 def write_trace(path: Path, *, core: PlantCore, tick_wall: np.ndarray, rejects: dict[str, int],
                 extra: dict[str, np.ndarray] | None = None) -> None:
     """States up to the last completed tick, controls, liveness and per-tick wall times (atomic write);
-    on the realtime clock also each step's lateness and the control latencies [s]."""
+    the control latencies (state of tick k out -> control for k in) and, on the realtime clock,
+    each step's lateness [s]."""
     k = core.tick
     tmp = path.with_name(path.name + ".tmp.npz")
     np.savez(tmp, q=core.q[: k + 1], v=core.v[: k + 1], tau=core.tau[:k], tick_wall=tick_wall[: k + 1],

@@ -33,7 +33,7 @@ HUGE = (500.0, -500.0)  # [m/s^2] a forged control this large would throw the ro
 
 def setup_run(tmp_path: Path, run_id: str):
     scenario = tmp_path / "s.toml"
-    scenario.write_text(small_scenario_text(robots=ROBOTS, duration=1.5))
+    scenario.write_text(small_scenario_text(robots=ROBOTS, duration=5.0))  # long enough for a late rogue
     hub, base = free_ports(2)
     hosts = tmp_path / "hosts.toml"
     hosts.write_text(f'[orchestrator]\naddress = "127.0.0.1"\nport = {hub}\n'
