@@ -170,6 +170,8 @@ class AgentCore:
             return False
         if self.last_control_tick >= 0 or self.tick is not None:
             current = self.last_control_tick + 1
+            if self.realtime:  # a slow agent may be several ticks behind its neighbours: anchor on the state
+                current = max(current, (self.tick or 0) + 1)
             if not current - self.faults.delay_ticks - 2 <= msg.tick <= current + 2:
                 return False  # a replay from the past or a message from the far future: never stored
         history = self.heard.setdefault(msg.index, {})
@@ -287,11 +289,13 @@ class AgentCore:
         if next_val is None:
             return None
         refs = self.samples[k]
+        # on the realtime clock an agent can skip ticks (the plant held its last control meanwhile)
+        dt = self.dt * (k - self.last_control_tick) if self.realtime and self.last_control_tick >= 0 else self.dt
         tau, eps, eps_prev = [0.0, 0.0], [0.0, 0.0], [0.0, 0.0]
         for a in AXES:
             out = robot_control(ref=refs[a], v=self.v[a], own=self.own[a], prev=prev_val[0][a],
                                 next=next_val[0][a], gains=self.gains)
-            stepped = integral_step(integral=self.integral[a], eps=out.eps, eps_prev=out.eps_prev, dt=self.dt)
+            stepped = integral_step(integral=self.integral[a], eps=out.eps, eps_prev=out.eps_prev, dt=dt)
             self.integral[a] = stepped + self.absorb[a] if self.absorb[a] else stepped
             tau[a], eps[a], eps_prev[a] = out.tau, out.eps, out.eps_prev
         self.absorb = [0.0, 0.0]

@@ -64,7 +64,7 @@ def run_agent(*, index: int, run: str, transport: Transport, stop: threading.Eve
                          dt=scenario.swarm.dt, policy=spec.neighbour_policy, faults=faults,
                          realtime=scenario.swarm.clock == "realtime")
         if core.realtime:
-            os.nice(AGENT_NICE_REALTIME)  # the plant's clock comes first: a late step is a missed deadline
+            lower_priority(AGENT_NICE_REALTIME)  # the plant's clock comes first: a late step is a missed deadline
         core_box.append(core)
         rejects = RejectCounter(log, where=f"agent {index}")
         # put from Zenoh's own thread (the callbacks): never wait for queue room there, where it never
@@ -187,6 +187,25 @@ def run_agent(*, index: int, run: str, transport: Transport, stop: threading.Eve
         log.warning("agent %d: the orchestrator is gone; stopping", index)
         return 1
     return 0 if done.is_set() or stop.is_set() else 1
+
+
+def lower_priority(nice: int) -> None:
+    """This process at ``nice`` against the others of the run.
+
+    Linux keeps a nice value per thread (and Zenoh's thread, which runs the callbacks, already
+    exists), and with autogroup scheduling each process of a run is its own group (it has its own
+    session), whose weight is set by the group's nice (/proc/self/autogroup): set both.
+    """
+    for tid in os.listdir("/proc/self/task"):
+        try:
+            os.setpriority(os.PRIO_PROCESS, int(tid), nice)
+        except (OSError, ValueError):
+            continue
+    try:
+        with open("/proc/self/autogroup", "w", encoding="ascii") as f:
+            f.write(str(nice))
+    except OSError:
+        pass  # no autogroup scheduling here: the thread nice values are what counts
 
 
 def _serve(*, wake, core: AgentCore, lock, done, stop, presence: Presence, subscribe, outbox, send, event_pub,

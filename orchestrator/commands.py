@@ -24,8 +24,9 @@ def add_runtime_commands(sub: argparse._SubParsersAction) -> None:
                    help="the run's id, in every Zenoh key (default: random)")
     p.add_argument("--startup-timeout", type=float, default=60.0, metavar="S",
                    help="fail if not every process has joined after this long [s] (default 60)")
-    p.add_argument("--tick-deadline", type=float, default=5.0, metavar="S",
-                   help="fail if one tick's controls take longer than this [s] (default 5)")
+    p.add_argument("--tick-deadline", type=float, default=None, metavar="S",
+                   help="fail if one tick's controls take longer than this [s] (default 5; with --hosts "
+                        "twice the lease plus 1 s)")
     p.add_argument("--no-progress", action="store_true", help="no progress output")
     p.add_argument("--no-record", action="store_true", help="do not write recording.rrd (no recorder process)")
     p.add_argument("--viewer", nargs="+", default=["none"], metavar="MODE",
@@ -66,7 +67,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     if args.port is not None and not 1 <= args.port <= 65535:
         raise ConfigError(f"--port {args.port}: must be 1..65535")
-    if args.tick_deadline <= 0:
+    if args.tick_deadline is not None and args.tick_deadline <= 0:
         raise ConfigError(f"--tick-deadline {args.tick_deadline!r}: must be > 0")
     if args.startup_timeout <= 0:
         raise ConfigError(f"--startup-timeout {args.startup_timeout!r}: must be > 0")

@@ -105,7 +105,18 @@ class Layout:
         viewer, web = place(plan.recorder_host).port, place(plan.recorder_host).port
         agents = tuple(place(plan.host_of_robot(i)) for i in range(1, robots + 1))
         reach = min(max(reach, plan.longest_block() + 1), max(robots - 1, 1))
-        return Layout(hub=Place(plan.address, plan.port, host="orchestrator"), plant=plant, recorder=recorder,
+        hub = Place(plan.address, plan.port, host="orchestrator")
+        taken: dict[tuple[str, int], str] = {}
+        named = [("orchestrator", hub), ("plant", plant), ("recorder", recorder), ("viewer", Place(recorder.address, viewer)),
+                 ("web viewer", Place(recorder.address, web)),
+                 *((f"agent-{i}", p) for i, p in enumerate(agents, start=1))]
+        for name, p in named:
+            if (p.address, p.port) in taken:
+                raise ConfigError(f"{plan.source}: {name} and {taken[p.address, p.port]} would both listen on "
+                                  f"{p.address}:{p.port}: give hosts that share an address base_ports far enough "
+                                  "apart (each host takes one port per process from its base_port)")
+            taken[p.address, p.port] = name
+        return Layout(hub=hub, plant=plant, recorder=recorder,
                       agents=agents, viewer=viewer, web=web, reach=reach,
                       supervisor_grace_s=plan.supervisor_grace_s, lease_ms=plan.lease_ms)
 

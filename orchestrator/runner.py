@@ -123,7 +123,7 @@ VIEWERS = ("none", "spawn", "connect", "web")
 def run(scenario: Scenario | str | Path, *, out: Path | str | None = None, force: bool = False,
         port: int | None = None, progress: bool = True, record: bool = True, viewer: str = "none",
         viewer_url: str | None = None, faults: list[Fault] | tuple[Fault, ...] = (), policy: Policy | None = None,
-        tick_deadline_s: float = 5.0, startup_timeout_s: float = 60.0,
+        tick_deadline_s: float | None = None, startup_timeout_s: float = 60.0,
         hosts: HostPlan | str | Path | None = None, secure: bool = False, run_id: str | None = None) -> RunResult:
     """Run a scenario distributed: one plant process and one process per robot.
 
@@ -137,7 +137,8 @@ def run(scenario: Scenario | str | Path, *, out: Path | str | None = None, force
     viewer : also stream live: "none", "spawn" (a native viewer), "connect" (to ``viewer_url``), "web".
     faults : extra faults (``swarmcore.faults.Kill(robot=3, at=1.0)``, ...) on top of the scenario's.
     policy : lost-neighbour / uncontrolled-robot policy (default: the scenario's).
-    tick_deadline_s : longest the plant waits for one tick's controls before failing the run [s].
+    tick_deadline_s : longest the plant waits for one tick's controls before failing the run [s]
+        (default 5, or twice the lease plus 1 s with ``hosts``).
     startup_timeout_s : longest wait for every process to join [s].
     hosts : a host file (or :class:`~orchestrator.hosts.HostPlan`) placing the processes on several
         machines or network namespaces (``docs/multi-host.md``); default: all on this machine.
@@ -170,6 +171,12 @@ def run(scenario: Scenario | str | Path, *, out: Path | str | None = None, force
         hosts.check_robots(scenario.swarm.robots)
     if faults or policy is not None:
         scenario = scenario.with_faults(tuple(faults), policy=policy)
+    n, reach = scenario.swarm.robots, link_reach(scenario)
+    layout = Layout.local(n, hub=port, reach=reach) if hosts is None else Layout.from_hosts(hosts, n, reach)
+    if hosts is not None:
+        _check_manual_faults(scenario, layout)
+    if tick_deadline_s is None:  # a cut-off host is noticed only after the lease: wait longer than that
+        tick_deadline_s = max(5.0, 2 * layout.lease_ms / 1000 + 1.0)
     out_dir = prepare_out_dir(Path(out) if out is not None else default_out_dir(scenario.name), force=force)
     (out_dir / "scenario.toml").write_text(scenario_to_toml(scenario), encoding="utf-8")
     (out_dir / "logs").mkdir(exist_ok=True)
@@ -177,8 +184,6 @@ def run(scenario: Scenario | str | Path, *, out: Path | str | None = None, force
     received: dict[str, int] = {}
     restore = _install_signal_handlers(stop, received)
     try:
-        n, reach = scenario.swarm.robots, link_reach(scenario)
-        layout = Layout.local(n, hub=port, reach=reach) if hosts is None else Layout.from_hosts(hosts, n, reach)
         run_id = run_id or secrets.token_hex(4)
         vault = None
         if secure:
@@ -194,6 +199,17 @@ def run(scenario: Scenario | str | Path, *, out: Path | str | None = None, force
         raise
     finally:
         restore()
+
+
+def _check_manual_faults(scenario: Scenario, layout: Layout) -> None:
+    """Process faults need the process: refuse them on robots started by hand (one line, before anything)."""
+    for fault in scenario.faults:
+        robot = getattr(fault, "robot", None)
+        if fault.kind in ("kill", "freeze", "restart") and robot is not None \
+                and layout.agents[robot - 1].launcher is None:
+            raise ConfigError(f"[[faults]] {fault.kind} robot {robot}: that robot runs on host "
+                              f"{layout.agents[robot - 1].host!r}, started by hand; the orchestrator cannot "
+                              "signal it (loss and delay faults work anywhere)")
 
 
 def _install_signal_handlers(stop: threading.Event, received: dict[str, int]):

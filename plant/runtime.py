@@ -100,7 +100,12 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
             event_pub.put(json.dumps(event))
 
         sender = Sender()
-        send = sender.send
+
+        def send(items: list) -> None:
+            """Put (outside the lock); once the last states are out, the run is finished."""
+            sender.send(items)
+            if core.done:
+                finished.set()
 
         def publish_states() -> list:
             """Release the agents into the current tick (lock held); late returners join here.
@@ -115,10 +120,7 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
                     emit({"kind": "rejoined", "robot": i, "tick": core.tick})
                     pending_join.discard(i)
             tick_wall[core.tick] = time.time()
-            items = [(state_pubs[msg.index], encode(msg, tag=tag)) for msg in core.states()]
-            if core.done:
-                finished.set()
-            return items
+            return [(state_pubs[msg.index], encode(msg, tag=tag)) for msg in core.states()]
 
         def advance() -> list:
             """The barrier of the current tick is complete (lock held): step, release the agents, then record.
@@ -212,8 +214,7 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
                               progress=lambda tick: progress_pub.put(PROGRESS.pack(tick, time.time())),
                               progress_period_s=progress_period_s, nudge=lambda tick, missing: _nudge(tick, missing))
             progress_pub.put(PROGRESS.pack(core.tick, time.time()))
-        courier.close()
-        undeclare_all(listeners=[*subs, *watchers], tokens=[alive],
+        undeclare_all(listeners=[*subs, *watchers], tokens=[alive], courier=courier,
                       publishers=[progress_pub, hold_pub, nudge_pub, event_pub, *state_pubs.values(), frame_pub],
                       lock=lock, sender=sender)
     with lock:
@@ -229,7 +230,7 @@ def _barrier_loop(*, core: PlantCore, lock, finished, stop, failure, spec: Plant
                   presence: Presence, ready: Presence, publish_states, send, emit, progress, progress_period_s,
                   nudge) -> None:
     """Watch the barrier: deadlines, holds at fault ticks, nudges, progress; until tick K or stop."""
-    last_tick, last_change, last_progress, nudged = -1, time.monotonic(), 0.0, -1
+    last_tick, last_change, last_progress, last_nudge = -1, time.monotonic(), 0.0, 0.0
     while not (finished.is_set() or stop.is_set()):
         finished.wait(0.02)
         now = time.monotonic()
@@ -261,8 +262,8 @@ def _barrier_loop(*, core: PlantCore, lock, finished, stop, failure, spec: Plant
             tick, waiting_for = core.tick, core.missing()
         if tick != last_tick:
             last_tick, last_change = tick, now
-        elif now - last_change > NUDGE_AFTER_S and nudged != tick and waiting_for:
-            nudged = tick
+        elif now - last_change > NUDGE_AFTER_S and now - last_nudge > NUDGE_AFTER_S and waiting_for:
+            last_nudge = now  # again every NUDGE_AFTER_S while stuck: a re-sent message can be dropped too
             nudge(tick, waiting_for)
         elif now - last_change > spec.tick_deadline_s:
             failure.append(f"tick {tick}: no control from robots {waiting_for} within {spec.tick_deadline_s:g} s")

@@ -132,13 +132,16 @@ class Courier:
         self._thread.join(timeout_s)
 
 
-def undeclare_all(*, listeners: list, tokens: list, publishers: list, lock=None, sender: Sender | None = None) -> None:
+def undeclare_all(*, listeners: list, tokens: list, publishers: list, lock=None, sender: Sender | None = None,
+                  courier: Courier | None = None) -> None:
     """Undeclare in a safe order: subscribers and queryables first (no new callbacks), then
-    liveliness tokens, then publishers, the last once ``sender`` has no put in flight and under
-    ``lock`` so no callback is still putting."""
+    liveliness tokens, then publishers, the last once ``courier`` has delivered its backlog and
+    ``sender`` has no put in flight, and under ``lock`` so no callback is still putting."""
     for handle in [*listeners, *tokens]:
         if handle is not None:
             handle.undeclare()
+    if courier is not None:
+        courier.close()
     if sender is not None:
         sender.close()
     if lock is None:
