@@ -182,3 +182,22 @@ def test_multihost_partition_rewire_and_rejoin(lab, tmp_path):
     assert summary["survivors"]["final_position_error"] < 1e-2, summary["survivors"]  # everyone converged again
     recorded = [e.text for e in inspect_recording(out / "recording.rrd").events]
     assert any("lost" in t and "4" in t for t in recorded) and any("rejoined" in t for t in recorded)
+
+
+def test_multihost_colliding_ports_are_refused():
+    doc = hosts_doc(base_port=7450)  # both hosts on 127.0.0.1, both counting up from 7450
+    doc["host"][0]["base_port"] = 7450
+    with pytest.raises(ConfigError, match="would both listen on 127.0.0.1:7450"):
+        Layout.from_hosts(parse_hosts(doc, source="hosts.toml"), robots=5)
+
+
+def test_multihost_process_faults_on_hand_started_robots_are_refused(tmp_path):
+    from swarmcore.faults import Kill
+
+    doc = hosts_doc(start="manual", base_port=8100)
+    hosts = parse_hosts(doc, source="hosts.toml")
+    scenario = tmp_path / "s.toml"
+    scenario.write_text(small_scenario_text(robots=5, duration=0.5))
+    with pytest.raises(ConfigError, match="kill robot 4: that robot runs on host 'b', started by hand"):
+        run(scenario, out=tmp_path / "run", hosts=hosts, faults=[Kill(robot=4, at=0.1)], progress=False)
+    assert not (tmp_path / "run").exists()
