@@ -7,7 +7,6 @@ subscribing to a new neighbour after a rewire is done by the main thread.
 from __future__ import annotations
 
 import json
-import os
 import logging
 import queue
 import threading
@@ -19,7 +18,7 @@ from agents.core import AgentCore, ReceiveFaults
 from swarmcore.codec import Kind, decode, encode, run_tag
 from swarmcore.keys import Keys, ring_neighbours
 from swarmcore.liveliness import Presence
-from swarmcore.process import Sender, fetch_spec, undeclare_all
+from swarmcore.process import Sender, fetch_spec, lower_priority, undeclare_all
 from swarmcore.rejects import RejectCounter
 from swarmcore.simulation import controller_references, formation_references
 from swarmcore.specs import AgentSpec
@@ -187,25 +186,6 @@ def run_agent(*, index: int, run: str, transport: Transport, stop: threading.Eve
         log.warning("agent %d: the orchestrator is gone; stopping", index)
         return 1
     return 0 if done.is_set() or stop.is_set() else 1
-
-
-def lower_priority(nice: int) -> None:
-    """This process at ``nice`` against the others of the run.
-
-    Linux keeps a nice value per thread (and Zenoh's thread, which runs the callbacks, already
-    exists), and with autogroup scheduling each process of a run is its own group (it has its own
-    session), whose weight is set by the group's nice (/proc/self/autogroup): set both.
-    """
-    for tid in os.listdir("/proc/self/task"):
-        try:
-            os.setpriority(os.PRIO_PROCESS, int(tid), nice)
-        except (OSError, ValueError):
-            continue
-    try:
-        with open("/proc/self/autogroup", "w", encoding="ascii") as f:
-            f.write(str(nice))
-    except OSError:
-        pass  # no autogroup scheduling here: the thread nice values are what counts
 
 
 def _serve(*, wake, core: AgentCore, lock, done, stop, presence: Presence, subscribe, outbox, send, event_pub,

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import logging
-import os
 import threading
 import time
 from datetime import timedelta
@@ -12,14 +11,14 @@ from datetime import timedelta
 from swarmcore.codec import decode_frame, run_tag
 from swarmcore.keys import Keys
 from swarmcore.liveliness import Presence
-from swarmcore.process import fetch_spec
+from swarmcore.process import fetch_spec, lower_priority
 from swarmcore.rejects import RejectCounter
 from swarmcore.specs import RecorderSpec
 from swarmcore.transport import Transport, direct, open_session
 
 log = logging.getLogger(__name__)
+NICENESS = 10  # [nice] once joined; per process group (see swarmcore.process.lower_priority)
 FLUSH_PERIOD_S = 0.5  # [s] how often received frames are written
-NICENESS = 10  # the recorder is off the lock-step's critical path: let the plant and agents run first
 DRAIN_TIMEOUT_S = 5.0  # [s] after the summary, how long to wait for frames still in flight
 
 
@@ -45,7 +44,6 @@ def run_recorder(*, run: str, transport: Transport, stop: threading.Event, spec_
     from recorder.writer import RunWriter
 
     keys, tag = Keys(run), run_tag(run)
-    os.nice(NICENESS)
     presence = Presence(keys)
     lock = threading.Lock()
     frames: list[bytes] = []
@@ -87,6 +85,8 @@ def run_recorder(*, run: str, transport: Transport, stop: threading.Event, spec_
                 session.declare_subscriber(keys.eventlog(), on_event),
                 session.declare_subscriber(keys.summary(), on_summary)]
         alive = session.liveliness().declare_token(keys.alive("recorder"))
+        # joined (tick 0 waits for us): from now on off the critical path, let the plant and agents run first
+        lower_priority(NICENESS)
 
         def drain() -> None:
             with lock:

@@ -21,6 +21,25 @@ SUPERVISOR_ENV = "SWARM_SUPERVISOR_PID"
 _PR_SET_PDEATHSIG = 1
 
 
+def lower_priority(nice: int) -> None:
+    """This process at ``nice`` against the others of the run.
+
+    Linux keeps a nice value per thread (and Zenoh's thread, which runs the callbacks, already
+    exists), and with autogroup scheduling each process of a run is its own group (it has its own
+    session), whose weight is set by the group's nice (/proc/self/autogroup): set both.
+    """
+    for tid in os.listdir("/proc/self/task"):
+        try:
+            os.setpriority(os.PRIO_PROCESS, int(tid), nice)
+        except (OSError, ValueError):
+            continue
+    try:
+        with open("/proc/self/autogroup", "w", encoding="ascii") as f:
+            f.write(str(nice))
+    except OSError:
+        pass  # no autogroup scheduling here: the thread nice values are what counts
+
+
 def exit_with_parent() -> None:
     """If started by an orchestrator, die (SIGTERM) when it dies: no orphan survives it."""
     supervisor = os.environ.get(SUPERVISOR_ENV)
