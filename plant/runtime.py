@@ -210,7 +210,7 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
             else:
                 _barrier_loop(core=core, lock=lock, finished=finished, stop=stop, failure=failure, spec=spec,
                               holding=holding, gos=gos, go_arrived=go_arrived, presence=presence, ready=ready,
-                              publish_states=publish_states, send=send, emit=emit,
+                              advance=advance, publish_states=publish_states, send=send, emit=emit,
                               progress=lambda tick: progress_pub.put(PROGRESS.pack(tick, time.time())),
                               progress_period_s=progress_period_s, nudge=lambda tick, missing: _nudge(tick, missing))
             progress_pub.put(PROGRESS.pack(core.tick, time.time()))
@@ -227,7 +227,7 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
 
 
 def _barrier_loop(*, core: PlantCore, lock, finished, stop, failure, spec: PlantSpec, holding, gos, go_arrived,
-                  presence: Presence, ready: Presence, publish_states, send, emit, progress, progress_period_s,
+                  presence: Presence, ready: Presence, advance, publish_states, send, emit, progress, progress_period_s,
                   nudge) -> None:
     """Watch the barrier: deadlines, holds at fault ticks, nudges, progress; until tick K or stop."""
     last_tick, last_change, last_progress, last_nudge = -1, time.monotonic(), 0.0, 0.0
@@ -262,11 +262,22 @@ def _barrier_loop(*, core: PlantCore, lock, finished, stop, failure, spec: Plant
             tick, waiting_for = core.tick, core.missing()
         if tick != last_tick:
             last_tick, last_change = tick, now
+        elif now - last_change > NUDGE_AFTER_S and now - last_nudge > NUDGE_AFTER_S and not waiting_for:
+            # waiting for nobody yet not advancing: every robot is lost (admit whoever is back), or the
+            # step that completed the tick never ran; either way, move on from here
+            last_nudge = now
+            with lock:
+                items = (advance() if core.live and core.complete else publish_states()) if core.tick == tick else []
+            send(items)
+            if not core.live:
+                emit({"kind": "no-robots", "tick": tick})
         elif now - last_change > NUDGE_AFTER_S and now - last_nudge > NUDGE_AFTER_S and waiting_for:
             last_nudge = now  # again every NUDGE_AFTER_S while stuck: a re-sent message can be dropped too
             nudge(tick, waiting_for)
         elif now - last_change > spec.tick_deadline_s:
-            failure.append(f"tick {tick}: no control from robots {waiting_for} within {spec.tick_deadline_s:g} s")
+            failure.append(f"tick {tick}: no control from robots {waiting_for} within {spec.tick_deadline_s:g} s"
+                           if waiting_for else f"tick {tick}: every robot was lost and none came back within "
+                           f"{spec.tick_deadline_s:g} s")
             break
         if now - last_progress >= progress_period_s:
             progress(tick)

@@ -173,10 +173,11 @@ def test_multihost_partition_rewire_and_rejoin(lab, tmp_path):
     assert stage == "restored", "".join(log[-30:])
     summary = json.loads((out / "summary.json").read_text())
     kinds = [(e["kind"], e.get("robot")) for e in summary["events"]]
-    assert {("lost", r) for r in (4, 5, 6)} <= set(kinds), kinds
-    assert {("rejoined", r) for r in (4, 5, 6)} <= set(kinds), kinds
+    story = "".join(log[-60:])  # the orchestrator's own account, for any failure below
+    assert {("lost", r) for r in (4, 5, 6)} <= set(kinds), story
+    assert {("rejoined", r) for r in (4, 5, 6)} <= set(kinds), story
     rewired = {e["robot"]: e for e in summary["events"] if e["kind"] == "rewired" and e["robot"] in (1, 3)}
-    assert set(rewired) == {1, 3}, kinds  # the robots next to the cut closed the ring over it
+    assert set(rewired) == {1, 3}, story  # the robots next to the cut closed the ring over it
     assert all(summary["per_robot"][i]["alive"] for i in range(6))
     assert summary["survivors"]["robots"] == [1, 2, 3, 4, 5, 6]
     assert summary["survivors"]["final_position_error"] < 1e-2, summary["survivors"]  # everyone converged again
