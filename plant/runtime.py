@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from plant.core import PlantCore
+from plant.loops import barrier_loop, realtime_loop
 from swarmcore.codec import Kind, decode, encode, encode_frame, run_tag
 from swarmcore.errors import RunError
 from swarmcore.keys import Keys
@@ -31,7 +32,6 @@ log = logging.getLogger(__name__)
 PROGRESS = struct.Struct("<Id")  # tick, wall time of that tick [s since epoch]
 HOLD = struct.Struct("<I")  # tick held
 NUDGE = struct.Struct("<I")  # overdue tick
-NUDGE_AFTER_S = 0.5  # [s] a tick this late gets its messages re-sent (a put can be lost before routes exist)
 TRACE_FILE = "trace.npz"
 
 
@@ -203,12 +203,12 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
                     items = publish_states()
             send(items)
             if realtime:
-                lateness = _realtime_loop(core=core, lock=lock, stop=stop, dt=spec.dt, advance=advance, send=send,
+                lateness = realtime_loop(core=core, lock=lock, stop=stop, dt=spec.dt, advance=advance, send=send,
                                           progress=lambda tick: progress_pub.put(PROGRESS.pack(tick, time.time())),
                                           progress_period_s=progress_period_s)
                 box["realtime_stats"] = {"lateness": lateness}
             else:
-                _barrier_loop(core=core, lock=lock, finished=finished, stop=stop, failure=failure, spec=spec,
+                barrier_loop(core=core, lock=lock, finished=finished, stop=stop, failure=failure, spec=spec,
                               holding=holding, gos=gos, go_arrived=go_arrived, presence=presence, ready=ready,
                               advance=advance, publish_states=publish_states, send=send, emit=emit,
                               progress=lambda tick: progress_pub.put(PROGRESS.pack(tick, time.time())),
@@ -224,105 +224,6 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
     if failure:
         raise RunError(f"plant: {failure[0]}")
     return 0 if finished.is_set() else 1
-
-
-def _barrier_loop(*, core: PlantCore, lock, finished, stop, failure, spec: PlantSpec, holding, gos, go_arrived,
-                  presence: Presence, ready: Presence, advance, publish_states, send, emit, progress, progress_period_s,
-                  nudge) -> None:
-    """Watch the barrier: deadlines, holds at fault ticks, nudges, progress; until tick K or stop."""
-    last_tick, last_change, last_progress, last_nudge = -1, time.monotonic(), 0.0, 0.0
-    while not (finished.is_set() or stop.is_set()):
-        finished.wait(0.02)
-        now = time.monotonic()
-        if holding:
-            k = holding[0]
-            with go_arrived:
-                go_arrived.wait_for(lambda: k in gos or stop.is_set(), timeout=spec.tick_deadline_s * 4)
-            go = gos.pop(k, None)
-            if go is None:
-                if not stop.is_set():
-                    failure.append(f"tick {k}: the orchestrator never released the fault hold")
-                break
-            _await(go, presence=presence, ready=ready, timeout=spec.tick_deadline_s, stop=stop)
-            with lock:
-                for i in go.get("gone", []):
-                    if i in core.live:
-                        emit({"kind": "lost", "robot": i, "tick": k})
-                        core.lose(i)
-                for i in go.get("ready", []):
-                    if i not in core.live and ready.has(("agent", i)) and presence.has(("agent", i)):
-                        core.join(i)
-                        emit({"kind": "rejoined", "robot": i, "tick": k})
-                holding.pop(0)
-                items = publish_states()
-            send(items)
-            last_change = time.monotonic()
-            continue
-        with lock:
-            tick, waiting_for = core.tick, core.missing()
-        if tick != last_tick:
-            last_tick, last_change = tick, now
-        elif now - last_change > NUDGE_AFTER_S and now - last_nudge > NUDGE_AFTER_S and not waiting_for:
-            # waiting for nobody yet not advancing: every robot is lost (admit whoever is back), or the
-            # step that completed the tick never ran; either way, move on from here
-            last_nudge = now
-            with lock:
-                items = (advance() if core.live and core.complete else publish_states()) if core.tick == tick else []
-            send(items)
-            if not core.live:
-                emit({"kind": "no-robots", "tick": tick})
-        elif now - last_change > NUDGE_AFTER_S and now - last_nudge > NUDGE_AFTER_S and waiting_for:
-            last_nudge = now  # again every NUDGE_AFTER_S while stuck: a re-sent message can be dropped too
-            nudge(tick, waiting_for)
-        elif now - last_change > spec.tick_deadline_s:
-            failure.append(f"tick {tick}: no control from robots {waiting_for} within {spec.tick_deadline_s:g} s"
-                           if waiting_for else f"tick {tick}: every robot was lost and none came back within "
-                           f"{spec.tick_deadline_s:g} s")
-            break
-        if now - last_progress >= progress_period_s:
-            progress(tick)
-            last_progress = now
-
-
-def _realtime_loop(*, core: PlantCore, lock, stop, dt: float, advance, send, progress,
-                   progress_period_s: float) -> np.ndarray:
-    """Step on the wall clock: tick k+1 at t0 + (k+1) dt, with each robot's newest control (zero-order
-    hold; too old: the uncontrolled policy). Returns each step's lateness behind its deadline [s]."""
-    t0 = time.monotonic()
-    lateness = np.zeros(core.ticks)
-    last_progress = 0.0
-    for k in range(core.ticks):
-        if stop.is_set():
-            break
-        deadline = t0 + (k + 1) * dt
-        wait = deadline - time.monotonic()
-        if wait > 0:
-            stop.wait(wait)  # the clock itself: this is the period, not a synchronization
-        lateness[k] = max(0.0, time.monotonic() - deadline)
-        with lock:
-            core.hold_newest()
-            items = advance()
-        send(items)
-        now = time.monotonic()
-        if now - last_progress >= progress_period_s:
-            progress(core.tick)
-            last_progress = now
-    return lateness
-
-
-def _await(go: dict, *, presence: Presence, ready: Presence, timeout: float, stop) -> None:
-    """Wait until the robots the orchestrator acted on are gone or ready (bounded)."""
-    gone = {("agent", i) for i in go.get("gone", [])}
-    deadline = time.monotonic() + timeout
-    while gone and not stop.is_set() and time.monotonic() < deadline:
-        with presence.changed:
-            if not gone & presence.present:
-                break
-            presence.changed.wait(0.05)
-    back = {("agent", i) for i in go.get("ready", [])}
-    if back:
-        ready.wait_for(back, timeout=timeout, stop=stop)
-        presence.wait_for(back, timeout=timeout, stop=stop)
 
 
 def write_trace(path: Path, *, core: PlantCore, tick_wall: np.ndarray, rejects: dict[str, int],

@@ -33,7 +33,7 @@ HUGE = (500.0, -500.0)  # [m/s^2] a forged control this large would throw the ro
 
 def setup_run(tmp_path: Path, run_id: str):
     scenario = tmp_path / "s.toml"
-    scenario.write_text(small_scenario_text(robots=ROBOTS, duration=5.0))  # long enough for a late rogue
+    scenario.write_text(small_scenario_text(robots=ROBOTS, duration=10.0))  # long enough for a late rogue
     hub, base = free_ports(2)
     hosts = tmp_path / "hosts.toml"
     hosts.write_text(f'[orchestrator]\naddress = "127.0.0.1"\nport = {hub}\n'
@@ -164,11 +164,14 @@ def test_secure_run_shuts_out_rogues_with_and_without_stolen_credentials(tmp_pat
     ref = run_reference(scenario)
     assert np.allclose(result.trajectory.q, ref.trajectory.q, rtol=0, atol=1e-9)  # nothing forged was used
     assert result.summary["rejected_messages"] == 0  # ... nor even reached a decoder
-    assert anonymous.most_peers == 0  # no link at all without a certificate
-    assert stolen.most_peers >= 1 and stolen.heard > 0  # robot 3's credentials do get in, and overhear ...
-    assert anonymous.forged > 0  # (both rogues really tried)
+    counts = lambda r: {"heard": r.heard, "forged": r.forged, "most_peers": r.most_peers}  # noqa: E731
+    seen = f"anonymous: {counts(anonymous)}, stolen: {counts(stolen)}, timing: {result.summary['timing']}"
+    assert anonymous.most_peers == 0, seen  # no link at all without a certificate
+    assert stolen.most_peers >= 1 and stolen.heard > 0, seen  # robot 3's credentials do get in, and overhear ...
+    assert anonymous.forged > 0, seen  # (both rogues really tried)
     # ... and the refusal of the anonymous one is in the listeners' logs (Zenoh reports TLS refusals)
-    assert "peer sent no certificates" in (result.log_dir / "plant.log").read_text(errors="replace")
+    plant_log = (result.log_dir / "plant.log").read_text(errors="replace")
+    assert "peer sent no certificates" in plant_log, plant_log[-3000:]
     # credentials: one per process, private parts readable by the owner only
     modes = {p.name: p.stat().st_mode & 0o777 for p in secrets.iterdir()}
     assert modes["robot-3.key"] == 0o600 and modes["plant.json5"] == 0o600 and modes["ca.pem"] == 0o644
