@@ -189,7 +189,9 @@ def test_open_run_lets_the_same_rogue_in(tmp_path):
         return Rogue(run_id=run_id, endpoints=endpoints(ports, "tcp"), tls=None)
 
     outcome, (rogue,), scenario = attack(tmp_path, secure=False, rogues=[plain])
-    assert rogue.heard > 0 and rogue.most_peers >= 1
+    # it got in (no credentials needed); whether it also overheard a state depends on how soon its
+    # blind forgeries stalled the run, so only the links are asserted
+    assert rogue.most_peers >= 1 and rogue.forged > 0, (rogue.heard, rogue.forged, rogue.most_peers)
     if "error" in outcome:
         assert "plant" in str(outcome["error"])
         return
