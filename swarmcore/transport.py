@@ -125,6 +125,13 @@ def zenoh_config(transport: Transport):
     # together are often not listening yet, and the links come up in the background anyway
     conf.insert_json5("scouting/delay", str(OPEN_WAIT_MS))
     conf.insert_json5("transport/link/tx/lease", str(transport.lease_ms))
+    if transport.lease_ms > LEASE_MS:
+        # a longer lease (multi-host) is for links that may break: Zenoh's own thread waits this long
+        # to queue a message it may not drop (declarations, tokens) to a stuck link before closing
+        # it, and while it waits every other link of the process goes unserved; keep that well
+        # inside the lease (Zenoh's default: 5 s, the same as a multi-host lease)
+        conf.insert_json5("transport/link/tx/queue/congestion_control/block/wait_before_close",
+                          str(transport.lease_ms * 1000 // 5))
 
     return conf
 
