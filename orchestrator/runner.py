@@ -34,7 +34,7 @@ from orchestrator.summary import survivor_metrics, summary_dict, trajectory_metr
 from orchestrator.timing import fault_rates, latency_timing, realtime_timing
 from swarmcore.errors import ConfigError, RunError
 from swarmcore.faults import Fault, Policy, fault_to_dict
-from swarmcore.keys import Keys, valid_run_id
+from swarmcore.keys import Keys, check_run_id
 from swarmcore.liveliness import Presence
 from swarmcore.metrics import RobotMetrics
 from swarmcore.scenario import Scenario, load_scenario, scenario_to_toml
@@ -158,8 +158,8 @@ def run(scenario: Scenario | str | Path, *, out: Path | str | None = None, force
         raise ConfigError("--viewer connect needs a URL, e.g. rerun+http://127.0.0.1:9876/proxy")
     if viewer != "none" and not record:
         raise ConfigError("--viewer needs the recorder: drop --no-record")
-    if run_id is not None and not valid_run_id(run_id):
-        raise ConfigError(f"--run-id {run_id!r}: must be 1-64 letters, digits, '-' or '_'")
+    if run_id is not None:
+        check_run_id(run_id, flag="--run-id")
     if port is not None and hosts is not None:
         raise ConfigError("--port and --hosts: give one (the host file's [orchestrator] port sets the port)")
     if port is not None:
@@ -168,8 +168,6 @@ def run(scenario: Scenario | str | Path, *, out: Path | str | None = None, force
         hosts = load_hosts(hosts)
     if not isinstance(scenario, Scenario):
         scenario = load_scenario(scenario)
-    if hosts is not None:
-        hosts.check_robots(scenario.swarm.robots)
     if faults or policy is not None:
         scenario = scenario.with_faults(tuple(faults), policy=policy)
     n, reach = scenario.swarm.robots, link_reach(scenario)

@@ -9,7 +9,7 @@ import threading
 from collections.abc import Callable
 
 from swarmcore.errors import ConfigError, SwarmError, report
-from swarmcore.keys import valid_run_id
+from swarmcore.keys import check_run_id
 from swarmcore.process import exit_with_parent, stop_on_signals
 from swarmcore.transport import Transport, add_transport_args, transport_from_args, use_lean_runtime, zenoh_logs_to_process_log
 
@@ -28,8 +28,7 @@ def serve(args: argparse.Namespace, name: str, body: Callable[[Transport, thread
     logging.basicConfig(level=logging.INFO, format=f"%(asctime)s {name} %(levelname)s %(name)s: %(message)s",
                         stream=sys.stderr)
     try:
-        if not valid_run_id(args.run):
-            raise ConfigError(f"--run {args.run!r}: must be 1-64 letters, digits, '-' or '_'")
+        check_run_id(args.run, flag="--run")
         if args.spec_timeout <= 0:
             raise ConfigError(f"--spec-timeout {args.spec_timeout!r}: must be > 0")
         transport = transport_from_args(args)

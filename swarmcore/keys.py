@@ -21,6 +21,8 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
+from swarmcore.errors import ConfigError
+
 ROLES = ("orchestrator", "plant", "agent", "recorder")
 _RUN_ID = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 
@@ -28,6 +30,12 @@ _RUN_ID = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 def valid_run_id(run: str) -> bool:
     """Run ids are one key chunk: letters, digits, '-' and '_' (no '/', '*', '$')."""
     return bool(_RUN_ID.match(run))
+
+
+def check_run_id(run: str, *, flag: str) -> None:
+    """A one-line ConfigError naming ``flag`` unless ``run`` is a valid run id."""
+    if not valid_run_id(run):
+        raise ConfigError(f"{flag} {run!r}: must be 1-64 letters, digits, '-' or '_'")
 
 
 @dataclass(frozen=True, slots=True)
