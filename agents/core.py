@@ -114,7 +114,8 @@ class AgentCore:
         self.v: tuple[float, float] = (0.0, 0.0)
         self.own: tuple[LocalErrors, LocalErrors] | None = None
         self.heard: dict[int, dict[int, CoupledMsg]] = {}
-        self.used: list[tuple[int, tuple[float, float], tuple[float, float]] | None] = [None, None]
+        # per side: (neighbour, its coupled message we last used, our eps for that side then)
+        self.used: list[tuple[int, CoupledMsg, list[float]] | None] = [None, None]
         self.known_lost: set[int] = set()  # robots this agent has seen die
         self.last_control_tick = -1
         self.stats: Counter[str] = Counter()
@@ -197,6 +198,9 @@ class AgentCore:
     def set_links(self, prev: int, nxt: int, flags: int) -> None:
         """Take the ring neighbours for this tick; on a rewire over lost robots, absorb their integral."""
         old_prev, old_next, _ = self.links
+        if prev == old_prev and nxt == old_next:  # every tick but a rewire's
+            self.links = (prev, nxt, flags & ~(PREV_FULL | NEXT_FULL))
+            return
         for side, old, new in ((PREV, old_prev, prev), (NEXT, old_next, nxt)):
             if old == new:
                 continue
@@ -206,8 +210,11 @@ class AgentCore:
             used = self.used[side]
             if farther and self.policy == "rewire" and used is not None and used[0] == old:
                 share = 1.0 if flags & (NEXT_FULL if forward else PREV_FULL) else 0.5
-                taken = absorbed_integral(side=side, share=share, integral_lost=used[1], eps_side=used[2],
-                                          dt=self.dt)
+                heard = used[1]  # the lost robot's last coupled message we used: I_j = (E_j - w_j) / beta
+                integral_lost = tuple((heard.E[a] - heard.w[a]) / self.gains.beta if self.gains.beta else 0.0
+                                      for a in AXES)
+                taken = absorbed_integral(side=side, share=share, integral_lost=integral_lost,
+                                          eps_side=tuple(used[2]), dt=self.dt)
                 if self.absorb_lost_integral:
                     self.absorb = [self.absorb[a] + taken[a] for a in AXES]
                 self.events.append({"kind": "rewired", "robot": self.index, "lost": old, "to": new,
@@ -300,16 +307,14 @@ class AgentCore:
             tau[a], eps[a], eps_prev[a] = out.tau, out.eps, out.eps_prev
         self.absorb = [0.0, 0.0]
         prev, nxt, _ = self.links
-        for side, j, fresh, mine in ((PREV, prev, prev_val[1], eps_prev), (NEXT, nxt, next_val[1], eps)):
-            if fresh:
-                msg = self.heard[j][k]
-                lost_integral = tuple((msg.E[a] - msg.w[a]) / self.gains.beta if self.gains.beta else 0.0
-                                      for a in AXES)
-                self.used[side] = (j, lost_integral, tuple(mine))
+        if prev_val[1]:
+            self.used[PREV] = (prev, self.heard[prev][k], eps_prev)
+        if next_val[1]:
+            self.used[NEXT] = (nxt, self.heard[nxt][k], eps)
         self.last_control_tick = k
         keep = k - max(self.faults.delay_ticks, 1)
         for history in self.heard.values():
-            if len(history) > 2:
+            if len(history) > 4:  # now and then: the entries before ``keep`` are never looked up again
                 newest = max(history)
                 for old in [t for t in history if t < keep and t != newest]:
                     del history[old]

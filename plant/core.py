@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from swarmcore.codec import ControlMsg, Frame, StateMsg
+from swarmcore.batchcodec import Frame
+from swarmcore.codec import ControlMsg, StateMsg
 from swarmcore.dynamics import zoh_step
 from swarmcore.ring import FRESH, full_share_flags, ring_links
 from swarmcore.scenario import Disturbance
@@ -46,6 +47,7 @@ class PlantCore:
         self._ring: dict[int, tuple[int, int, int]] | None = None  # links per live robot, until membership changes
         self.alive_row = np.ones(n, dtype=bool)
         self.received: set[int] = set()
+        self.pending: dict[int, tuple] = {}  # row -> (tau, eps, E) received this tick, not yet in the arrays
         self.newest: dict[int, tuple] = {}  # realtime: robot -> (tick, tau, eps, E) of its newest control
 
     @property
@@ -57,30 +59,47 @@ class PlantCore:
         flags |= full_share_flags(i=i, prev=prev, nxt=nxt, newly_lost=self.lost_now, robots=self.robots)
         return prev, nxt, flags | (FRESH if i in self.fresh else 0)
 
-    def states(self) -> list[StateMsg]:
-        """The state of every live robot at the current tick, with its neighbours."""
+    def ring(self) -> dict[int, tuple[int, int, int]]:
+        """Every live robot's (prev, next, flags) at the current tick, as its state message carries them.
+
+        Call once per tick, when the states go out: it marks who is alive at this tick, and a ring
+        with robots fresh or just lost holds for this tick only. The same object comes back for as
+        long as the ring does not change.
+        """
         k = self.tick
         if self._ring is None or self.lost_now or self.fresh:  # the ring changes only when membership does
             self._ring = {i: self.links(i) for i in sorted(self.live)}
             self.alive_row = np.zeros(self.robots, dtype=bool)
             self.alive_row[[i - 1 for i in self.live]] = True
         self.alive[k] = self.alive_row
-        q, v = self.q[k], self.v[k]
-        out = [StateMsg(index=i, tick=k, q=q[i - 1], v=v[i - 1], prev=prev, next=nxt, flags=flags)
-               for i, (prev, nxt, flags) in self._ring.items()]
+        ring = self._ring
         if self.lost_now or self.fresh:
             self._ring = None  # next tick: same members, but no longer fresh or just lost
         self.lost_now = set()
-        return out
+        return ring
+
+    def states(self) -> list[StateMsg]:
+        """The state of every live robot at the current tick, with its neighbours (see :meth:`ring`)."""
+        k = self.tick
+        q, v = self.q[k], self.v[k]
+        return [StateMsg(index=i, tick=k, q=q[i - 1], v=v[i - 1], prev=prev, next=nxt, flags=flags)
+                for i, (prev, nxt, flags) in self.ring().items()]
 
     def on_control(self, msg: ControlMsg) -> bool:
         """Store a control for the current tick; True when the tick's barrier is complete."""
         if msg.tick != self.tick or self.done or msg.index not in self.live:
             return False
-        k, row = msg.tick, msg.index - 1
-        self.tau[k, row], self.eps[k, row], self.E[k, row] = msg.tau, msg.eps, msg.E
+        self.pending[msg.index - 1] = (msg.tau, msg.eps, msg.E)
         self.received.add(msg.index)
         return self.complete
+
+    def _store_pending(self) -> None:
+        """The controls received for this tick into tau, eps, E (one numpy assignment, not three per robot)."""
+        if self.pending:
+            k, rows = self.tick, list(self.pending)
+            values = np.array(list(self.pending.values()))  # (robots, 3, 2)
+            self.tau[k, rows], self.eps[k, rows], self.E[k, rows] = values[:, 0], values[:, 1], values[:, 2]
+            self.pending = {}
 
     @property
     def complete(self) -> bool:
@@ -131,6 +150,7 @@ class PlantCore:
 
     def frame(self) -> Frame:
         """Every robot at the current tick: state, and the controls received for it."""
+        self._store_pending()
         k, n = self.tick, self.robots
         controlled = np.zeros(n, dtype=bool)
         if k < self.ticks:
@@ -144,6 +164,7 @@ class PlantCore:
 
     def step(self) -> None:
         """Advance every robot by one ZOH step to tick k+1."""
+        self._store_pending()
         k = self.tick
         if len(self.received) < self.robots:
             for i in range(1, self.robots + 1):

@@ -19,7 +19,8 @@ import numpy as np
 
 from plant.core import PlantCore
 from plant.loops import barrier_loop, realtime_loop
-from swarmcore.codec import Kind, decode, encode, encode_frame, run_tag
+from swarmcore.batchcodec import StateBatch, encode_frame
+from swarmcore.codec import Kind, decode, run_tag
 from swarmcore.errors import RunError
 from swarmcore.keys import Keys
 from swarmcore.liveliness import Presence
@@ -107,6 +108,9 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
             if core.done:
                 finished.set()
 
+        batch: list = [None]  # (ring, StateBatch of that ring): rebuilt when the ring changes
+        last_states: list = []  # (robot, payload) of the states last published (a nudge re-sends them)
+
         def publish_states() -> list:
             """Release the agents into the current tick (lock held); late returners join here.
 
@@ -119,8 +123,14 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
                     core.join(i)
                     emit({"kind": "rejoined", "robot": i, "tick": core.tick})
                     pending_join.discard(i)
-            tick_wall[core.tick] = time.time()
-            return [(state_pubs[msg.index], encode(msg, tag=tag)) for msg in core.states()]
+            ring, k = core.ring(), core.tick
+            if batch[0] is None or batch[0][0] is not ring:
+                batch[0] = (ring, StateBatch(ring=ring, tag=tag))
+            states = batch[0][1]
+            payloads = states.encode(tick=k, q=core.q[k], v=core.v[k])
+            tick_wall[k] = time.time()
+            last_states[:] = zip(states.index, payloads)
+            return [(state_pubs[i], data) for i, data in last_states]
 
         def advance() -> list:
             """The barrier of the current tick is complete (lock held): step, release the agents, then record.
@@ -150,7 +160,7 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
             with lock:
                 if core.tick != tick:
                     return
-                items = [(state_pubs[msg.index], encode(msg, tag=tag)) for msg in core.states() if msg.index in missing]
+                items = [(state_pubs[i], data) for i, data in last_states if i in missing]
             send(items)
             nudge_pub.put(NUDGE.pack(tick))
             emit({"kind": "nudge", "tick": tick, "waiting_for": missing})

@@ -8,7 +8,8 @@ import threading
 import time
 from datetime import timedelta
 
-from swarmcore.codec import decode_frame, run_tag
+from swarmcore.batchcodec import decode_frame
+from swarmcore.codec import run_tag
 from swarmcore.keys import Keys
 from swarmcore.liveliness import Presence
 from swarmcore.process import fetch_spec, lower_priority

@@ -12,7 +12,7 @@ import numpy as np
 import rerun as rr
 
 from recorder import layout as L
-from swarmcore.codec import Frame
+from swarmcore.batchcodec import Frame
 from swarmcore.formation import Reference, desired_position
 from swarmcore.jet import Jet
 from swarmcore.metrics import error_series

@@ -4,6 +4,11 @@ Layout (little-endian): a 16-byte header ``magic "SW" | version u8 | kind u8 |
 index u16 | run tag u32 | tick u32 | reserved u16`` followed by the kind's
 float64 fields. The run tag is CRC-32 of the run id, so a message replayed from
 another run is rejected even if it lands on this run's key. See docs/protocol.md.
+
+Each kind is one :class:`struct.Struct` (header and body together): one pack to
+encode, one unpack to decode, on every agent's hot path. Without numpy, so an
+agent process does not import it; the plant's vectorised codecs (every robot's
+state at once, frames) are in :mod:`swarmcore.batchcodec`.
 """
 
 from __future__ import annotations
@@ -14,12 +19,9 @@ import zlib
 from dataclasses import dataclass
 from enum import IntEnum
 
-import numpy as np
-
 Vec2 = tuple[float, float]  # (x, y); encode also takes any 2-sequence, e.g. a numpy row
 MAGIC = b"SW"
 VERSION = 1
-_HEADER = struct.Struct("<2sBBHIIH")
 
 
 class Kind(IntEnum):
@@ -77,14 +79,15 @@ class ControlMsg:
     E: Vec2
 
 
-_FIELDS = {Kind.STATE: ("q", "v"), Kind.COUPLED: ("w", "dw", "E"), Kind.CONTROL: ("tau", "eps", "E")}
+_HEADER_FORMAT = "<2sBBHIIH"
+HEADER = struct.Struct(_HEADER_FORMAT)
+_WHOLE = {Kind.STATE: struct.Struct(_HEADER_FORMAT + "4dHHB3x"),  # q, v; then prev, next, flags, padding
+          Kind.COUPLED: struct.Struct(_HEADER_FORMAT + "6d"),  # w, dw, E
+          Kind.CONTROL: struct.Struct(_HEADER_FORMAT + "6d")}  # tau, eps, E
 _TYPES = {Kind.STATE: StateMsg, Kind.COUPLED: CoupledMsg, Kind.CONTROL: ControlMsg}
-_KIND_OF = {StateMsg: Kind.STATE, CoupledMsg: Kind.COUPLED, ControlMsg: Kind.CONTROL}
-_BODY = {k: struct.Struct(f"<{2 * len(f)}d") for k, f in _FIELDS.items()}
-_RING = struct.Struct("<HHB3x")  # state only: prev, next, flags, padding
-_EXTRA = {Kind.STATE: _RING}
-SIZES = {k: _HEADER.size + _BODY[k].size + (_EXTRA[k].size if k in _EXTRA else 0) for k in _BODY}
+SIZES = {k: s.size for k, s in _WHOLE.items()}
 MAX_TICK = 2**32 - 1
+_isfinite = math.isfinite
 
 
 def run_tag(run: str) -> int:
@@ -94,23 +97,25 @@ def run_tag(run: str) -> int:
 
 def encode(msg: StateMsg | CoupledMsg | ControlMsg, *, tag: int) -> bytes:
     """The message's bytes: header, body (and for a state, its ring links)."""
-    kind = _KIND_OF[type(msg)]
-    header = _HEADER.pack(MAGIC, VERSION, kind, msg.index, tag, msg.tick, 0)
-    if kind == Kind.STATE:
+    t = type(msg)
+    if t is StateMsg:
         (qx, qy), (vx, vy) = msg.q, msg.v
-        return header + _BODY[kind].pack(qx, qy, vx, vy) + _RING.pack(msg.prev, msg.next, msg.flags)
-    if kind == Kind.COUPLED:
-        (a, b), (c, d), (e, f) = msg.w, msg.dw, msg.E
+        return _WHOLE[Kind.STATE].pack(MAGIC, VERSION, Kind.STATE, msg.index, tag, msg.tick, 0,
+                                       qx, qy, vx, vy, msg.prev, msg.next, msg.flags)
+    if t is CoupledMsg:
+        kind, ((a, b), (c, d), (e, f)) = Kind.COUPLED, (msg.w, msg.dw, msg.E)
+    elif t is ControlMsg:
+        kind, ((a, b), (c, d), (e, f)) = Kind.CONTROL, (msg.tau, msg.eps, msg.E)
     else:
-        (a, b), (c, d), (e, f) = msg.tau, msg.eps, msg.E
-    return header + _BODY[kind].pack(a, b, c, d, e, f)
+        raise TypeError(f"cannot encode {t.__name__}")
+    return _WHOLE[kind].pack(MAGIC, VERSION, kind, msg.index, tag, msg.tick, 0, a, b, c, d, e, f)
 
 
-def _check_header(data: bytes, *, size: int, kind: Kind, tag: int) -> tuple[int, int]:
+def check_header(data: bytes, *, size: int, kind: Kind, tag: int) -> tuple[int, int]:
     """Size, magic, version, kind and run tag of any message; returns (index or n, tick)."""
     if len(data) != size:
         raise DecodeError("size", f"{len(data)} bytes, expected {size}")
-    magic, version, got_kind, index, got_tag, tick, _ = _HEADER.unpack_from(data)
+    magic, version, got_kind, index, got_tag, tick, _ = HEADER.unpack_from(data)
     if magic != MAGIC:
         raise DecodeError("magic")
     if version != VERSION:
@@ -127,63 +132,18 @@ def decode(data: bytes, *, kind: Kind, index: int, tag: int) -> StateMsg | Coupl
 
     Raises :class:`DecodeError` with a reason: size, magic, version, kind, index, run, nonfinite.
     """
-    got_index, tick = _check_header(data, size=SIZES[kind], kind=kind, tag=tag)
-    if got_index != index:
-        raise DecodeError("index", f"{got_index} on the key of robot {index}")
-    body = _BODY[kind].unpack_from(data, _HEADER.size)
-    if not all(map(math.isfinite, body)):
-        raise DecodeError("nonfinite")
+    layout = _WHOLE[kind]
+    if len(data) != layout.size:
+        raise DecodeError("size", f"{len(data)} bytes, expected {layout.size}")
+    f = layout.unpack(data)
+    if f[0] != MAGIC or f[1] != VERSION or f[2] != kind or f[4] != tag:
+        check_header(data, size=layout.size, kind=kind, tag=tag)  # raises, with the reason
+    if f[3] != index:
+        raise DecodeError("index", f"{f[3]} on the key of robot {index}")
     if kind == Kind.STATE:
-        prev, nxt, flags = _RING.unpack_from(data, _HEADER.size + _BODY[kind].size)
-        return StateMsg(got_index, tick, body[0:2], body[2:4], prev, nxt, flags)
-    return _TYPES[kind](got_index, tick, body[0:2], body[2:4], body[4:6])
-
-
-# ---------------------------------------------------------------- frames
-
-FRAME_FIELDS = ("q", "v", "tau", "eps", "E")
-
-
-@dataclass(frozen=True, slots=True)
-class Frame:
-    """Plant -> recorder: every robot at tick k, as arrays of shape (n, 2).
-
-    ``controlled[i]`` is True when robot i+1's control for tick k is in the frame
-    (False at the final tick K, and for a robot without a controller);
-    ``alive[i]`` when robot i+1 has a live agent.
-    """
-
-    tick: int
-    controlled: np.ndarray  # bool (n,)
-    alive: np.ndarray  # bool (n,)
-    q: np.ndarray
-    v: np.ndarray
-    tau: np.ndarray
-    eps: np.ndarray
-    E: np.ndarray
-
-
-def frame_size(robots: int) -> int:
-    return _HEADER.size + robots + robots * 2 * len(FRAME_FIELDS) * 8
-
-
-def encode_frame(frame: Frame, *, tag: int) -> bytes:
-    n = frame.q.shape[0]
-    body = np.stack([np.asarray(getattr(frame, f), dtype="<f8") for f in FRAME_FIELDS])  # (5, n, 2)
-    return (_HEADER.pack(MAGIC, VERSION, Kind.FRAME, n, tag, frame.tick, 0)
-            + (np.asarray(frame.controlled, dtype=np.uint8) | (np.asarray(frame.alive, dtype=np.uint8) << 1)).tobytes()
-            + body.tobytes())
-
-
-def decode_frame(data: bytes, *, robots: int, tag: int) -> Frame:
-    """Decode and validate a frame of a run with ``robots`` robots; raises :class:`DecodeError`."""
-    n, tick = _check_header(data, size=frame_size(robots), kind=Kind.FRAME, tag=tag)
-    if n != robots:
-        raise DecodeError("kind", f"frame of {n} robots, expected {robots}")
-    offset = _HEADER.size
-    status = np.frombuffer(data, dtype=np.uint8, count=robots, offset=offset)
-    controlled, alive = (status & 1).astype(bool), (status & 2).astype(bool)
-    body = np.frombuffer(data, dtype="<f8", offset=offset + robots).reshape(len(FRAME_FIELDS), robots, 2)
-    if not np.isfinite(body).all():
+        if not (_isfinite(f[7]) and _isfinite(f[8]) and _isfinite(f[9]) and _isfinite(f[10])):
+            raise DecodeError("nonfinite")
+        return StateMsg(index, f[5], f[7:9], f[9:11], f[11], f[12], f[13])
+    if not all(map(_isfinite, f[7:13])):
         raise DecodeError("nonfinite")
-    return Frame(tick, controlled, alive, *(body[j].astype(float) for j in range(len(FRAME_FIELDS))))
+    return _TYPES[kind](index, f[5], f[7:9], f[9:11], f[11:13])

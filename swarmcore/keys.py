@@ -7,7 +7,7 @@
 ``swarm/<run>/ready/agent/<i>``     liveliness: agent i sees its neighbours and the plant
 ``swarm/<run>/config/<role>[/<i>]`` queryable at the orchestrator: a process's spec (JSON)
 ``swarm/<run>/progress``            plant -> orchestrator: tick progress
-``swarm/<run>/frame``               plant -> recorder: every robot at one tick (:class:`~swarmcore.codec.Frame`)
+``swarm/<run>/frame``               plant -> recorder: every robot at one tick (:class:`~swarmcore.batchcodec.Frame`)
 ``swarm/<run>/event/<source>``      plant, agents -> orchestrator: one event (JSON)
 ``swarm/<run>/eventlog``            orchestrator -> recorder: every event of the run (JSON)
 ``swarm/<run>/hold`` / ``go``       plant <-> orchestrator: hold the barrier at a fault tick

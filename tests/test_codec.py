@@ -7,10 +7,8 @@ import numpy as np
 import pytest
 from hypothesis import given, strategies as st
 
-from swarmcore.codec import (
-    SIZES, ControlMsg, CoupledMsg, DecodeError, Frame, Kind, StateMsg, decode, decode_frame, encode,
-    encode_frame, frame_size, run_tag,
-)
+from swarmcore.batchcodec import STATE_RECORD, Frame, StateBatch, decode_frame, encode_frame, frame_size
+from swarmcore.codec import SIZES, ControlMsg, CoupledMsg, DecodeError, Kind, StateMsg, decode, encode, run_tag
 
 TAG = run_tag("abc123")
 finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
@@ -66,6 +64,24 @@ def test_each_defect_has_its_reason(where, fmt, value, reason):
     with pytest.raises(DecodeError) as info:
         decode(corrupt(data, where, fmt, value), kind=Kind.CONTROL, index=3, tag=TAG)
     assert info.value.reason == reason
+
+
+def test_state_record_is_the_wire_layout():
+    assert STATE_RECORD.itemsize == SIZES[Kind.STATE]
+
+
+@given(st.lists(st.tuples(st.integers(1, 65535), vec, vec, st.integers(0, 65535), st.integers(0, 65535),
+                          st.integers(0, 255)), min_size=1, max_size=8, unique_by=lambda r: r[0]), tick)
+def test_state_batch_writes_the_bytes_of_encode(rows, k):
+    """Every robot's state at once (the plant's path) = encode() of each robot's StateMsg."""
+    n = max(r[0] for r in rows)
+    q, v = np.zeros((n, 2)), np.zeros((n, 2))
+    for i, qi, vi, *_ in rows:
+        q[i - 1], v[i - 1] = qi, vi
+    batch = StateBatch(ring={i: (p, nx, f) for i, _, _, p, nx, f in rows}, tag=TAG)
+    got = batch.encode(tick=k, q=q, v=v)
+    assert got == [encode(StateMsg(i, k, qi, vi, p, nx, f), tag=TAG) for i, qi, vi, p, nx, f in rows]
+    assert batch.index == [r[0] for r in rows]
 
 
 def test_frame_round_trip_and_rejects():
