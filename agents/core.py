@@ -16,32 +16,22 @@ under ``hold`` a dead side keeps its last value; under ``decouple`` it is droppe
 
 from __future__ import annotations
 
+import random
 from collections import Counter
 from dataclasses import dataclass
 
-import numpy as np
-
 from swarmcore.codec import ControlMsg, CoupledMsg, StateMsg
-from swarmcore.control import (
-    Gains, LocalErrors, NeighbourErrors, ReferenceSample, integral_step, local_errors, robot_control,
-)
-from swarmcore.formation import Reference
+from swarmcore.control import Gains, LocalErrors, NeighbourErrors, integral_step, local_errors, robot_control
 from swarmcore.keys import ring_neighbours
 from swarmcore.ring import (
     FRESH, NEXT_DECOUPLE, NEXT_FULL, NEXT_HOLD, PREV_DECOUPLE, PREV_FULL, PREV_HOLD, full_share_flags,
     ring_distance, ring_links,
 )
+from swarmcore.trajectory import Samples
 
 AXES = (0, 1)
 PREV, NEXT = 0, 1
 MAX_HELD = 16  # most messages kept per neighbour
-
-
-def per_axis_samples(reference: Reference) -> list[tuple[ReferenceSample, ReferenceSample]]:
-    """The reference of one robot, as float samples per tick and axis."""
-    fields = [f[:, 0, :].tolist() for f in (reference.q_d, reference.dq_d, reference.ddq_d,
-                                            reference.c, reference.dc, reference.ddc)]
-    return [tuple(ReferenceSample(*(f[k][a] for f in fields)) for a in AXES) for k in range(len(fields[0]))]
 
 
 def absorbed_integral(*, side: int, share: float, integral_lost: tuple[float, float],
@@ -74,23 +64,24 @@ class ReceiveFaults:
     """Seeded loss and fixed delay of incoming neighbour messages."""
 
     loss: Window | None = None
-    loss_mask: np.ndarray | None = None  # (end - start, 2) bool: message of (tick, side) dropped
+    loss_mask: tuple[tuple[bool, bool], ...] = ()  # [tick - start][side]: that message is dropped
     delay: Window | None = None
     delay_ticks: int = 0
 
     @staticmethod
     def build(*, loss: tuple[int, int, float] | None, delay: tuple[int, int, int] | None, seed: int,
               index: int) -> ReceiveFaults:
-        mask = None
+        mask = ()
         if loss is not None:
             start, end, p = loss
-            mask = np.random.default_rng([seed, index]).random((end - start, 2)) < p
+            rng = random.Random(f"loss/{seed}/{index}")  # a str seed: the same draws in every process and run
+            mask = tuple((rng.random() < p, rng.random() < p) for _ in range(end - start))
         return ReceiveFaults(loss=Window(loss[0], loss[1]) if loss else None, loss_mask=mask,
                              delay=Window(delay[0], delay[1]) if delay else None,
                              delay_ticks=delay[2] if delay else 0)
 
     def dropped(self, k: int, side: int) -> bool:
-        return self.loss is not None and k in self.loss and bool(self.loss_mask[k - self.loss.start, side])
+        return self.loss is not None and k in self.loss and self.loss_mask[k - self.loss.start][side]
 
     def lag(self, k: int) -> int:
         return self.delay_ticks if self.delay is not None and k in self.delay else 0
@@ -99,12 +90,12 @@ class ReceiveFaults:
 class AgentCore:
     """The state machine of one robot's controller."""
 
-    def __init__(self, *, index: int, robots: int, reference: Reference, gains: Gains, dt: float,
+    def __init__(self, *, index: int, robots: int, samples: Samples, gains: Gains, dt: float,
                  policy: str = "rewire", faults: ReceiveFaults = ReceiveFaults(),
                  absorb_lost_integral: bool = True, realtime: bool = False) -> None:
         self.index, self.robots = index, robots
         self.realtime = realtime  # act on the newest data: no waiting for this tick's neighbour messages
-        self.samples = per_axis_samples(reference)  # [tick][axis]
+        self.samples = samples  # robot i's reference [tick][axis] (swarmcore.trajectory)
         self.gains, self.dt, self.policy, self.faults = gains, dt, policy, faults
         self.absorb_lost_integral = absorb_lost_integral  # False only to show what a naive rewire does
         self.links = (*ring_neighbours(index, robots), 0)  # prev, next, flags

@@ -12,15 +12,12 @@ import queue
 import threading
 import time
 
-import numpy as np
-
 from agents.core import AgentCore, ReceiveFaults
 from swarmcore.codec import Kind, decode, encode, run_tag
 from swarmcore.keys import Keys, ring_neighbours
 from swarmcore.liveliness import Presence
 from swarmcore.process import Sender, fetch_spec, lower_priority, undeclare_all
 from swarmcore.rejects import RejectCounter
-from swarmcore.simulation import controller_references, formation_references
 from swarmcore.specs import AgentSpec
 from swarmcore.transport import Transport, direct, open_session
 
@@ -53,15 +50,14 @@ def run_agent(*, index: int, run: str, transport: Transport, stop: threading.Eve
         watcher = presence.subscribe(session)
         spec = fetch_spec(session, key=keys.config("agent", index), presence=presence,
                           parse=AgentSpec.from_json, timeout_s=spec_timeout_s, stop=stop)
-        scenario = spec.model()
-        n = scenario.swarm.robots
-        reference = controller_references(scenario, formation_references(scenario, index=np.array([index])))
+        n = spec.robots
+        samples = spec.samples()
         faults = ReceiveFaults.build(loss=tuple(spec.loss) if spec.loss else None,
                                      delay=tuple(spec.delay) if spec.delay else None,
-                                     seed=scenario.swarm.seed, index=index)
-        core = AgentCore(index=index, robots=n, reference=reference, gains=scenario.gains(),
-                         dt=scenario.swarm.dt, policy=spec.neighbour_policy, faults=faults,
-                         realtime=scenario.swarm.clock == "realtime")
+                                     seed=spec.seed, index=index)
+        core = AgentCore(index=index, robots=n, samples=samples, gains=spec.controller_gains(),
+                         dt=spec.dt, policy=spec.neighbour_policy, faults=faults,
+                         realtime=spec.clock == "realtime")
         if core.realtime:
             lower_priority(AGENT_NICE_REALTIME)  # the plant's clock comes first: a late step is a missed deadline
         core_box.append(core)

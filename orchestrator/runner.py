@@ -8,6 +8,7 @@ as the in-process reference.
 
 from __future__ import annotations
 
+import base64
 import json
 import logging
 import secrets
@@ -17,7 +18,7 @@ import struct
 import sys
 import threading
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -38,8 +39,9 @@ from swarmcore.keys import Keys, check_run_id
 from swarmcore.liveliness import Presence
 from swarmcore.metrics import RobotMetrics
 from swarmcore.scenario import Scenario, load_scenario, scenario_to_toml
-from swarmcore.simulation import Trajectory, formation_references, initial_state
+from swarmcore.simulation import Trajectory, controller_references, formation_references, initial_state
 from swarmcore.specs import AgentSpec, PlantSpec, RecorderSpec, scenario_sections
+from swarmcore.trajectory import pack_reference
 from swarmcore.transport import Transport, open_session
 
 log = logging.getLogger(__name__)
@@ -307,15 +309,17 @@ class _Run:
 
     def _specs(self) -> dict[str, bytes]:
         sc = self.scenario
-        sections = scenario_sections(sc, "swarm", "formation", "control")
         specs = {}
+        formation = formation_references(sc)
+        controller, gains = controller_references(sc, formation), sc.gains()
         for i in range(1, sc.swarm.robots + 1):
             loss, delay = receive_windows(sc, i)
-            specs[self.keys.config("agent", i)] = AgentSpec(index=i, scenario=sections,
-                                                            neighbour_policy=sc.policy.neighbour,
-                                                            loss=loss, delay=delay,
-                                                            supervisor_grace_s=self.layout.supervisor_grace_s).to_json()
-        q0, v0 = initial_state(sc, formation_references(sc))
+            reference = base64.b64encode(pack_reference(controller, row=i - 1)).decode("ascii")
+            specs[self.keys.config("agent", i)] = AgentSpec(
+                index=i, robots=sc.swarm.robots, dt=sc.swarm.dt, ticks=sc.swarm.ticks, seed=sc.swarm.seed,
+                clock=sc.swarm.clock, gains=asdict(gains), reference=reference, neighbour_policy=sc.policy.neighbour,
+                loss=loss, delay=delay, supervisor_grace_s=self.layout.supervisor_grace_s).to_json()
+        q0, v0 = initial_state(sc, formation)
         specs[self.keys.config("plant")] = PlantSpec(
             robots=sc.swarm.robots, dt=sc.swarm.dt, ticks=sc.swarm.ticks, q0=q0.tolist(), v0=v0.tolist(),
             disturbances=[{"robot": d.robot, "start": d.start, "duration": d.duration, "force": list(d.force)}

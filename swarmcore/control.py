@@ -18,8 +18,10 @@ Paper, Sec. III; NOTES.md "Notation" (u_i vs tau_i, the typo in eq. (12)).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-import numpy as np
+if TYPE_CHECKING:  # the functions are element-wise: an agent calls them with floats, without numpy
+    import numpy as np
 
 
 @dataclass(frozen=True, slots=True)

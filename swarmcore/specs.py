@@ -1,18 +1,25 @@
 """What the orchestrator tells each process at start-up (served as JSON over Zenoh).
 
-An agent learns only what robot i needs: the formation, the gains and the
-clock; the plant learns the initial states and the disturbances. Neither sees
+An agent learns only what robot i needs: its own reference (computed by the
+orchestrator, see swarmcore.trajectory), the gains and the clock, and so needs
+neither the scenario nor numpy; the plant learns the initial states and the disturbances. Neither sees
 the scenario file.
 """
 
 from __future__ import annotations
 
+import base64
+import binascii
 import json
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
+from swarmcore.control import Gains
 from swarmcore.errors import ConfigError
-from swarmcore.scenario import Scenario, parse_scenario
+from swarmcore.trajectory import Samples, unpack_reference
+
+if TYPE_CHECKING:
+    from swarmcore.scenario import Scenario
 
 SPEC_VERSION = 1
 
@@ -20,7 +27,13 @@ SPEC_VERSION = 1
 @dataclass(frozen=True, slots=True)
 class AgentSpec:
     index: int  # 1..n
-    scenario: dict[str, Any]  # [swarm], [formation], [control] of the resolved scenario
+    robots: int  # n
+    dt: float  # [s]
+    ticks: int  # K
+    seed: int  # of the scenario (seeds the receive-path loss)
+    clock: str  # "lockstep" or "realtime"
+    gains: dict[str, float]  # lam, k_r, k_eps, beta: swarmcore.control.Gains
+    reference: str  # base64 of swarmcore.trajectory.pack_reference: robot i's reference at ticks 0..K
     neighbour_policy: str = "rewire"
     loss: list | None = None  # [start tick, end tick, probability] of this robot's receive-path loss
     delay: list | None = None  # [start tick, end tick, ticks] of this robot's receive-path delay
@@ -31,10 +44,17 @@ class AgentSpec:
 
     @staticmethod
     def from_json(data: bytes) -> AgentSpec:
-        return AgentSpec(**_load(data, "agent"))
+        return _build(AgentSpec, _load(data, "agent"), "agent")
 
-    def model(self) -> Scenario:
-        return parse_scenario(self.scenario, source=f"agent {self.index} spec")
+    def controller_gains(self) -> Gains:
+        return _build(Gains, self.gains, f"agent {self.index}")
+
+    def samples(self) -> Samples:
+        """Robot i's reference per tick and axis; ConfigError if the spec does not carry ticks+1 of them."""
+        try:
+            return unpack_reference(base64.b64decode(self.reference, validate=True), ticks=self.ticks)
+        except (ValueError, binascii.Error) as exc:
+            raise ConfigError(f"agent {self.index} spec: bad reference ({exc})") from None
 
 
 @dataclass(frozen=True, slots=True)
@@ -59,8 +79,7 @@ class PlantSpec:
 
     @staticmethod
     def from_json(data: bytes) -> PlantSpec:
-        doc = _load(data, "plant")
-        return PlantSpec(**doc)
+        return _build(PlantSpec, _load(data, "plant"), "plant")
 
 
 def _load(data: bytes, what: str) -> dict[str, Any]:
@@ -71,6 +90,13 @@ def _load(data: bytes, what: str) -> dict[str, Any]:
     if not isinstance(doc, dict) or doc.pop("version", None) != SPEC_VERSION:
         raise ConfigError(f"{what} spec: wrong or missing version (this build speaks {SPEC_VERSION})")
     return doc
+
+
+def _build(cls, doc: dict[str, Any], what: str):
+    try:
+        return cls(**doc)
+    except TypeError as exc:  # a field missing or unknown: a spec from another build
+        raise ConfigError(f"{what} spec: {exc}") from None
 
 
 def scenario_sections(scenario: Scenario, *sections: str) -> dict[str, Any]:
@@ -103,4 +129,6 @@ class RecorderSpec:
         return RecorderSpec(**_load(data, "recorder"))
 
     def model(self) -> Scenario:
+        from swarmcore.scenario import parse_scenario  # not at the top: agents import this module, without numpy
+
         return parse_scenario(self.scenario, source="recorder spec")

@@ -125,6 +125,10 @@ def zenoh_config(transport: Transport):
     # together are often not listening yet, and the links come up in the background anyway
     conf.insert_json5("scouting/delay", str(OPEN_WAIT_MS))
     conf.insert_json5("transport/link/tx/lease", str(transport.lease_ms))
+    # no shared memory: our messages are small, and with it on (Zenoh's default) every run left a
+    # segment in /dev/shm, and a big message (an agent's spec) went through the sender's 16 MB pool,
+    # which then counted in the memory of every process that mapped it
+    conf.insert_json5("transport/shared_memory/enabled", "false")
     if transport.lease_ms > LEASE_MS:
         # a longer lease (multi-host) is for links that may break: Zenoh's own thread waits this long
         # to queue a message it may not drop (declarations, tokens) to a stuck link before closing

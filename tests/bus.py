@@ -14,6 +14,7 @@ from plant.core import PlantCore
 from swarmcore.scenario import Scenario
 from swarmcore.simulation import controller_references, formation_references, initial_state
 from swarmcore.specs import PlantSpec
+from swarmcore.trajectory import pack_reference, unpack_reference
 
 
 def run_bus(scenario: Scenario, *, kills: dict[int, list[int]], absorb: bool = True, policy: str = "rewire"):
@@ -26,9 +27,8 @@ def run_bus(scenario: Scenario, *, kills: dict[int, list[int]], absorb: bool = T
                                 tick_deadline_s=1.0, record=False, neighbour_policy=policy))
     agents = {}
     for i in range(1, n + 1):
-        ref = type(controller)(*(f[:, i - 1: i] for f in (controller.q_d, controller.dq_d, controller.ddq_d,
-                                                            controller.c, controller.dc, controller.ddc)))
-        agents[i] = AgentCore(index=i, robots=n, reference=ref, gains=scenario.gains(), dt=dt, policy=policy,
+        samples = unpack_reference(pack_reference(controller, row=i - 1), ticks=K)
+        agents[i] = AgentCore(index=i, robots=n, samples=samples, gains=scenario.gains(), dt=dt, policy=policy,
                               absorb_lost_integral=absorb)
     while not plant.done:
         for j in kills.get(plant.tick, []):

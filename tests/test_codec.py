@@ -2,6 +2,8 @@
 
 import math
 import struct
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -9,6 +11,8 @@ from hypothesis import given, strategies as st
 
 from swarmcore.batchcodec import STATE_RECORD, Frame, StateBatch, decode_frame, encode_frame, frame_size
 from swarmcore.codec import SIZES, ControlMsg, CoupledMsg, DecodeError, Kind, StateMsg, decode, encode, run_tag
+from swarmcore.formation import Reference
+from swarmcore.trajectory import FIELDS, pack_reference, unpack_reference
 
 TAG = run_tag("abc123")
 finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
@@ -108,3 +112,29 @@ def test_random_frames_are_rejected_with_a_reason(data, n):
         decode_frame(data, robots=n, tag=TAG)
     except DecodeError as exc:
         assert exc.reason in {"size", "magic", "version", "kind", "run", "nonfinite"}
+
+
+def test_an_agent_process_never_imports_numpy():
+    """Agents get their reference as floats (swarmcore.trajectory): numpy's memory and start-up stay out."""
+    code = ("import sys\n"
+            "class NoNumpy:\n"
+            "    def find_spec(self, name, path=None, target=None):\n"
+            "        if name.split('.')[0] == 'numpy':\n"
+            "            raise ImportError('numpy imported by an agent')\n"
+            "sys.meta_path.insert(0, NoNumpy())\n"
+            "import zenoh, agents.__main__, agents.runtime\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+
+
+@given(st.lists(st.tuples(*[finite] * 12), min_size=2, max_size=6))
+def test_reference_pack_round_trip(rows):
+    """pack_reference (orchestrator, numpy) -> unpack_reference (agent, floats): the same values, bit for bit."""
+    table = np.array(rows).reshape(len(rows), 6, 2)  # (ticks+1, field, axis) of one robot
+    ref = Reference(*(table[:, None, f, :] for f in range(6)))  # fields (ticks+1, 1 robot, 2)
+    samples = unpack_reference(pack_reference(ref, row=0), ticks=len(rows) - 1)
+    for k, (x, y) in enumerate(samples):
+        for f, name in enumerate(FIELDS):
+            assert (getattr(x, name), getattr(y, name)) == (table[k, f, 0], table[k, f, 1])
+    with pytest.raises(ValueError):
+        unpack_reference(pack_reference(ref, row=0), ticks=len(rows))

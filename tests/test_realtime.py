@@ -15,6 +15,7 @@ from swarmcore.errors import ConfigError
 from swarmcore.scenario import parse_scenario
 from swarmcore.simulation import controller_references, formation_references
 from swarmcore.specs import PlantSpec
+from swarmcore.trajectory import pack_reference, unpack_reference
 from tests.conftest import small_scenario_text
 
 
@@ -61,7 +62,8 @@ def test_plant_ignores_a_control_from_the_future():
 def test_realtime_agent_acts_on_the_newest_neighbour_data():
     sc = parse_scenario(realtime_doc())
     ref = controller_references(sc, formation_references(sc, index=np.array([2])))
-    core = AgentCore(index=2, robots=5, reference=ref, gains=sc.gains(), dt=sc.swarm.dt, realtime=True)
+    samples = unpack_reference(pack_reference(ref, row=0), ticks=sc.swarm.ticks)
+    core = AgentCore(index=2, robots=5, samples=samples, gains=sc.gains(), dt=sc.swarm.dt, realtime=True)
     old = CoupledMsg(index=1, tick=0, w=(0.1, 0.1), dw=(0.0, 0.0), E=(0.1, 0.1))
     core.on_coupled(old)
     core.on_coupled(CoupledMsg(index=3, tick=0, w=(0.2, 0.2), dw=(0.0, 0.0), E=(0.2, 0.2)))
