@@ -6,6 +6,8 @@ import logging
 import time
 from collections import Counter
 
+from swarmcore.codec import DecodeError
+
 
 class RejectCounter:
     def __init__(self, log: logging.Logger, *, where: str, interval_s: float = 1.0) -> None:
@@ -22,8 +24,6 @@ class RejectCounter:
 
     def decoded(self, decoder, data: bytes, **expected):
         """``decoder(data, **expected)``, or None after counting the reason it was rejected."""
-        from swarmcore.codec import DecodeError
-
         try:
             return decoder(data, **expected)
         except DecodeError as exc:

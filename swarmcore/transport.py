@@ -13,7 +13,9 @@ each one more thing for 2 cores to serve) and roughly doubles the tick rate.
 from __future__ import annotations
 
 import argparse
+import ctypes
 import json
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -140,14 +142,35 @@ def zenoh_config(transport: Transport):
     return conf
 
 
+def keep_thread_state() -> None:
+    """Keep the calling thread's Python thread state until the process ends.
+
+    Zenoh calls Python from its own (Rust) threads: pyo3 takes the GIL with ``PyGILState_Ensure``
+    and gives it back with ``PyGILState_Release``, which, on a thread Python did not start, deletes
+    the thread state. So every callback built a new one, frame stack included: strace showed an
+    mmap, a munmap and a gettid per message, and an echo callback cost twice the CPU it does with
+    the state kept. One ``PyGILState_Ensure`` that is never released keeps it.
+    """
+    ctypes.pythonapi.PyGILState_Ensure()
+
+
 def direct(callback):
     """A subscriber callback run on the Zenoh network thread itself (no hand-off to a Python thread).
 
-    For short, non-blocking hot-path handlers only: it saves a thread switch per message.
+    For short, non-blocking hot-path handlers only: it saves a thread switch per message. The
+    first call on each Zenoh thread keeps that thread's Python state (:func:`keep_thread_state`).
     """
     import zenoh
 
-    return zenoh.handlers.Callback(callback, indirect=False)
+    seen = threading.local()  # per thread state: empty until this thread's state is kept
+
+    def call(sample) -> None:
+        if not hasattr(seen, "kept"):
+            keep_thread_state()
+            seen.kept = True
+        callback(sample)
+
+    return zenoh.handlers.Callback(call, indirect=False)
 
 
 def open_session(transport: Transport):
