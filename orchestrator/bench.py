@@ -18,10 +18,14 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from orchestrator.bare import run_bare
 from orchestrator.runner import run
+from plant.loops import CLOCK_PRIORITY
 from swarmcore.errors import ConfigError, RunError
 from swarmcore.faults import Kill
+from swarmcore.process import clock_thread_priority
 from swarmcore.scenario import Scenario, load_scenario, parse_scenario, scenario_to_toml
 from swarmcore.simulation import simulate
 
@@ -61,8 +65,36 @@ def distributed(scenario: Scenario, work: Path, name: str, **options: Any) -> di
             **{k: v for k, v in t.items() if "faults" in k}}
 
 
+def timer_floor(*, dt: float, ticks: int) -> dict[str, float]:
+    """The realtime clock's wait alone: a thread in the plant clock's scheduling class sleeping to
+    deadlines every ``dt`` [s], with nothing else to do. Its misses are this machine's own (a virtual
+    machine paused by its host misses here too): the floor under the realtime run's."""
+    import threading
+
+    late: list[float] = []
+
+    def clock() -> None:
+        clock_thread_priority(CLOCK_PRIORITY)
+        t0 = time.monotonic()
+        for k in range(ticks):
+            deadline = t0 + (k + 1) * dt
+            if (wait := deadline - time.monotonic()) > 0:
+                time.sleep(wait)  # the measurement itself: how late does a sleep to a deadline wake?
+            late.append(max(0.0, time.monotonic() - deadline))
+
+    worker = threading.Thread(target=clock, name="timer-floor")
+    worker.start()
+    worker.join()
+    lateness = np.asarray(late)
+    return {"timer_floor_miss_ratio": round(float(np.mean(lateness > dt / 2)), 5),
+            "timer_floor_lateness_ms_p99": round(float(np.percentile(lateness, 99)) * 1e3, 3),
+            "timer_floor_lateness_ms_max": round(float(lateness.max()) * 1e3, 3)}
+
+
 def realtime_vs_lockstep(scenario: Scenario, work: Path) -> dict[str, Any]:
-    """The same scenario on the realtime clock and in lock-step: deadlines, latency, formation error."""
+    """The same scenario on the realtime clock and in lock-step: deadlines, latency, formation error;
+    and the machine's own timer floor just before."""
+    floor = timer_floor(dt=scenario.swarm.dt, ticks=scenario.swarm.ticks)
     rt = replace(scenario, swarm=replace(scenario.swarm, clock="realtime"))
     a = run(rt, out=work / "realtime", progress=False)
     b = run(scenario, out=work / "realtime-lockstep", progress=False)
@@ -73,7 +105,7 @@ def realtime_vs_lockstep(scenario: Scenario, work: Path) -> dict[str, Any]:
             "max_formation_error": a.survivors["max_formation_error"],
             "max_formation_error_lockstep": b.survivors["max_formation_error"],
             "final_position_error": a.survivors["final_position_error"],
-            "final_position_error_lockstep": b.survivors["final_position_error"]}
+            "final_position_error_lockstep": b.survivors["final_position_error"], **floor}
 
 
 def multihost(scenario: Scenario, work: Path, repeats: int) -> dict[str, Any]:
@@ -179,7 +211,9 @@ def table(results: dict[str, Any]) -> str:
         lines.append(f"realtime clock (n={r['robots']}, {r['rate_hz']:.0f} Hz): {100 * r['deadline_miss_ratio']:.2f}% "
                      f"deadline misses (> dt/2 late), control latency p50/p99 {r['control_latency_ms_p50']:.2f}/"
                      f"{r['control_latency_ms_p99']:.2f} ms, max formation error {r['max_formation_error']:.2e} m "
-                     f"(lock-step {r['max_formation_error_lockstep']:.2e} m)")
+                     f"(lock-step {r['max_formation_error_lockstep']:.2e} m); a bare timer at the same rate just "
+                     f"before: {100 * r['timer_floor_miss_ratio']:.2f}% misses, lateness p99/max "
+                     f"{r['timer_floor_lateness_ms_p99']:.2f}/{r['timer_floor_lateness_ms_max']:.2f} ms")
     if (m := results.get("multihost")) is not None:
         lines.append(f"multi-host (n={m['robots']}, plant + 2 robot hosts as network namespaces): "
                      f"{m['ticks_per_s_3_hosts']:.0f} ticks/s vs {m['ticks_per_s_1_host']:.0f} on one host "

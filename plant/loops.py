@@ -2,14 +2,18 @@
 
 from __future__ import annotations
 
+import logging
 import time
 
 import numpy as np
 
 from plant.core import PlantCore
 from swarmcore.liveliness import Presence
+from swarmcore.process import clock_thread_priority
 from swarmcore.specs import PlantSpec
 
+log = logging.getLogger(__name__)
+CLOCK_PRIORITY = 10  # SCHED_FIFO priority of the realtime clock's thread (1..99; low: kernel threads first)
 NUDGE_AFTER_S = 0.5  # [s] a tick this late gets its messages re-sent (a put can be lost before routes exist)
 
 
@@ -75,6 +79,10 @@ def realtime_loop(*, core: PlantCore, lock, stop, dt: float, advance, send, prog
                    progress_period_s: float) -> np.ndarray:
     """Step on the wall clock: tick k+1 at t0 + (k+1) dt, with each robot's newest control (zero-order
     hold; too old: the uncontrolled policy). Returns each step's lateness behind its deadline [s]."""
+    refused = clock_thread_priority(CLOCK_PRIORITY)
+    if refused:
+        log.warning("plant: the realtime clock runs without real-time scheduling (%s): expect missed "
+                    "deadlines on a busy host (docs/scenarios.md)", refused)
     t0 = time.monotonic()
     lateness = np.zeros(core.ticks)
     last_progress = 0.0

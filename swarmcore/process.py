@@ -40,6 +40,20 @@ def lower_priority(nice: int) -> None:
         pass  # no autogroup scheduling here: the thread nice values are what counts
 
 
+def clock_thread_priority(priority: int) -> str | None:
+    """Put the calling thread in the real-time class (SCHED_FIFO at ``priority``).
+
+    For a thread that sleeps to a wall-clock deadline and works briefly: it then runs as soon as it
+    wakes, ahead of every ordinary thread. Returns None, or why the class was refused (it needs
+    root or CAP_SYS_NICE) for the caller to report.
+    """
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))  # 0: this thread
+    except (OSError, AttributeError) as exc:
+        return str(exc)
+    return None
+
+
 def exit_with_parent() -> None:
     """If started by an orchestrator, die (SIGTERM) when it dies: no orphan survives it."""
     supervisor = os.environ.get(SUPERVISOR_ENV)
