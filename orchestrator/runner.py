@@ -38,6 +38,7 @@ from swarmcore.faults import Fault, Policy, fault_to_dict
 from swarmcore.keys import Keys, check_run_id
 from swarmcore.liveliness import Presence
 from swarmcore.metrics import RobotMetrics
+from swarmcore.rejects import RejectCounter
 from swarmcore.scenario import Scenario, load_scenario, scenario_to_toml
 from swarmcore.simulation import Trajectory, controller_references, formation_references, initial_state
 from swarmcore.specs import AgentSpec, PlantSpec, RecorderSpec, scenario_sections
@@ -94,6 +95,15 @@ class RunResult:
     def recording_path(self) -> Path | None:
         path = self.out / "recording.rrd"
         return path if path.exists() else None
+
+
+def speaks_for_itself(event: dict[str, Any], source: str) -> bool:
+    """An agent's event is about its own robot: ``robot`` (if any) is the index in its key
+    ``event/agent/<i>`` (which ``--secure`` grants robot i alone). Plant and orchestrator events
+    name any robot."""
+    if not source.startswith("agent/") or "robot" not in event:
+        return True
+    return str(event["robot"]) == source.removeprefix("agent/")
 
 
 @dataclass
@@ -251,6 +261,7 @@ class _Run:
         self.children = ChildGroup(self.out_dir / "logs")
         self.holds: list[int] = []
         self.manual: list[str] = []  # commands of the processes started by hand (host file)
+        self.event_rejects = RejectCounter(log, where="orchestrator (events)")
         self.session = None
         self.executor = FaultExecutor(
             scenario=self.scenario, keys=self.keys, pid_of=self._agent_pid, respawn=self._respawn,
@@ -303,6 +314,9 @@ class _Run:
             return
         if isinstance(event, dict) and "kind" in event:
             source = str(sample.key_expr).removeprefix(self.keys.root + "/event/")
+            if not speaks_for_itself(event, source):
+                self.event_rejects.count("robot")
+                return
             self.events.record({**event, "source": source})
 
     # ------------------------------------------------------------ specs served to the processes
@@ -520,7 +534,7 @@ class _Run:
         if fault_ticks:
             timing.update(fault_rates(tick_wall, first=fault_ticks[0], last=last_fault))
         summary = summary_dict(sc, metrics, run_id=self.run_id, events=self.events.items, timing=timing,
-                               rejected_messages=rejected, faults=self.executor.effective
+                               rejected_messages=rejected + sum(self.event_rejects.counts.values()), faults=self.executor.effective
                                + [{**fault_to_dict(f), "tick": f.tick(sc.swarm.dt)} for f in sc.faults
                                   if f.kind in ("loss", "delay")],
                                policy={"neighbour": sc.policy.neighbour, "uncontrolled": sc.policy.uncontrolled},

@@ -53,7 +53,7 @@ def access_policy(*, root: str, robots: int) -> dict:
                                                    f"{r}/event/plant", f"{r}/hold", f"{r}/nudge"]),
         "plant-tokens": (["ingress"], ("liveliness_token", "reply"), [f"{r}/alive/plant"]),
         "recorder": (["ingress"], ("put", "delete"), [f"{r}/event/recorder"]),
-        "recorder-tokens": (["ingress"], ("liveliness_token", "reply"), [f"{r}/alive/recorder"]),
+        "recorder-tokens": (["ingress"], ("liveliness_token", "reply"), [f"{r}/alive/recorder", f"{r}/recorded"]),
     }
     grants = {"orchestrator": ["orchestrator"], "plant": ["plant", "plant-tokens"],
               "recorder": ["recorder", "recorder-tokens"]}

@@ -34,6 +34,7 @@ PROGRESS = struct.Struct("<Id")  # tick, wall time of that tick [s since epoch]
 HOLD = struct.Struct("<I")  # tick held
 NUDGE = struct.Struct("<I")  # overdue tick
 TRACE_FILE = "trace.npz"
+RECORDED_WAIT_S = 30.0  # [s] longest wait, at the end, for the recorder to confirm every frame
 
 
 def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Path,
@@ -195,6 +196,9 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
         subs = [session.declare_subscriber(keys.control(i), direct(lambda s, i=i: on_control(s, i)))
                 for i in range(1, n + 1)]  # one per robot: the index comes with the subscription, not the key
         subs.append(session.declare_subscriber(keys.go(), on_go))
+        recorded = threading.Event()  # the recorder holds every frame: only then may the last ones' session close
+        subs.append(session.liveliness().declare_subscriber(
+            keys.recorded(), lambda s: recorded.set() if s.kind == zenoh.SampleKind.PUT else None, history=True))
         alive = session.liveliness().declare_token(keys.alive("plant"))
         everyone = {("agent", i) for i in range(1, n + 1)}
         missing = ready.wait_for(everyone, timeout=spec_timeout_s, stop=stop)
@@ -224,6 +228,8 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
                               progress=lambda tick: progress_pub.put(PROGRESS.pack(tick, time.time())),
                               progress_period_s=progress_period_s, nudge=lambda tick, missing: _nudge(tick, missing))
             progress_pub.put(PROGRESS.pack(core.tick, time.time()))
+            if spec.record and core.done:
+                wait_recorded(recorded, presence=presence, stop=stop, timeout_s=RECORDED_WAIT_S)
         undeclare_all(listeners=[*subs, *watchers], tokens=[alive], courier=courier,
                       publishers=[progress_pub, hold_pub, nudge_pub, event_pub, *state_pubs.values(), frame_pub],
                       lock=lock, sender=sender)
@@ -234,6 +240,18 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
     if failure:
         raise RunError(f"plant: {failure[0]}")
     return 0 if finished.is_set() else 1
+
+
+def wait_recorded(recorded: threading.Event, *, presence: Presence, stop: threading.Event, timeout_s: float) -> None:
+    """Wait until the recorder holds every frame (the last ones may still be queued in Zenoh, and a
+    session closed on them drops them), while it is there, at most ``timeout_s``."""
+    deadline = time.monotonic() + timeout_s
+    while not recorded.wait(0.1):  # the event is the synchronization; the timeout re-checks the bounds
+        why = ("stop requested" if stop.is_set() else "the recorder is gone" if not presence.has(("recorder", None))
+               else f"no word within {timeout_s:g} s" if time.monotonic() > deadline else None)
+        if why:
+            log.warning("plant: closing before the recorder confirmed every frame (%s); it reports any it lacks", why)
+            return
 
 
 def write_trace(path: Path, *, core: PlantCore, tick_wall: np.ndarray, rejects: dict[str, int],

@@ -100,9 +100,12 @@ def run_recorder(*, run: str, transport: Transport, stop: threading.Event, spec_
                 writer.write_event(event)
 
         done_at: float | None = None
+        recorded = None  # token: every frame is in, the plant may close (its last frames were in flight)
         while not stop.is_set():
             stop.wait(FLUSH_PERIOD_S)
             drain()
+            if recorded is None and not writer.ticks_missing():
+                recorded = session.liveliness().declare_token(keys.recorded())
             if summary and done_at is None:
                 done_at = time.monotonic()
             if done_at is not None and (not writer.ticks_missing() or time.monotonic() - done_at > DRAIN_TIMEOUT_S):
@@ -116,8 +119,9 @@ def run_recorder(*, run: str, transport: Transport, stop: threading.Event, spec_
             except (ValueError, AttributeError):
                 rejects.count("summary")
         missing = writer.ticks_missing()
-        for handle in [alive, *subs, watcher]:
-            handle.undeclare()
+        for handle in [alive, recorded, *subs, watcher]:
+            if handle is not None:
+                handle.undeclare()
         rec.flush()
         rec.disconnect()
     rejects.flush()

@@ -14,6 +14,7 @@
 ``swarm/<run>/link/<j>/<i>``        liveliness: agent i listens to agent j's coupled key
 ``swarm/<run>/nudge``               plant -> agents: a tick is overdue, re-send what you sent for it
 ``swarm/<run>/summary``             orchestrator -> recorder: summary.json at the end (JSON)
+``swarm/<run>/recorded``            liveliness: the recorder holds every frame 0..K (the plant may close)
 """
 
 from __future__ import annotations
@@ -89,6 +90,9 @@ class Keys:
 
     def all_events(self) -> str:
         return f"{self.root}/event/**"
+
+    def recorded(self) -> str:
+        return f"{self.root}/recorded"
 
     def eventlog(self) -> str:
         return f"{self.root}/eventlog"

@@ -211,3 +211,16 @@ def test_access_policy_grants_each_identity_its_own_keys():
     assert "robot-1" not in granted["robot-2"] and "plant" not in granted["robot-2"]
     assert {s["id"] for s in policy["subjects"]} == {"orchestrator", "plant", "recorder", "robot-1", "robot-2",
                                                      "robot-3"}
+
+
+@pytest.mark.parametrize("event,source,kept", [
+    ({"kind": "rewired", "robot": 2, "lost": 3}, "agent/2", True),
+    ({"kind": "rewired", "robot": 1, "lost": 3}, "agent/2", False),  # robot 2's key, robot 1's name
+    ({"kind": "receive-stats", "robot": "2"}, "agent/2", True),
+    ({"kind": "lost", "robot": 4}, "plant", True),
+    ({"kind": "note"}, "agent/5", True),
+])
+def test_an_agent_event_speaks_for_its_own_robot(event, source, kept):
+    from orchestrator.runner import speaks_for_itself
+
+    assert speaks_for_itself(event, source) is kept
