@@ -142,6 +142,9 @@ def zenoh_config(transport: Transport):
     return conf
 
 
+_KEPT = threading.local()  # .done on a thread whose Python state is kept (state, not a setting)
+
+
 def keep_thread_state() -> None:
     """Keep the calling thread's Python thread state until the process ends.
 
@@ -162,12 +165,10 @@ def direct(callback):
     """
     import zenoh
 
-    seen = threading.local()  # per thread state: empty until this thread's state is kept
-
     def call(sample) -> None:
-        if not hasattr(seen, "kept"):
+        if not hasattr(_KEPT, "done"):
             keep_thread_state()
-            seen.kept = True
+            _KEPT.done = True
         callback(sample)
 
     return zenoh.handlers.Callback(call, indirect=False)
