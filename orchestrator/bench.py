@@ -150,8 +150,13 @@ def bench(*, scenario_path: Path, sizes: tuple[int, ...], duration: float, repea
         for n in sizes:
             sc = sized(base, n, duration)
             row: dict[str, Any] = {"reference_ticks_per_s": round(reference_rate(sc), 1)}
-            runs = [distributed(sc, work, f"n{n}-rec{r}") for r in range(repeats)]
-            plain = [distributed(sc, work, f"n{n}-norec{r}", record=False) for r in range(repeats)]
+            # interleaved (recorded, plain, bare) per repeat, ratios taken within a repeat: this
+            # machine's speed drifts by up to 2x within an hour, so only neighbouring runs compare
+            runs, plain, bares = [], [], []
+            for r in range(repeats):
+                runs.append(distributed(sc, work, f"n{n}-rec{r}"))
+                plain.append(distributed(sc, work, f"n{n}-norec{r}", record=False))
+                bares.append(run_bare(robots=n, ticks=sc.swarm.ticks, work=work / f"bare-{n}-{r}"))
             med = lambda rows, key: statistics.median(x[key] for x in rows)  # noqa: E731
             row.update({
                 "ticks_per_s": med(runs, "ticks_per_s"),
@@ -164,11 +169,12 @@ def bench(*, scenario_path: Path, sizes: tuple[int, ...], duration: float, repea
                 "control_latency_ms_p50": med(plain, "control_latency_ms_p50"),
                 "control_latency_ms_p99": med(plain, "control_latency_ms_p99"),
             })
-            row["recording_slowdown"] = round(1 - row["ticks_per_s"] / row["ticks_per_s_no_record"], 3)
-            bare = run_bare(robots=n, ticks=sc.swarm.ticks, work=work / f"bare-{n}")
-            row["bare_ticks_per_s"] = bare["ticks_per_s"]
-            row["ratio_to_bare"] = round(row["ticks_per_s_no_record"] / bare["ticks_per_s"], 3)
-            row["bare_hop_ms"] = bare["hop_ms"]
+            row["recording_slowdown"] = round(statistics.median(
+                1 - a["ticks_per_s"] / b["ticks_per_s"] for a, b in zip(runs, plain)), 3)
+            row["bare_ticks_per_s"] = med(bares, "ticks_per_s")
+            row["ratio_to_bare"] = round(statistics.median(
+                a["ticks_per_s"] / b["ticks_per_s"] for a, b in zip(plain, bares)), 3)
+            row["bare_hop_ms"] = bares[len(bares) // 2]["hop_ms"]  # of one run (the middle one)
             results["sizes"][str(n)] = row
             log.info("n=%d: %s", n, row)
         kill_n = 20 if 20 in sizes else sizes[0]

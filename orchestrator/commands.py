@@ -37,7 +37,7 @@ def add_runtime_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--scenario", type=Path, default=Path("scenarios/paper.toml"))
     p.add_argument("--sizes", default="5,20,50,100", help="swarm sizes, comma-separated (default 5,20,50,100)")
     p.add_argument("--duration", type=float, default=2.0, help="simulated seconds per run (default 2)")
-    p.add_argument("--repeats", type=int, default=1, help="runs per configuration; medians are reported")
+    p.add_argument("--repeats", type=int, default=1, help="runs per configuration, recorded, plain and bare barrier interleaved; medians are reported, ratios taken within each repeat")
     p.add_argument("--json", type=Path, default=Path("bench.json"), help="where to write the figures")
     p.add_argument("--multihost", action="store_true",
                    help="also run n=20 on three network-namespace hosts next to one host (needs root)")
