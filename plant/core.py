@@ -115,6 +115,7 @@ class PlantCore:
             self._ring = None
         self.live.discard(i)
         self.fresh.discard(i)
+        self.newest.pop(i, None)
         self.received.discard(i)
         return bool(self.live) and self.complete and not self.done
 
@@ -139,7 +140,7 @@ class PlantCore:
         """
         k, stale = self.tick, 0
         for i in range(1, self.robots + 1):
-            got = self.newest.get(i)
+            got = self.newest.get(i) if i in self.live else None  # a lost robot's last control is not held
             if got is not None and k - got[0] <= self.spec.max_control_age:
                 row = i - 1
                 self.tau[k, row], self.eps[k, row], self.E[k, row] = got[1], got[2], got[3]

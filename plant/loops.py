@@ -9,7 +9,7 @@ import numpy as np
 
 from plant.core import PlantCore
 from swarmcore.liveliness import Presence
-from swarmcore.process import clock_thread_priority
+from swarmcore.process import clock_thread_priority, ordinary_thread_priority
 from swarmcore.specs import PlantSpec
 
 log = logging.getLogger(__name__)
@@ -82,7 +82,17 @@ def realtime_loop(*, core: PlantCore, lock, stop, dt: float, advance, send, prog
     refused = clock_thread_priority(CLOCK_PRIORITY)
     if refused:
         log.warning("plant: the realtime clock runs without real-time scheduling (%s): expect missed "
-                    "deadlines on a busy host (docs/scenarios.md)", refused)
+                    "deadlines on a busy host (docs/protocol.md)", refused)
+    try:
+        return _clock(core=core, lock=lock, stop=stop, dt=dt, advance=advance, send=send, progress=progress,
+                      progress_period_s=progress_period_s)
+    finally:
+        if not refused:
+            ordinary_thread_priority()  # closing, writing the trace: no business in the real-time class
+
+
+def _clock(*, core: PlantCore, lock, stop, dt: float, advance, send, progress,
+           progress_period_s: float) -> np.ndarray:
     t0 = time.monotonic()
     lateness = np.zeros(core.ticks)
     last_progress = 0.0

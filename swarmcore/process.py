@@ -54,6 +54,11 @@ def clock_thread_priority(priority: int) -> str | None:
     return None
 
 
+def ordinary_thread_priority() -> None:
+    """Back to the ordinary class (SCHED_OTHER) for the calling thread."""
+    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+
+
 def exit_with_parent() -> None:
     """If started by an orchestrator, die (SIGTERM) when it dies: no orphan survives it."""
     supervisor = os.environ.get(SUPERVISOR_ENV)

@@ -53,6 +53,15 @@ def test_plant_holds_the_newest_control_until_it_is_too_old():
     assert core.tau[3, 1, 0] != 5.0 and not core.controlled[3, 1]
 
 
+def test_plant_does_not_hold_a_lost_robots_control():
+    core = plant(max_age=4)
+    core.on_control_newest(control(2, 0, 5.0))
+    core.lose(2)
+    assert core.hold_newest() == 2  # robots 1 and 3 sent nothing; robot 2 is lost: neither stale nor held
+    core.step()
+    assert not core.controlled[0, 1] and core.tau[0, 1, 0] == pytest.approx(-10.0)  # braked
+
+
 def test_plant_ignores_a_control_from_the_future():
     core = plant()
     core.on_control_newest(control(1, 5, 1.0))
