@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -163,7 +164,8 @@ def test_multihost_partition_rewire_and_rejoin(lab, tmp_path):
             elif stage == "lost" and percent(line) >= 0:  # the swarm went on without them for a while
                 lab.restore("h2")
                 stage = "restored"
-        assert proc.wait(timeout=120) == 0, "".join(log[-30:])
+        code = proc.wait(timeout=120)
+        assert code == 0, "".join(log[-30:]) + _log_tails(out / "logs", ("plant", "agent-3", "agent-4"))
     finally:
         lab.restore("h2")
         if proc.poll() is None:
@@ -183,6 +185,16 @@ def test_multihost_partition_rewire_and_rejoin(lab, tmp_path):
     assert summary["survivors"]["final_position_error"] < 1e-2, summary["survivors"]  # everyone converged again
     recorded = [e.text for e in inspect_recording(out / "recording.rrd").events]
     assert any("lost" in t and "4" in t for t in recorded) and any("rejoined" in t for t in recorded)
+
+
+def _log_tails(logs: Path, names: tuple[str, ...], lines: int = 15) -> str:
+    """The last lines of some processes' logs, for a failure message (the run's own account)."""
+    out = []
+    for name in names:
+        path = logs / f"{name}.log"
+        if path.is_file():
+            out += [f"\n--- {name}.log ---\n", *path.read_text(errors="replace").splitlines(keepends=True)[-lines:]]
+    return "".join(out)
 
 
 def test_multihost_colliding_ports_are_refused():
