@@ -22,7 +22,7 @@ import numpy as np
 
 from orchestrator.bare import run_bare
 from orchestrator.runner import run
-from plant.loops import CLOCK_PRIORITY
+from plant.loops import CLOCK_PRIORITY, clock_ticks
 from swarmcore.errors import ConfigError, RunError
 from swarmcore.faults import Kill
 from swarmcore.process import clock_thread_priority
@@ -75,12 +75,7 @@ def timer_floor(*, dt: float, ticks: int) -> dict[str, float]:
 
     def clock() -> None:
         clock_thread_priority(CLOCK_PRIORITY)
-        t0 = time.monotonic()
-        for k in range(ticks):
-            deadline = t0 + (k + 1) * dt
-            if (wait := deadline - time.monotonic()) > 0:
-                time.sleep(wait)  # the measurement itself: how late does a sleep to a deadline wake?
-            late.append(max(0.0, time.monotonic() - deadline))
+        late.extend(lateness for _, lateness in clock_ticks(dt=dt, ticks=ticks, wait=time.sleep))
 
     worker = threading.Thread(target=clock, name="timer-floor")
     worker.start()

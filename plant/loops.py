@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Iterator
 
 import numpy as np
 
@@ -91,19 +92,25 @@ def realtime_loop(*, core: PlantCore, lock, stop, dt: float, advance, send, prog
             ordinary_thread_priority()  # closing, writing the trace: no business in the real-time class
 
 
+def clock_ticks(*, dt: float, ticks: int, wait) -> Iterator[tuple[int, float]]:
+    """The wall clock of the realtime plant: yields (k, lateness [s]) at each deadline t0 + (k+1) dt,
+    having slept with ``wait(seconds)`` (``stop.wait`` in the plant: a stop cuts the sleep short)."""
+    t0 = time.monotonic()
+    for k in range(ticks):
+        deadline = t0 + (k + 1) * dt
+        if (left := deadline - time.monotonic()) > 0:
+            wait(left)  # the clock itself: this is the period, not a synchronization
+        yield k, max(0.0, time.monotonic() - deadline)
+
+
 def _clock(*, core: PlantCore, lock, stop, dt: float, advance, send, progress,
            progress_period_s: float) -> np.ndarray:
-    t0 = time.monotonic()
     lateness = np.zeros(core.ticks)
     last_progress = 0.0
-    for k in range(core.ticks):
+    for k, late in clock_ticks(dt=dt, ticks=core.ticks, wait=stop.wait):
         if stop.is_set():
             break
-        deadline = t0 + (k + 1) * dt
-        wait = deadline - time.monotonic()
-        if wait > 0:
-            stop.wait(wait)  # the clock itself: this is the period, not a synchronization
-        lateness[k] = max(0.0, time.monotonic() - deadline)
+        lateness[k] = late
         with lock:
             core.hold_newest()
             items = advance()
