@@ -109,7 +109,7 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
             if core.done:
                 finished.set()
 
-        batch: list = [None]  # (ring, StateBatch of that ring): rebuilt when the ring changes
+        batch: list = [None]  # the StateBatch of the current ring: rebuilt when the ring changes
         last_states: list = []  # (robot, payload) of the states last published (a nudge re-sends them)
 
         def publish_states() -> list:
@@ -125,9 +125,9 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
                     emit({"kind": "rejoined", "robot": i, "tick": core.tick})
                     pending_join.discard(i)
             ring, k = core.ring(), core.tick
-            if batch[0] is None or batch[0][0] is not ring:
-                batch[0] = (ring, StateBatch(ring=ring, tag=tag))
-            states = batch[0][1]
+            if batch[0] is None or batch[0].ring is not ring:
+                batch[0] = StateBatch(ring=ring, tag=tag)
+            states = batch[0]
             payloads = states.encode(tick=k, q=core.q[k], v=core.v[k])
             tick_wall[k] = time.time()
             last_states[:] = zip(states.index, payloads)
@@ -170,14 +170,13 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
             msg = rejects.decoded(decode, sample.payload.to_bytes(), kind=Kind.CONTROL, index=i, tag=tag)
             if msg is None:
                 return
+            arrived = time.time()
             if realtime:
-                arrived = time.time()
                 with lock:
                     core.on_control_newest(msg)
                     if msg.tick <= core.tick:
                         latencies.append(arrived - tick_wall[msg.tick])
                 return
-            arrived = time.time()
             with lock:
                 if msg.tick == core.tick:
                     latencies.append(arrived - tick_wall[msg.tick])

@@ -24,6 +24,7 @@ class StateBatch:
 
     def __init__(self, *, ring: dict[int, tuple[int, int, int]], tag: int) -> None:
         """``ring``: robot index -> (prev, next, flags) of this tick's state messages."""
+        self.ring = ring  # kept: the plant reuses this batch while its ring is the same object
         self.index = list(ring)
         self.rows = np.array([i - 1 for i in self.index], dtype=np.intp)  # rows of q, v arrays of all robots
         self._records = np.zeros(len(ring), dtype=STATE_RECORD)
