@@ -1,4 +1,4 @@
-"""The `swarm` command line: a thin layer over the orchestrator's Python API."""
+"""The `swarm` command line, every subcommand registered here: a thin layer over the Python API."""
 
 from __future__ import annotations
 
@@ -10,6 +10,9 @@ from pathlib import Path
 from swarmcore.errors import ConfigError, SwarmError, report
 from swarmcore.scenario import load_scenario
 from orchestrator.outdir import default_out_dir, prepare_out_dir
+from agents.__main__ import add_agent_args
+from plant.__main__ import add_plant_args
+from swarmcore.entry import add_process_args
 
 log = logging.getLogger("swarm")
 
@@ -36,8 +39,61 @@ def build_parser() -> argparse.ArgumentParser:
     _add_out(p, "table1.md and table1.csv")
     p.set_defaults(handler=_cmd_compare)
 
-    from orchestrator.commands import add_runtime_commands
-    add_runtime_commands(sub)
+    p = sub.add_parser("run", help="run a scenario distributed: a plant and one process per robot")
+    p.add_argument("scenario", type=Path)
+    _add_out(p, "the run")
+    p.add_argument("--port", type=int, default=None, help="loopback port to listen on (default: a free one)")
+    p.add_argument("--hosts", type=Path, default=None, metavar="FILE",
+                   help="host file: which processes run on which machine (docs/multi-host.md)")
+    p.add_argument("--secure", action="store_true",
+                   help="TLS with per-process certificates and an access-control policy (docs/security.md)")
+    p.add_argument("--run-id", default=None, metavar="ID",
+                   help="the run's id, in every Zenoh key (default: random)")
+    p.add_argument("--startup-timeout", type=float, default=60.0, metavar="S",
+                   help="fail if not every process has joined after this long [s] (default 60)")
+    p.add_argument("--tick-deadline", type=float, default=None, metavar="S",
+                   help="fail if one tick's controls take longer than this [s] (default 5; with --hosts "
+                        "twice the lease plus 1 s)")
+    p.add_argument("--no-progress", action="store_true", help="no progress output")
+    p.add_argument("--no-record", action="store_true", help="do not write recording.rrd (no recorder process)")
+    p.add_argument("--viewer", nargs="+", default=["none"], metavar="MODE",
+                   help="also stream live: none (default), spawn, web, or connect URL")
+    p.set_defaults(handler=_cmd_run)
+
+    p = sub.add_parser("bench", help="measure ticks/s, launch time, memory and recording cost on this machine")
+    p.add_argument("--scenario", type=Path, default=Path("scenarios/paper.toml"))
+    p.add_argument("--sizes", default="5,20,50,100", help="swarm sizes, comma-separated (default 5,20,50,100)")
+    p.add_argument("--duration", type=float, default=2.0, help="simulated seconds per run (default 2)")
+    p.add_argument("--repeats", type=int, default=1, help="runs per configuration, recorded, plain and bare barrier interleaved; medians are reported, ratios taken within each repeat")
+    p.add_argument("--json", type=Path, default=Path("bench.json"), help="where to write the figures")
+    p.add_argument("--multihost", action="store_true",
+                   help="also run n=20 on three network-namespace hosts next to one host (needs root)")
+    p.set_defaults(handler=_cmd_bench)
+
+    p = sub.add_parser("recorder", help="run the recorder process (normally started by `swarm run`)")
+    add_process_args(p)
+    p.set_defaults(handler=lambda args: __import__("recorder.__main__").__main__.main_with(args))
+
+    p = sub.add_parser("agent", help="run one robot's controller process (normally started by `swarm run`)")
+    add_agent_args(p)
+    p.set_defaults(handler=lambda args: __import__("agents.__main__").__main__.main_with(args))
+
+    p = sub.add_parser("plant", help="run the plant process (normally started by `swarm run`)")
+    add_plant_args(p)
+    p.set_defaults(handler=lambda args: __import__("plant.__main__").__main__.main_with(args))
+
+    p = sub.add_parser("inspect", help="what a recording.rrd holds: scenario, ticks, events, Table 1")
+    p.add_argument("recording", type=Path, help="a recording.rrd, or a run directory holding one")
+    p.add_argument("--json", action="store_true", help="print one JSON document instead")
+    p.set_defaults(handler=_cmd_inspect)
+
+    p = sub.add_parser("report", help="figures (PNG) and Table 1 (Markdown) from run recordings")
+    p.add_argument("runs", type=Path, nargs="+", metavar="DIR", help="run directories (or recording.rrd files)")
+    p.add_argument("--out", type=Path, default=None, help="directory for the report (default: FIRST_DIR/report)")
+    p.add_argument("--force", action="store_true", help="allow writing into an existing non-empty --out")
+    p.add_argument("--screenshot", action="store_true",
+                   help="also render each recording in the Rerun viewer on a private Xvfb display")
+    p.set_defaults(handler=_cmd_report)
     return parser
 
 
@@ -46,7 +102,7 @@ def _out_dir(args: argparse.Namespace, name: str, kind: str) -> Path:
 
 
 def _cmd_reference(args: argparse.Namespace) -> int:
-    from orchestrator.reference import run_reference
+    from experiments.reference import run_reference
     scenario = load_scenario(args.scenario)
     out = _out_dir(args, scenario.name, "reference")
     result = run_reference(scenario, out=out)
@@ -58,7 +114,7 @@ def _cmd_reference(args: argparse.Namespace) -> int:
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
-    from orchestrator.compare import compare, compare_policies
+    from experiments.compare import compare, compare_policies
     scenario = load_scenario(args.scenario)
     if args.policies and not scenario.faults:
         raise ConfigError(f"{args.scenario}: --policies needs a scenario with [[faults]] (e.g. a kill)")
@@ -71,6 +127,72 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     result = compare(scenario, out=out)
     print(result.markdown(f"Table 1: {scenario.name}"))
     print(f"wrote {out / 'table1.md'} and {out / 'table1.csv'}")
+    return 0
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from orchestrator.runner import RunInterrupted, run
+
+    if args.port is not None and not 1 <= args.port <= 65535:
+        raise ConfigError(f"--port {args.port}: must be 1..65535")
+    if args.tick_deadline is not None and args.tick_deadline <= 0:
+        raise ConfigError(f"--tick-deadline {args.tick_deadline!r}: must be > 0")
+    if args.startup_timeout <= 0:
+        raise ConfigError(f"--startup-timeout {args.startup_timeout!r}: must be > 0")
+    mode, *rest = args.viewer
+    if (mode == "connect") != bool(rest) or len(rest) > 1:
+        raise ConfigError(f"--viewer {' '.join(args.viewer)}: use none, spawn, web, or connect URL")
+    try:
+        result = run(args.scenario, out=args.out, force=args.force, port=args.port,
+                     progress=not args.no_progress, tick_deadline_s=args.tick_deadline,
+                     record=not args.no_record, viewer=mode, viewer_url=rest[0] if rest else None,
+                     hosts=args.hosts, startup_timeout_s=args.startup_timeout, secure=args.secure,
+                     run_id=args.run_id)
+    except RunInterrupted as exc:
+        print(f"swarm: {exc}", file=sys.stderr)
+        return 128 + exc.signum
+    t = result.summary["timing"]
+    worst = max(m.final_position_error for m in result.metrics)
+    print(f"run {result.run_id}: {result.scenario.swarm.robots} robots, {result.scenario.swarm.ticks} ticks, "
+          f"{t['ticks_per_s']:.0f} ticks/s (RTF {t['real_time_factor']:.2f}), launch to tick 0 "
+          f"{t['launch_to_tick0_s']:.2f} s; max final position error {worst:.3e} m")
+    print(f"wrote {result.summary_path}" + (f" and {result.recording_path}" if result.recording_path else ""))
+    return 0
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from experiments.bench import bench, table
+
+    try:
+        sizes = tuple(int(x) for x in args.sizes.split(","))
+    except ValueError:
+        raise ConfigError(f"--sizes {args.sizes!r}: must be comma-separated integers >= 3, e.g. 5,20") from None
+    if any(n < 3 for n in sizes) or args.duration <= 0 or args.repeats < 1:
+        raise ConfigError("--sizes must be >= 3, --duration > 0 and --repeats >= 1")
+    results = bench(scenario_path=args.scenario, sizes=sizes, duration=args.duration, repeats=args.repeats,
+                    out_json=args.json, with_multihost=args.multihost)
+    print(table(results))
+    print(f"wrote {args.json}")
+    return 0
+
+
+def _cmd_inspect(args: argparse.Namespace) -> int:
+    import json
+    from recorder.inspect import format_inspection, inspect_recording
+    ins = inspect_recording(args.recording)
+    print(json.dumps(ins.to_json(), indent=2) if args.json else format_inspection(ins))
+    return 0
+
+
+def _cmd_report(args: argparse.Namespace) -> int:
+    from recorder.inspect import recording_path
+    from recorder.report import write_report
+
+    first = recording_path(args.runs[0]).parent
+    out = args.out or first / "report"
+    written = write_report(args.runs, out=out, force=args.force, screenshot=args.screenshot)
+    for path in written:
+        print(f"wrote {path}")
     return 0
 
 

@@ -26,13 +26,13 @@ import numpy as np
 
 from orchestrator.children import Child, ChildGroup
 from orchestrator.faults import FaultExecutor, link_reach, receive_windows
-from orchestrator.hosts import HostPlan, load_hosts
-from orchestrator.layout import Layout, Place, check_port_free
+from orchestrator.deploy.hosts import HostPlan, load_hosts
+from orchestrator.deploy.layout import Layout, Place, check_port_free
 from orchestrator.outdir import default_out_dir, prepare_out_dir
 from orchestrator.progress import ProgressView
-from orchestrator.secure import RunSecrets
-from orchestrator.summary import survivor_metrics, summary_dict, trajectory_metrics, write_json
-from orchestrator.timing import fault_rates, latency_timing, realtime_timing
+from orchestrator.deploy.secure import RunSecrets
+from orchestrator.results import survivor_metrics, summary_dict, trajectory_metrics, write_json
+from orchestrator.results import fault_rates, latency_timing, realtime_timing
 from swarmcore.errors import ConfigError, RunError
 from swarmcore.faults import Fault, Policy, fault_to_dict
 from swarmcore.keys import Keys, check_run_id
@@ -153,7 +153,7 @@ def run(scenario: Scenario | str | Path, *, out: Path | str | None = None, force
     tick_deadline_s : longest the plant waits for one tick's controls before failing the run [s]
         (default 5, or twice the lease plus 1 s with ``hosts``).
     startup_timeout_s : longest wait for every process to join [s].
-    hosts : a host file (or :class:`~orchestrator.hosts.HostPlan`) placing the processes on several
+    hosts : a host file (or :class:`~orchestrator.deploy.hosts.HostPlan`) placing the processes on several
         machines or network namespaces (``docs/multi-host.md``); default: all on this machine.
     secure : TLS with per-process certificates and an access-control policy (``docs/security.md``).
     run_id : the run's id, in every key (default: random); 1-64 letters, digits, '-' or '_'.

@@ -1,4 +1,19 @@
-"""Helpers for fault-injection tests that run real processes (used by the `swarm` pytest fixture)."""
+"""Test support: the ``swarm`` pytest fixture (a pytest11 entry point) and its harness for fault-injection tests.
+
+The fixture runs scenarios distributed, with real processes, in the test's ``tmp_path``:
+
+
+.. code-block:: python
+
+    from orchestrator import Kill
+
+    def test_robot_3_dies_and_the_rest_converge(swarm):
+        scenario = swarm.scenario("scenarios/paper.toml", swarm={"robots": 7, "duration": 4.0})
+        result = swarm.run(scenario, faults=[Kill(robot=3, at=0.5)])
+        assert not result.alive[3 - 1]
+        assert result.survivors["final_position_error"] < 10 * swarm.baseline(
+            scenario, survivors=result.survivors["robots"])["final_position_error"]
+"""
 
 from __future__ import annotations
 
@@ -9,9 +24,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pytest
 
 from orchestrator.runner import RunResult, run
-from orchestrator.summary import survivor_metrics
+from orchestrator.results import survivor_metrics
 from swarmcore.faults import Fault, Policy
 from swarmcore.scenario import Scenario, load_scenario, parse_scenario, scenario_to_toml
 from swarmcore.simulation import simulate
@@ -83,3 +99,13 @@ def process_running(pid: int) -> bool:
     except OSError:
         return False
     return stat.rsplit(")", 1)[1].split()[0] != "Z"
+
+
+@pytest.fixture
+def swarm(tmp_path):
+    """Run scenarios distributed in ``tmp_path``; fails the test if a run leaves a process behind."""
+    harness = SwarmHarness(tmp_path)
+    yield harness
+    left = harness.close()
+    if left:
+        pytest.fail(f"processes left running after the test (killed now): {left}")

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from orchestrator import run
-from orchestrator.reference import run_reference
+from experiments.reference import run_reference
 from swarmcore.scenario import load_scenario
 from tests.conftest import ROOT, small_scenario_text
 from tests.procs import children_of, cmdline, is_running, kill_all, wait_until

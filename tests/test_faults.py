@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from orchestrator import Delay, Freeze, Garbage, Kill, Loss, Policy, Restart
-from orchestrator.inspect import inspect_recording
-from orchestrator.screenshot import viewer_binary
+from recorder.inspect import inspect_recording
+from recorder.screenshot import viewer_binary
 
 pytestmark = pytest.mark.integration
 

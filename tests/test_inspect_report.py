@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from orchestrator import run
-from orchestrator.inspect import TABLE1, inspect_recording
-from orchestrator.report import write_report
+from recorder.inspect import TABLE1, inspect_recording
+from recorder.report import write_report
 from recorder import layout as L
 from swarmcore.errors import ConfigError
 from tests.conftest import ROOT, small_scenario_text
@@ -86,7 +86,7 @@ def test_every_tick_of_every_robot_is_recorded(runs, inspections, mode):
 def test_recording_has_a_blueprint_and_verifies(runs, inspections):
     from rerun.chunk import RrdReader
 
-    from orchestrator.screenshot import viewer_binary
+    from recorder.screenshot import viewer_binary
 
     path = runs["sync"].recording_path
     blueprints = RrdReader(path).blueprints()
@@ -155,7 +155,7 @@ def test_report_refuses_missing_run_and_used_out(runs, tmp_path):
 
 
 def test_screenshot_without_xvfb_is_a_clear_error(monkeypatch, tmp_path):
-    from orchestrator import screenshot
+    from recorder import screenshot
 
     monkeypatch.setattr(screenshot.shutil, "which", lambda name: None)
     with pytest.raises(ConfigError, match="needs Xvfb.*apt-get install xvfb"):
@@ -172,7 +172,7 @@ def test_screenshot_without_xvfb_is_a_clear_error(monkeypatch, tmp_path):
 def test_screenshot_of_the_real_viewer_is_not_blank(runs, tmp_path):
     import matplotlib.image
 
-    from orchestrator.screenshot import take_screenshot, virtual_display
+    from recorder.screenshot import take_screenshot, virtual_display
 
     with virtual_display() as display:
         assert display.startswith(":")

@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 
 from orchestrator import run
-from orchestrator.hosts import parse_hosts
-from orchestrator.layout import Layout, free_ports
-from orchestrator.netns import NetnsLab, unavailable
+from orchestrator.deploy.hosts import parse_hosts
+from orchestrator.deploy.layout import Layout, free_ports
+from orchestrator.deploy.netns import NetnsLab, unavailable
 from swarmcore.errors import ConfigError, RunError
 from tests.conftest import ROOT, small_scenario_text
 
@@ -140,7 +140,7 @@ def percent(line: str) -> int:
 @pytest.mark.integration
 def test_multihost_partition_rewire_and_rejoin(lab, tmp_path):
     """Cut h2 (robots 4-6) off mid-run, restore it: the rest rewires, the robots come back, all converge."""
-    from orchestrator.inspect import inspect_recording
+    from recorder.inspect import inspect_recording
 
     scenario = tmp_path / "s.toml"
     scenario.write_text(small_scenario_text(robots=6, duration=10.0))

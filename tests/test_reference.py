@@ -3,8 +3,8 @@ import json
 import pytest
 
 from swarmcore.scenario import load_scenario, parse_scenario
-from orchestrator.compare import compare
-from orchestrator.reference import gain_condition_warning, run_reference
+from experiments.compare import compare
+from experiments.reference import gain_condition_warning, run_reference
 from swarmcore.metrics import error_series
 from swarmcore.simulation import controller_references, formation_references
 from tests.conftest import ROOT

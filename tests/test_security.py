@@ -18,9 +18,9 @@ import numpy as np
 import pytest
 
 from orchestrator import run
-from orchestrator.layout import free_ports
-from orchestrator.reference import run_reference
-from orchestrator.secure import access_policy
+from orchestrator.deploy.layout import free_ports
+from experiments.reference import run_reference
+from orchestrator.deploy.secure import access_policy
 from swarmcore.codec import ControlMsg, CoupledMsg, Kind, decode, encode, run_tag
 from swarmcore.keys import Keys
 from swarmcore.scenario import load_scenario

@@ -310,17 +310,3 @@ def format_inspection(ins: Inspection) -> str:
         lines.append(f"| {r.robot} | {r.max_sync_error:.6e} | {r.max_formation_error:.6e} | "
                      f"{r.max_position_error:.6e} | {p['sync_error']}/{p['formation_error']}/{p['position_error']} |")
     return "\n".join(lines)
-
-
-def add_inspect_command(sub) -> None:
-    """Register ``swarm inspect RECORDING [--json]``."""
-    p = sub.add_parser("inspect", help="what a recording.rrd holds: scenario, ticks, events, Table 1")
-    p.add_argument("recording", type=Path, help="a recording.rrd, or a run directory holding one")
-    p.add_argument("--json", action="store_true", help="print one JSON document instead")
-    p.set_defaults(handler=_cmd_inspect)
-
-
-def _cmd_inspect(args) -> int:
-    ins = inspect_recording(args.recording)
-    print(json.dumps(ins.to_json(), indent=2) if args.json else format_inspection(ins))
-    return 0

@@ -3,7 +3,7 @@
 Every figure comes from real runs (real processes, real Zenoh on loopback):
 the in-process reference (the compute floor), the distributed lock-step run
 at several swarm sizes with and without the recorder, the bare Zenoh barrier
-of the same layout (the transport's limit, orchestrator/bare.py), a kill, and with
+of the same layout (the transport's limit, experiments/bare.py), a kill, and with
 ``--multihost`` three network-namespace hosts.
 """
 
@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from orchestrator.bare import run_bare
+from experiments.bare import run_bare
 from orchestrator.runner import run
 from plant.loops import CLOCK_PRIORITY, clock_ticks
 from swarmcore.errors import ConfigError, RunError
@@ -108,7 +108,7 @@ def multihost(scenario: Scenario, work: Path, repeats: int) -> dict[str, Any]:
     import subprocess
     import sys
 
-    from orchestrator.netns import NetnsLab
+    from orchestrator.deploy.netns import NetnsLab
 
     n = scenario.swarm.robots
     path = work / "multihost.toml"
@@ -135,7 +135,7 @@ def bench(*, scenario_path: Path, sizes: tuple[int, ...], duration: float, repea
           out_json: Path | None, with_multihost: bool = False) -> dict[str, Any]:
     base = load_scenario(scenario_path)
     if with_multihost:
-        from orchestrator.netns import unavailable
+        from orchestrator.deploy.netns import unavailable
 
         if (why := unavailable()) is not None:
             raise ConfigError(f"--multihost: {why}")

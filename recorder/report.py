@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from orchestrator.inspect import TABLE1, Inspection, inspect_recording
+from recorder.inspect import TABLE1, Inspection, inspect_recording
 from orchestrator.outdir import prepare_out_dir
 
 DPI = 120
@@ -64,7 +64,7 @@ def write_report(paths: list[Path | str], *, out: Path | str, force: bool = Fals
     ConfigError : a recording is missing or unreadable, or ``out`` is not usable.
     """
     if screenshot:
-        from orchestrator.screenshot import require_xvfb
+        from recorder.screenshot import require_xvfb
         require_xvfb()  # before anything is written
     runs = load_runs(paths)
     out = prepare_out_dir(Path(out), force=force)
@@ -84,7 +84,7 @@ def write_report(paths: list[Path | str], *, out: Path | str, force: bool = Fals
 
 
 def _screenshots(runs: list[Run], *, out: Path) -> list[Path]:
-    from orchestrator.screenshot import shrink_png, take_screenshot, virtual_display
+    from recorder.screenshot import shrink_png, take_screenshot, virtual_display
 
     shots = []
     with virtual_display() as display:
@@ -211,28 +211,3 @@ def _check(ins: Inspection) -> str:
     if diff is None:
         return "no summary recorded"
     return "equal to its summary.json" if diff <= 1e-12 else f"differs from its summary.json by {diff:.3e}"
-
-
-# ---------------------------------------------------------------- command line
-
-
-def add_report_command(sub) -> None:
-    """Register ``swarm report DIR [DIR ...] [--out OUTDIR] [--force] [--screenshot]``."""
-    p = sub.add_parser("report", help="figures (PNG) and Table 1 (Markdown) from run recordings")
-    p.add_argument("runs", type=Path, nargs="+", metavar="DIR", help="run directories (or recording.rrd files)")
-    p.add_argument("--out", type=Path, default=None, help="directory for the report (default: FIRST_DIR/report)")
-    p.add_argument("--force", action="store_true", help="allow writing into an existing non-empty --out")
-    p.add_argument("--screenshot", action="store_true",
-                   help="also render each recording in the Rerun viewer on a private Xvfb display")
-    p.set_defaults(handler=_cmd_report)
-
-
-def _cmd_report(args) -> int:
-    from orchestrator.inspect import recording_path
-
-    first = recording_path(args.runs[0]).parent
-    out = args.out or first / "report"
-    written = write_report(args.runs, out=out, force=args.force, screenshot=args.screenshot)
-    for path in written:
-        print(f"wrote {path}")
-    return 0

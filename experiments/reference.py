@@ -14,7 +14,7 @@ from swarmcore.formation import gain_condition_margin
 from swarmcore.metrics import RobotMetrics
 from swarmcore.scenario import Scenario, scenario_to_toml
 from swarmcore.simulation import Trajectory, formation_references, sample_times, simulate
-from orchestrator.summary import summary_dict, trajectory_metrics, write_json
+from orchestrator.results import summary_dict, trajectory_metrics, write_json
 
 log = logging.getLogger(__name__)
 

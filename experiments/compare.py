@@ -9,7 +9,7 @@ from pathlib import Path
 
 from swarmcore.metrics import RobotMetrics
 from swarmcore.scenario import Scenario
-from orchestrator.reference import run_reference
+from experiments.reference import run_reference
 
 COLUMNS = (
     ("robot", "Robot"),

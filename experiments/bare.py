@@ -8,8 +8,8 @@ time it was sent: no codec, no math, no recording. Its tick rate is the limit
 of this transport on this machine; ``swarm bench`` reports the real protocol
 as a fraction of it, and the per-hop latencies measured here.
 
-    python -m orchestrator.bare plant --robots N --ticks K --run ID <transport flags>
-    python -m orchestrator.bare agent --index I --robots N --run ID <transport flags>
+    python -m experiments.bare plant --robots N --ticks K --run ID <transport flags>
+    python -m experiments.bare agent --index I --robots N --run ID <transport flags>
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from orchestrator.children import ONE_BLAS_THREAD
-from orchestrator.layout import Layout
+from orchestrator.deploy.layout import Layout
 from swarmcore.keys import Keys, ring_neighbours
 from swarmcore.liveliness import Presence
 from swarmcore.transport import add_transport_args, direct, open_session, transport_from_args, use_lean_runtime
@@ -50,10 +50,10 @@ def run_bare(*, robots: int, ticks: int, work: Path, timeout_s: float = 120.0) -
     procs = []
     try:
         for i in range(1, robots + 1):
-            procs.append(subprocess.Popen([sys.executable, "-m", "orchestrator.bare", "agent", "--index", str(i),
+            procs.append(subprocess.Popen([sys.executable, "-m", "experiments.bare", "agent", "--index", str(i),
                                            *common, *_without_hub(layout.agent_transport(i), layout).to_args()],
                                           stdout=logs[i], stderr=subprocess.STDOUT, env=env))
-        plant = subprocess.Popen([sys.executable, "-m", "orchestrator.bare", "plant", "--ticks", str(ticks), *common,
+        plant = subprocess.Popen([sys.executable, "-m", "experiments.bare", "plant", "--ticks", str(ticks), *common,
                                   "--out", str(work / "bare.json"),
                                   *_without_hub(layout.plant_transport(), layout).to_args()],
                                  stdout=logs[0], stderr=subprocess.STDOUT, env=env)
@@ -225,7 +225,7 @@ def _plant(args, transport) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m orchestrator.bare", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m experiments.bare", description=__doc__.splitlines()[0])
     parser.add_argument("role", choices=("plant", "agent"))
     parser.add_argument("--robots", type=int, required=True)
     parser.add_argument("--run", required=True)

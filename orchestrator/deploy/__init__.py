@@ -1,0 +1,1 @@
+"""Deployment: who listens where (layouts), host files, namespace test hosts, --secure credentials."""
