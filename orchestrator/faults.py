@@ -11,12 +11,11 @@ from collections import defaultdict
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from swarmcore.faults import Fault
+from swarmcore.faults import PROCESS_FAULT_KINDS as PROCESS_FAULTS, Fault
 from swarmcore.keys import Keys
 from swarmcore.scenario import Scenario
 
 log = logging.getLogger(__name__)
-PROCESS_FAULTS = ("kill", "freeze", "restart")
 
 
 @dataclass(frozen=True, slots=True)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import time
 from pathlib import Path
 
@@ -9,9 +10,29 @@ from swarmcore.errors import ConfigError
 
 
 def default_out_dir(name: str, kind: str = "") -> Path:
-    """``runs/<name>[-kind]-<UTC timestamp>``: a new directory for every run."""
+    """A new directory ``runs/<name>[-kind]-<UTC timestamp>[-N]``, created here so no two runs share it.
+
+    The timestamp has one-second resolution; a run started in the same second as another gets the
+    first free suffix -2, -3, ... (``mkdir`` decides, so two processes never pick the same one).
+    """
     stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime())
-    return Path("runs") / f"{name}{'-' + kind if kind else ''}-{stamp}"
+    base = Path("runs") / f"{name}{'-' + kind if kind else ''}-{stamp}"
+    try:
+        base.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"--out: cannot create {base.parent} for the default run directory ({exc.strerror}); "
+                          "pass --out") from None
+    for suffix in itertools.count(1):
+        path = base if suffix == 1 else base.with_name(f"{base.name}-{suffix}")
+        try:
+            path.mkdir()
+        except FileExistsError:
+            continue
+        except OSError as exc:
+            raise ConfigError(f"--out: cannot create the default run directory {path} ({exc.strerror}); "
+                              "pass --out") from None
+        return path
+    raise AssertionError("unreachable")
 
 
 def prepare_out_dir(path: Path, *, force: bool = False) -> Path:

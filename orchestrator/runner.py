@@ -34,7 +34,7 @@ from orchestrator.deploy.secure import RunSecrets
 from orchestrator.results import survivor_metrics, summary_dict, trajectory_metrics, write_json
 from orchestrator.results import fault_rates, latency_timing, realtime_timing
 from swarmcore.errors import ConfigError, RunError
-from swarmcore.faults import Fault, Policy, fault_to_dict
+from swarmcore.faults import PROCESS_FAULT_KINDS, Fault, Policy, fault_to_dict
 from swarmcore.keys import Keys, check_run_id
 from swarmcore.liveliness import Presence
 from swarmcore.metrics import RobotMetrics
@@ -216,7 +216,7 @@ def _check_manual_faults(scenario: Scenario, layout: Layout) -> None:
     """Process faults need the process: refuse them on robots started by hand (one line, before anything)."""
     for fault in scenario.faults:
         robot = getattr(fault, "robot", None)
-        if fault.kind in ("kill", "freeze", "restart") and robot is not None \
+        if fault.kind in PROCESS_FAULT_KINDS and robot is not None \
                 and layout.agents[robot - 1].launcher is None:
             raise ConfigError(f"[[faults]] {fault.kind} robot {robot}: that robot runs on host "
                               f"{layout.agents[robot - 1].host!r}, started by hand; the orchestrator cannot "

@@ -137,8 +137,18 @@ def fault_to_dict(fault: Fault) -> dict[str, Any]:
     return {"kind": fault.kind, "robot": fault.robot, "at": fault.at, **fault.params()}
 
 
+PROCESS_FAULT_KINDS = ("kill", "freeze", "restart")  # faults acting on the agent's process
+
+
 def validate_faults(faults: tuple[Fault, ...], *, robots: int, duration: float, dt: float, source: str) -> None:
-    """One-line ConfigError for a fault that cannot run in this scenario."""
+    """One-line ConfigError for a fault that cannot run in this scenario.
+
+    Refused: a robot outside 1..n, a time outside the run, a fault taking effect (or ending) at or
+    after the last tick K (nothing is left to act on there), and process faults (kill, freeze,
+    restart) on one robot that overlap: a freeze or restart of a robot already killed, or one that
+    starts while another freeze or restart of that robot still holds it stopped or dead.
+    """
+    last = round(duration / dt)  # K: the final state; a fault needs a tick after it to take effect
     for k, f in enumerate(faults, start=1):
         where = f"{source}: [[faults]] #{k} ({f.kind})"
         if not isinstance(f.robot, int) or isinstance(f.robot, bool) or not 1 <= f.robot <= robots:
@@ -154,10 +164,40 @@ def validate_faults(faults: tuple[Fault, ...], *, robots: int, duration: float, 
                 ok, allowed = isinstance(value, (int, float)) and math.isfinite(value) and value > 0, "must be > 0"
             if not ok:
                 raise ConfigError(f"{where} {name} = {value!r}: {allowed}")
-        if f.kind in ("freeze", "restart") and f.end() >= duration:
-            raise ConfigError(f"{where} ends at {f.end():g} s: must end before the scenario's duration {duration:g} s")
-        if f.kind in ("freeze", "restart") and round((f.end() - f.at) / dt) < 1:
+        if f.tick(dt) >= last:
+            raise ConfigError(f"{where} at = {f.at!r}: that is tick {f.tick(dt)}, at or after the last tick {last}; "
+                              f"a fault must take effect before it (at < {(last - 0.5) * dt:g} s)")
+        if f.kind in ("freeze", "restart") and round(f.end() / dt) >= last:
+            raise ConfigError(f"{where} ends at {f.end():g} s (tick {round(f.end() / dt)}): must end before the "
+                              f"last tick {last} ({duration:g} s)")
+        if f.kind in ("freeze", "restart") and round(f.end() / dt) - f.tick(dt) < 1:
             raise ConfigError(f"{where}: lasts less than one tick of dt = {dt!r}")
+    _refuse_overlaps(faults, dt=dt, source=source)
+
+
+def _refuse_overlaps(faults: tuple[Fault, ...], *, dt: float, source: str) -> None:
+    """Process faults on one robot, in tick order: each must start after the previous one is over.
+
+    A kill holds the robot dead for good; a freeze holds it stopped and a restart dead from its
+    tick up to and including the tick it ends (SIGCONT, respawn), when the next may start.
+    """
+    windows: dict[int, list[tuple[int, int, int, Fault]]] = {}
+    for k, f in enumerate(faults, start=1):
+        if f.kind in PROCESS_FAULT_KINDS:
+            end = math.inf if f.kind == "kill" else round(f.end() / dt)
+            windows.setdefault(f.robot, []).append((f.tick(dt), end, k, f))
+    for robot, items in windows.items():
+        items.sort(key=lambda w: (w[0], w[2]))
+        for (start0, end0, k0, f0), (start1, _, k1, f1) in zip(items, items[1:]):
+            if start1 > end0:
+                continue
+            where = f"{source}: [[faults]] #{k1} ({f1.kind}) robot {robot} at {f1.at:g} s"
+            if f0.kind == "kill":
+                raise ConfigError(f"{where}: robot {robot} is dead for good from {f0.at:g} s (#{k0} kill); "
+                                  "a process fault needs a live agent (use restart to bring it back)")
+            state = "stopped" if f0.kind == "freeze" else "dead"
+            raise ConfigError(f"{where}: overlaps #{k0} ({f0.kind}), which holds robot {robot} {state} from "
+                              f"{f0.at:g} to {f0.end():g} s; process faults on one robot must not overlap")
 
 
 def parse_faults(raw: Any, *, source: str) -> tuple[Fault, ...]:
