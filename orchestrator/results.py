@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import json
-from dataclasses import asdict
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -13,6 +14,46 @@ from swarmcore.control import position_error
 from swarmcore.metrics import RobotMetrics, ring_sync_error, robot_metrics
 from swarmcore.scenario import Scenario
 from swarmcore.simulation import Trajectory, controller_references, formation_references
+
+
+@dataclass(frozen=True, slots=True)
+class RunResult:
+    """What a finished distributed run produced."""
+
+    scenario: Scenario
+    run_id: str
+    out: Path
+    summary: dict[str, Any]
+    metrics: list[RobotMetrics]
+    events: list[dict[str, Any]]
+    trajectory: Trajectory
+    pids: tuple[int, ...] = ()  # every process the run started
+
+    @property
+    def alive(self) -> list[bool]:
+        """Per robot (index i at [i-1]): did it have a live agent at the end?"""
+        return [row.get("alive", True) for row in self.summary["per_robot"]]
+
+    @property
+    def survivors(self) -> dict[str, Any]:
+        """Robots alive at the end, and their final position and formation errors (on their own ring)."""
+        return self.summary["survivors"]
+
+    def events_of(self, kind: str) -> list[dict[str, Any]]:
+        return [e for e in self.events if e["kind"] == kind]
+
+    @property
+    def summary_path(self) -> Path:
+        return self.out / "summary.json"
+
+    @property
+    def log_dir(self) -> Path:
+        return self.out / "logs"
+
+    @property
+    def recording_path(self) -> Path | None:
+        path = self.out / "recording.rrd"
+        return path if path.exists() else None
 
 
 def trajectory_metrics(scenario: Scenario, trajectory: Trajectory) -> list[RobotMetrics]:
@@ -65,6 +106,36 @@ def survivor_metrics(scenario: Scenario, trajectory: Trajectory, alive: np.ndarr
         "max_formation_error": float(eps.max()),
         "since_tick": since_tick,
     }
+
+def run_timing(*, tick_wall: np.ndarray, launch_wall: float, ticks: int, dt: float, plant_peak_rss_kb: int | None,
+               agent_peak_rss_kb: Mapping[str, int | None], cpu_s: Mapping[str, float]) -> dict[str, Any]:
+    """summary.json's ``timing``: start-up, tick rate and tick times, and each process's memory and CPU.
+
+    Parameters
+    ----------
+    tick_wall : wall time of every tick 0..K [s since epoch].
+    launch_wall : wall time the run was launched [s since epoch].
+    ticks : the scenario's K.
+    dt : the scenario's step [s].
+    plant_peak_rss_kb, agent_peak_rss_kb : peak resident memory of the plant and of each agent by name [KiB].
+    cpu_s : CPU time of each reaped process by name [s].
+    """
+    wall_s = float(tick_wall[-1] - tick_wall[0])
+    ticks_per_s = ticks / wall_s if wall_s > 0 else float("inf")
+    agent_rss = {name: round((kb or 0) / 1024, 1) for name, kb in agent_peak_rss_kb.items()}
+    return {
+        "launch_to_tick0_s": round(float(tick_wall[0] - launch_wall), 4),
+        "wall_s": round(wall_s, 4),
+        "ticks_per_s": round(ticks_per_s, 1),
+        "real_time_factor": round(ticks_per_s * dt, 3),
+        "tick_ms_p50": round(float(np.median(np.diff(tick_wall))) * 1e3, 4),
+        "tick_ms_p99": round(float(np.percentile(np.diff(tick_wall), 99)) * 1e3, 4),
+        "plant_peak_rss_mb": round((plant_peak_rss_kb or 0) / 1024, 1),
+        "agent_peak_rss_mb_max": max(agent_rss.values(), default=0.0),
+        "agent_peak_rss_mb": agent_rss,
+        "cpu_s": {name: round(s, 3) for name, s in cpu_s.items()},
+    }
+
 
 def _ms_percentile(values: np.ndarray, q: float) -> float | None:
     return round(float(np.percentile(values, q)) * 1e3, 4) if len(values) else None

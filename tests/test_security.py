@@ -221,6 +221,6 @@ def test_access_policy_grants_each_identity_its_own_keys():
     ({"kind": "note"}, "agent/5", True),
 ])
 def test_an_agent_event_speaks_for_its_own_robot(event, source, kept):
-    from orchestrator.runner import speaks_for_itself
+    from orchestrator.events import speaks_for_itself
 
     assert speaks_for_itself(event, source) is kept

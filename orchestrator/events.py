@@ -1,0 +1,46 @@
+"""The run's event log: what happened, at which tick and wall time, from which process."""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+log = logging.getLogger(__name__)
+
+
+def speaks_for_itself(event: dict[str, Any], source: str) -> bool:
+    """An agent's event is about its own robot: ``robot`` (if any) is the index in its key
+    ``event/agent/<i>`` (which ``--secure`` grants robot i alone). Plant and orchestrator events
+    name any robot."""
+    if not source.startswith("agent/") or "robot" not in event:
+        return True
+    return str(event["robot"]) == source.removeprefix("agent/")
+
+
+@dataclass
+class EventLog:
+    """The run's event log (wall-clock offsets from launch, and the tick when known)."""
+
+    t0: float = field(default_factory=time.monotonic)
+    items: list[dict[str, Any]] = field(default_factory=list)
+    tick: int | None = None
+    lock: threading.Lock = field(default_factory=threading.Lock)
+    publish: Callable[[str], Any] | None = None  # called with each event's JSON once the session is up
+    echo: bool = False  # log each event after tick 0 (with the progress output)
+
+    def add(self, kind: str, **detail: Any) -> None:
+        self.record({"kind": kind, "tick": self.tick, **detail})
+
+    def record(self, event: dict[str, Any]) -> None:
+        event = {**event, "wall_s": round(time.monotonic() - self.t0, 6)}
+        with self.lock:
+            self.items.append(event)
+        if self.echo and event.get("tick") is not None:  # after tick 0: worth a line of its own
+            log.info("event %s", " ".join(f"{k}={v}" for k, v in event.items() if k != "wall_s"))
+        if self.publish is not None:
+            self.publish(json.dumps(event))
