@@ -36,12 +36,38 @@ def test_round_trip(msg):
     assert decode(data, kind=KIND[type(msg)], index=msg.index, tag=TAG) == msg
 
 
+REASONS = {"size", "magic", "version", "kind", "index", "run", "nonfinite"}
+
+
 @given(st.binary(max_size=300), st.sampled_from(list(KIND.values())), index)
 def test_random_bytes_are_rejected_with_a_reason(data, kind, i):
-    try:
+    """Random bytes never decode (a valid message needs "SW", version, kind, this run's 32-bit tag and the index)."""
+    with pytest.raises(DecodeError) as info:
         decode(data, kind=kind, index=i, tag=TAG)
-    except DecodeError as exc:
-        assert exc.reason in {"size", "magic", "version", "kind", "index", "run", "nonfinite"}
+    assert info.value.reason in REASONS
+
+
+@given(messages, st.data())
+def test_a_corrupted_message_is_rejected_or_decodes_to_exactly_its_bytes(msg, data):
+    """Flip bytes of a valid message: it is rejected with a reason, or it is a valid message whose fields are those bytes."""
+    raw = bytearray(encode(msg, tag=TAG))
+    for _ in range(data.draw(st.integers(1, 4))):
+        raw[data.draw(st.integers(0, len(raw) - 1))] = data.draw(st.integers(0, 255))
+    kind = KIND[type(msg)]
+    magic, version, got_kind, got_index, got_tag, _, _ = struct.unpack_from("<2sBBHIIH", raw)
+    floats = struct.unpack_from("<4d" if kind == Kind.STATE else "<6d", raw, 16)
+    valid = (magic, version, got_kind, got_index, got_tag) == (b"SW", 1, kind, msg.index, TAG) and \
+        all(math.isfinite(x) for x in floats)
+    if not valid:
+        with pytest.raises(DecodeError) as info:
+            decode(bytes(raw), kind=kind, index=msg.index, tag=TAG)
+        assert info.value.reason in REASONS
+        return
+    back = decode(bytes(raw), kind=kind, index=msg.index, tag=TAG)
+    again = bytearray(encode(back, tag=TAG))
+    for skip in (14, 15) if kind != Kind.STATE else (14, 15, 53, 54, 55):  # reserved and padding bytes
+        again[skip] = raw[skip]
+    assert again == raw
 
 
 @given(messages, st.integers(1, 20))
@@ -108,10 +134,9 @@ def test_frame_round_trip_and_rejects():
 
 @given(st.binary(max_size=2000), st.integers(3, 30))
 def test_random_frames_are_rejected_with_a_reason(data, n):
-    try:
+    with pytest.raises(DecodeError) as info:
         decode_frame(data, robots=n, tag=TAG)
-    except DecodeError as exc:
-        assert exc.reason in {"size", "magic", "version", "kind", "run", "nonfinite"}
+    assert info.value.reason in {"size", "magic", "version", "kind", "run", "nonfinite"}
 
 
 def test_an_agent_process_never_imports_numpy():

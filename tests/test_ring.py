@@ -35,11 +35,22 @@ def test_absorbed_shares_add_up_to_the_lost_virtual_integral():
     assert np.allclose(np.add(prev_takes, next_takes), I + dt * (0.3 - (-0.1)))
 
 
-@pytest.fixture(scope="module")
-def seven():
-    scenario = parse_scenario(SEVEN)
+SEEDS = range(10)
+
+
+@pytest.fixture(scope="module", params=SEEDS, ids=lambda seed: f"seed{seed}")
+def seven(request):
+    scenario = parse_scenario({**SEVEN, "swarm": {**SEVEN["swarm"], "seed": request.param}})
     plain = run_bus(scenario, kills={})
     return scenario, plain
+
+
+def survivors_integral_sum(plant, formation, scenario, survivors: list[int], since: int) -> float:
+    """max over ticks k >= since of |sum_i I_i(k)| over the survivors, with I_i = (E_i - c_i e_i) / beta (eq. 7)."""
+    rows = [i - 1 for i in survivors]
+    e = formation.q_d[:-1] - plant.q[:-1]
+    integral = (plant.E - formation.c[:-1] * e) / scenario.gains().beta
+    return float(np.abs(integral[since:, rows].sum(axis=1)).max())
 
 
 def test_bus_without_faults_equals_the_reference(seven):
@@ -49,18 +60,28 @@ def test_bus_without_faults_equals_the_reference(seven):
 
 
 def test_rewire_keeps_the_papers_convergence_and_a_naive_one_does_not(seven):
+    """Robot 3 killed at tick 100: with the absorbed integral the survivors' integrals sum to 0 (the invariant
+    behind eq. 19) and they end as close as the fault-free run (within 2x; 0.8-1.5x on seeds 0-9); without it
+    the sum is the lost robot's integral (3e-4 to 4e-3 on seeds 0-9), an offset that never decays."""
     scenario, (plain, formation) = seven
     survivors = [1, 2, 4, 5, 6, 7]
+    assert survivors_integral_sum(plain, formation, scenario, list(range(1, 8)), 0) < 1e-14
     fault_free = survivors_final_error(plain, formation, survivors)
-    fixed = survivors_final_error(*run_bus(scenario, kills={100: [3]}), survivors)
-    naive = survivors_final_error(*run_bus(scenario, kills={100: [3]}, absorb=False), survivors)
-    assert fixed < 3 * fault_free
-    assert naive > 3 * fixed  # the offset beta I_lost / m the invariant removes
+    fixed = run_bus(scenario, kills={100: [3]})
+    naive = run_bus(scenario, kills={100: [3]}, absorb=False)
+    assert survivors_final_error(*fixed, survivors) < 2 * fault_free
+    assert survivors_integral_sum(*fixed, scenario, survivors, 101) < 1e-14
+    assert survivors_integral_sum(*naive, scenario, survivors, 101) > 1e-4
 
 
 def test_two_neighbours_and_all_but_three_killed_still_converge(seven):
+    """Against the fault-free run's error of the same survivors, factor 1.5 (observed at most 1.0 on seeds 0-9)."""
     scenario, (plain, formation) = seven
-    two = survivors_final_error(*run_bus(scenario, kills={100: [3, 4]}), [1, 2, 5, 6, 7])
-    three = survivors_final_error(*run_bus(scenario, kills={60: [2, 3], 120: [5, 6]}), [1, 4, 7])
-    one_by_one = survivors_final_error(*run_bus(scenario, kills={60: [2], 80: [3], 100: [5], 120: [6]}), [1, 4, 7])
-    assert two < 1e-3 and three < 1e-3 and one_by_one < 1e-3
+    two = run_bus(scenario, kills={100: [3, 4]})
+    three = run_bus(scenario, kills={60: [2, 3], 120: [5, 6]})
+    one_by_one = run_bus(scenario, kills={60: [2], 80: [3], 100: [5], 120: [6]})
+    for (plant, _), survivors, since in ((two, [1, 2, 5, 6, 7], 101), (three, [1, 4, 7], 121),
+                                         (one_by_one, [1, 4, 7], 121)):
+        assert survivors_final_error(plant, formation, survivors) < 1.5 * survivors_final_error(plain, formation,
+                                                                                              survivors)
+        assert survivors_integral_sum(plant, formation, scenario, survivors, since) < 1e-14
