@@ -14,6 +14,7 @@ from swarmcore.formation import gain_condition_margin
 from swarmcore.metrics import RobotMetrics
 from swarmcore.scenario import Scenario, scenario_to_toml
 from swarmcore.simulation import Trajectory, formation_references, sample_times, simulate
+from orchestrator.provenance import provenance
 from orchestrator.results import summary_dict, trajectory_metrics, write_json
 
 log = logging.getLogger(__name__)
@@ -52,7 +53,8 @@ def run_reference(scenario: Scenario, *, out: Path | None = None) -> ReferenceRe
     wall_s = time.perf_counter() - start
     metrics = trajectory_metrics(scenario, trajectory)
     summary = summary_dict(scenario, metrics, timing={"wall_s": wall_s,
-                                                      "ticks_per_s": scenario.swarm.ticks / wall_s})
+                                                      "ticks_per_s": scenario.swarm.ticks / wall_s},
+                           provenance=provenance(scenario))
     if out is not None:
         (out / "scenario.toml").write_text(scenario_to_toml(scenario), encoding="utf-8")
         write_json(out / "summary.json", summary)

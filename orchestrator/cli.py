@@ -8,7 +8,10 @@ import sys
 from pathlib import Path
 
 from swarmcore.errors import ConfigError, SwarmError, report
-from swarmcore.scenario import load_scenario
+from swarmcore.catalog import description, shipped_scenarios
+from swarmcore.overrides import load_scenario_with, parse_override
+from swarmcore.scenario import Scenario
+from orchestrator.provenance import invoked_command
 from orchestrator.outdir import default_out_dir, prepare_out_dir
 from agents.__main__ import add_agent_args
 from plant.__main__ import add_plant_args
@@ -22,25 +25,48 @@ def _add_out(p: argparse.ArgumentParser, what: str) -> None:
     p.add_argument("--force", action="store_true", help="allow writing into an existing non-empty --out")
 
 
+def _add_scenario(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scenario", type=Path, help="a scenario file, or a shipped scenario's name (swarm scenarios)")
+    _add_set(p)
+
+
+def _add_set(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--set", dest="overrides", action="append", default=[],
+                   metavar="SECTION.KEY=VALUE",
+                   help="change one scenario key, validated like the file (repeatable), e.g. control.beta=5")
+
+
+def _scenario(args: argparse.Namespace) -> Scenario:
+    """The scenario argument with its --set overrides, one value each."""
+    overrides = [parse_override(text) for text in args.overrides]
+    for o in overrides:
+        if "," in o.text and not o.text.startswith("["):
+            raise ConfigError(f"{o.flag}: one value per key here; a grid of values is `swarm sweep`")
+    return load_scenario_with(args.scenario, overrides)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="swarm", description="Distributed synchronization formation control.")
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
+    p = sub.add_parser("scenarios", help="list the scenarios that ship with swarm-sync, one line each")
+    p.set_defaults(handler=_cmd_scenarios)
+
     p = sub.add_parser("reference", help="run the whole swarm in one process (the reference)")
-    p.add_argument("scenario", type=Path)
+    _add_scenario(p)
     _add_out(p, "summary.json and scenario.toml")
     p.set_defaults(handler=_cmd_reference)
 
     p = sub.add_parser("compare", help="sync vs non-sync control: the paper's Table 1 for a scenario")
-    p.add_argument("scenario", type=Path)
+    _add_scenario(p)
     p.add_argument("--policies", action="store_true",
                    help="instead: run the scenario's faults distributed under each lost-neighbour policy")
     _add_out(p, "table1.md and table1.csv")
     p.set_defaults(handler=_cmd_compare)
 
     p = sub.add_parser("run", help="run a scenario distributed: a plant and one process per robot")
-    p.add_argument("scenario", type=Path)
+    _add_scenario(p)
     _add_out(p, "the run")
     p.add_argument("--port", type=int, default=None, help="loopback port to listen on (default: a free one)")
     p.add_argument("--hosts", type=Path, default=None, metavar="FILE",
@@ -101,9 +127,17 @@ def _out_dir(args: argparse.Namespace, name: str, kind: str) -> Path:
     return prepare_out_dir(args.out or default_out_dir(name, kind), force=args.force)
 
 
+def _cmd_scenarios(args: argparse.Namespace) -> int:
+    shipped = shipped_scenarios()
+    width = max(map(len, shipped), default=0)
+    for name, path in shipped.items():
+        print(f"{name:<{width}}  {description(path)}")
+    return 0
+
+
 def _cmd_reference(args: argparse.Namespace) -> int:
     from experiments.reference import run_reference
-    scenario = load_scenario(args.scenario)
+    scenario = _scenario(args)
     out = _out_dir(args, scenario.name, "reference")
     result = run_reference(scenario, out=out)
     worst = max(m.final_position_error for m in result.metrics)
@@ -115,7 +149,7 @@ def _cmd_reference(args: argparse.Namespace) -> int:
 
 def _cmd_compare(args: argparse.Namespace) -> int:
     from experiments.compare import compare, compare_policies
-    scenario = load_scenario(args.scenario)
+    scenario = _scenario(args)
     if args.policies and not scenario.faults:
         raise ConfigError(f"{args.scenario}: --policies needs a scenario with [[faults]] (e.g. a kill)")
     out = _out_dir(args, scenario.name, "policies" if args.policies else "compare")
@@ -142,12 +176,13 @@ def _cmd_run(args: argparse.Namespace) -> int:
     mode, *rest = args.viewer
     if (mode == "connect") != bool(rest) or len(rest) > 1:
         raise ConfigError(f"--viewer {' '.join(args.viewer)}: use none, spawn, web, or connect URL")
+    scenario = _scenario(args)
     try:
-        result = run(args.scenario, out=args.out, force=args.force, port=args.port,
+        result = run(scenario, out=args.out, force=args.force, port=args.port,
                      progress=not args.no_progress, tick_deadline_s=args.tick_deadline,
                      record=not args.no_record, viewer=mode, viewer_url=rest[0] if rest else None,
                      hosts=args.hosts, startup_timeout_s=args.startup_timeout, secure=args.secure,
-                     run_id=args.run_id)
+                     run_id=args.run_id, command=invoked_command())
     except RunInterrupted as exc:
         print(f"swarm: {exc}", file=sys.stderr)
         return 128 + exc.signum

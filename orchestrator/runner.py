@@ -8,7 +8,10 @@ queryable, watches liveliness, shows progress, and turns the plant's trace into 
 from __future__ import annotations
 
 import secrets
+import shlex
+import sys
 import threading
+from dataclasses import replace
 from pathlib import Path
 
 from orchestrator.deploy.hosts import HostPlan, load_hosts
@@ -32,20 +35,22 @@ VIEWERS = ("none", "spawn", "connect", "web")
 
 def run(scenario: Scenario | str | Path, *, out: Path | str | None = None, force: bool = False,
         port: int | None = None, progress: bool = True, record: bool = True, viewer: str = "none",
-        viewer_url: str | None = None, faults: list[Fault] | tuple[Fault, ...] = (), policy: Policy | None = None,
-        tick_deadline_s: float | None = None, startup_timeout_s: float = 60.0,
-        hosts: HostPlan | str | Path | None = None, secure: bool = False, run_id: str | None = None) -> RunResult:
+        viewer_url: str | None = None, faults: list[Fault] | tuple[Fault, ...] | None = None,
+        policy: Policy | None = None, tick_deadline_s: float | None = None, startup_timeout_s: float = 60.0,
+        hosts: HostPlan | str | Path | None = None, secure: bool = False, run_id: str | None = None,
+        command: str | None = None) -> RunResult:
     """Run a scenario distributed: one plant process and one process per robot.
 
     Parameters
     ----------
-    scenario : a :class:`Scenario` or the path of a scenario file.
+    scenario : a :class:`Scenario`, the path of a scenario file or a shipped scenario's name ("paper").
     out : the run directory (default ``runs/<name>-<time>``); must be new or empty unless ``force``.
     port : loopback port the orchestrator listens on (default: a free one).
     progress : show progress on stderr.
     record : write ``out/recording.rrd`` through a recorder process.
     viewer : also stream live: "none", "spawn" (a native viewer), "connect" (to ``viewer_url``), "web".
-    faults : extra faults (``swarmcore.faults.Kill(robot=3, at=1.0)``, ...) on top of the scenario's.
+    faults : the run's faults (``swarmcore.faults.Kill(robot=3, at=1.0)``, ...), replacing the scenario's own
+        ``[[faults]]``; ``[]`` runs without faults; default (None): the scenario's.
     policy : lost-neighbour / uncontrolled-robot policy (default: the scenario's).
     tick_deadline_s : longest the plant waits for one tick's controls before failing the run [s]
         (default 5, or twice the lease plus 1 s with ``hosts``).
@@ -54,6 +59,8 @@ def run(scenario: Scenario | str | Path, *, out: Path | str | None = None, force
         machines or network namespaces (``docs/multi-host.md``); default: all on this machine.
     secure : TLS with per-process certificates and an access-control policy (``docs/security.md``).
     run_id : the run's id, in every key (default: random); 1-64 letters, digits, '-' or '_'.
+    command : how this machine's user starts swarm, for the printed commands of processes started by hand
+        (default: this Python with ``-m orchestrator``; the command line passes what the user typed).
 
     Raises
     ------
@@ -77,8 +84,9 @@ def run(scenario: Scenario | str | Path, *, out: Path | str | None = None, force
         hosts = load_hosts(hosts)
     if not isinstance(scenario, Scenario):
         scenario = load_scenario(scenario)
-    if faults or policy is not None:
-        scenario = scenario.with_faults(tuple(faults), policy=policy)
+    if faults is not None or policy is not None:
+        kept = scenario.faults if faults is None else ()
+        scenario = replace(scenario, faults=()).with_faults((*kept, *(faults or ())), policy=policy)
     n, reach = scenario.swarm.robots, link_reach(scenario)
     layout = Layout.local(n, hub=port, reach=reach) if hosts is None else Layout.from_hosts(hosts, n, reach)
     if hosts is not None:
@@ -99,7 +107,8 @@ def run(scenario: Scenario | str | Path, *, out: Path | str | None = None, force
             vault = RunSecrets(out_dir / "secrets", root=Keys(run_id).root, robots=n)
         job = Supervisor(run_id=run_id, vault=vault, scenario=scenario, out_dir=out_dir, layout=layout,
                    record=record, viewer=viewer, viewer_url=viewer_url, show_progress=progress,
-                   tick_deadline_s=tick_deadline_s, startup_timeout_s=startup_timeout_s, stop=stop)
+                   tick_deadline_s=tick_deadline_s, startup_timeout_s=startup_timeout_s, stop=stop,
+                   command=command or shlex.join([sys.executable, "-m", "orchestrator"]))
         return job.execute()
     except RunError:
         if signals.signum is not None:

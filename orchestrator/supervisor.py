@@ -24,6 +24,7 @@ from orchestrator.deploy.secure import RunSecrets
 from orchestrator.events import EventLog, speaks_for_itself
 from orchestrator.faults import FaultExecutor
 from orchestrator.progress import ProgressView
+from orchestrator.provenance import provenance
 from orchestrator.results import RunResult, fault_rates, latency_timing, realtime_timing, run_timing
 from orchestrator.results import survivor_metrics, summary_dict, trajectory_metrics, write_json
 from orchestrator.spec_server import SpecServer, process_specs
@@ -56,6 +57,7 @@ class Supervisor:
     stop: threading.Event
     run_id: str
     vault: RunSecrets | None = None  # credentials of a --secure run
+    command: str = "swarm"  # how the user starts swarm, for the commands printed for processes started by hand
     events: EventLog = field(default_factory=EventLog)
     tick0_wall: list[float] = field(default_factory=list)
 
@@ -103,7 +105,7 @@ class Supervisor:
     def _start(self, name: str, place: Place, argv: list[str]) -> None:
         """Spawn ``python -m argv`` where ``place`` says; a process started by hand gets its command logged."""
         if place.launcher is None:
-            command = "swarm " + " ".join(["agent" if argv[0] == "agents" else argv[0], *argv[1:]])
+            command = f"{self.command} " + " ".join(["agent" if argv[0] == "agents" else argv[0], *argv[1:]])
             self.manual.append(f"# on {place.host}:\n{command}")
             return
         self.children.spawn(name, [*place.launcher, sys.executable, "-m", *argv])
@@ -292,7 +294,8 @@ class Supervisor:
                                + [{**fault_to_dict(f), "tick": f.tick(sc.swarm.dt)} for f in sc.faults
                                   if f.kind in ("loss", "delay")],
                                policy={"neighbour": sc.policy.neighbour, "uncontrolled": sc.policy.uncontrolled},
-                               survivors=survivor_metrics(sc, trajectory, alive_end, since_tick=last_fault))
+                               survivors=survivor_metrics(sc, trajectory, alive_end, since_tick=last_fault),
+                               provenance=provenance(sc))
         for row, up in zip(summary["per_robot"], alive_end):
             row["alive"] = bool(up)
         write_json(out_dir / "summary.json", summary)

@@ -60,9 +60,12 @@ class SwarmHarness:
             doc.setdefault(table, {}).update(values)
         return parse_scenario(doc, source="test scenario", name=base.name)
 
-    def run(self, scenario: Scenario, *, faults: list[Fault] | tuple[Fault, ...] = (), policy: Policy | None = None,
-            name: str | None = None, **options: Any) -> RunResult:
-        """Run distributed (real processes, real Zenoh on loopback) into a fresh directory."""
+    def run(self, scenario: Scenario, *, faults: list[Fault] | tuple[Fault, ...] | None = None,
+            policy: Policy | None = None, name: str | None = None, **options: Any) -> RunResult:
+        """Run distributed (real processes, real Zenoh on loopback) into a fresh directory.
+
+        ``faults`` replace the scenario's own (default: keep them), as in :func:`orchestrator.run`.
+        """
         out = self.directory / (name or f"run-{len(self.results) + 1}")
         result = run(scenario, out=out, faults=faults, policy=policy, progress=False, **options)
         self.results.append(result)

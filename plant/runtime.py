@@ -59,7 +59,7 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
             items: list = []
             with lock:
                 core = box["core"]
-                if i in core.live:
+                if i in core.live and core.tick < core.ticks:  # after the last tick, agents leave: no loss
                     emit({"kind": "lost", "robot": i, "tick": core.tick})
                     completes = core.lose(i)
                     items = box["advance"]() if completes and not box["realtime"] else []

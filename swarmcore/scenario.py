@@ -11,6 +11,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from swarmcore.catalog import scenario_file
 from swarmcore.control import Gains
 from swarmcore.errors import ConfigError
 from swarmcore.faults import (
@@ -163,8 +164,8 @@ def _curve(shape: str, exponent: float):
 # ---------------------------------------------------------------- validation
 
 def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate a scenario file."""
-    path = Path(path)
+    """Read and validate a scenario file (a path, or a shipped scenario's name: see :mod:`swarmcore.catalog`)."""
+    path = scenario_file(path)
     return parse_scenario(read_toml(path, what="scenario file"), source=str(path), name=path.stem)
 
 

@@ -89,7 +89,9 @@ base_port = {far}
     assert "agent-3 (host faraway)" in message and "agent-4 (host faraway)" in message
     assert "agent-1" not in message and "\n" not in message
     commands = (tmp_path / "run" / "manual-commands.txt").read_text()
-    assert "swarm agent --index 3" in commands and f"--connect tcp/127.0.0.1:{hub}" in commands
+    # from Python, the command that starts swarm here is this interpreter's `-m orchestrator`
+    assert f"{sys.executable} -m orchestrator agent --index 3" in commands
+    assert f"--connect tcp/127.0.0.1:{hub}" in commands
 
 
 @pytest.fixture(scope="module")

@@ -1,0 +1,1 @@
+"""The scenario files that ship with swarm-sync (``swarm scenarios`` lists them; ``swarm run paper`` runs one)."""
