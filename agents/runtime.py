@@ -11,11 +11,12 @@ import logging
 import queue
 import threading
 import time
+from functools import partial
 
 from agents.core import AgentCore, ReceiveFaults
 from swarmcore.codec import Kind, decode, encode, run_tag
 from swarmcore.keys import Keys, ring_neighbours
-from swarmcore.liveliness import Presence
+from swarmcore.liveliness import Member, Presence
 from swarmcore.process import Sender, fetch_spec, lower_priority, undeclare_all
 from swarmcore.rejects import RejectCounter
 from swarmcore.specs import AgentSpec
@@ -24,211 +25,247 @@ from swarmcore.transport import Transport, direct, open_session
 log = logging.getLogger(__name__)
 AGENT_NICE_REALTIME = 10  # realtime clock: agents yield the CPU to the plant's timer
 STUCK_S = 1.0  # [s] waiting this long on a neighbour without a liveliness token: treat it as lost
+ORCHESTRATOR: Member = ("orchestrator", None)
 
 
 def run_agent(*, index: int, run: str, transport: Transport, stop: threading.Event,
               spec_timeout_s: float = 30.0) -> int:
     """Serve robot ``index`` until the run ends or ``stop`` is set; returns an exit status."""
-    import zenoh
-
-    keys, tag = Keys(run), run_tag(run)
-    done = threading.Event()
-    lost_supervisor = threading.Event()
-    wake: queue.SimpleQueue = queue.SimpleQueue()  # work for the main thread
-    lock = threading.Lock()
-    core_box: list[AgentCore] = []
-
-    def on_presence(member, up):
-        role, j = member
-        if member == ("orchestrator", None):
-            wake.put(("supervisor", up))
-        elif role == "agent" and not up and core_box:
-            wake.put(("lost", j))
-
-    presence = Presence(keys, on_presence)
+    keys = Keys(run)
+    presence = Presence(keys)  # its callback once the shell exists
     with open_session(transport) as session:
         watcher = presence.subscribe(session)
         spec = fetch_spec(session, key=keys.config("agent", index), presence=presence,
                           parse=AgentSpec.from_json, timeout_s=spec_timeout_s, stop=stop)
-        n = spec.robots
-        samples = spec.samples()
+        agent = AgentShell(session=session, spec=spec, index=index, keys=keys, presence=presence, stop=stop)
+        lost_supervisor = agent.serve(spec_timeout_s=spec_timeout_s)
+        agent.close(watcher=watcher)
+    agent.rejects.flush()
+    if lost_supervisor:
+        log.warning("agent %d: the orchestrator is gone; stopping", index)
+        return 1
+    return 0 if agent.done.is_set() or stop.is_set() else 1
+
+
+class AgentShell:
+    """Robot ``index``'s controller on an open session: its publishers, Zenoh callbacks and main thread.
+
+    Callbacks run on Zenoh's threads and change the core under ``lock``; puts are made after the
+    lock is released (:class:`~swarmcore.process.Sender`). Work that may block (subscribing, events)
+    goes to the main thread through ``wake``.
+    """
+
+    def __init__(self, *, session, spec: AgentSpec, index: int, keys: Keys, presence: Presence,
+                 stop: threading.Event) -> None:
+        import zenoh
+
+        self.session, self.spec, self.index, self.keys, self.tag = session, spec, index, keys, run_tag(keys.run)
+        self.presence, self.stop = presence, stop
         faults = ReceiveFaults.build(loss=tuple(spec.loss) if spec.loss else None,
                                      delay=tuple(spec.delay) if spec.delay else None,
                                      seed=spec.seed, index=index)
-        core = AgentCore(index=index, robots=n, samples=samples, gains=spec.controller_gains(),
-                         dt=spec.dt, policy=spec.neighbour_policy, faults=faults,
-                         realtime=spec.clock == "realtime")
-        if core.realtime:
+        self.core = AgentCore(index=index, robots=spec.robots, samples=spec.samples(),
+                              gains=spec.controller_gains(), dt=spec.dt, policy=spec.neighbour_policy,
+                              faults=faults, realtime=spec.clock == "realtime")
+        if self.core.realtime:
             lower_priority(AGENT_NICE_REALTIME)  # the plant's clock comes first: a late step is a missed deadline
-        core_box.append(core)
-        rejects = RejectCounter(log, where=f"agent {index}")
+        self.lock = threading.Lock()
+        self.done = threading.Event()  # the plant's final state arrived
+        self.wake: queue.SimpleQueue = queue.SimpleQueue()  # work for the main thread
+        self.rejects = RejectCounter(log, where=f"agent {index}")
+        self.sender = Sender()
         # put from Zenoh's own thread (the callbacks): never wait for queue room there, where it never
         # comes (swarmcore.process.Courier); a message that cannot be queued is dropped, and the
         # plant's nudge has it re-sent
         drop = zenoh.CongestionControl.DROP
-        coupled_pub = session.declare_publisher(keys.coupled(index), congestion_control=drop, express=True)
-        control_pub = session.declare_publisher(keys.control(index), congestion_control=drop, express=True)
-        event_pub = session.declare_publisher(keys.event(f"agent/{index}"))
-        last_coupled: list[bytes] = []
+        self.coupled_pub = session.declare_publisher(keys.coupled(index), congestion_control=drop, express=True)
+        self.control_pub = session.declare_publisher(keys.control(index), congestion_control=drop, express=True)
+        self.event_pub = session.declare_publisher(keys.event(f"agent/{index}"))
+        self.last_coupled: bytes | None = None  # what a nudge or a new listener gets again
+        self.last_control: bytes | None = None
+        self.subs: dict[int, object] = {}  # neighbour -> subscriber of its coupled key
+        self.link_tokens: dict[int, object] = {}
+        self.listeners: list = []
+        self.alive = self.ready = None
+        presence.on_change = self.on_presence
+        if not presence.has(ORCHESTRATOR):  # gone while the spec was being read: the grace starts now
+            self.wake.put(("supervisor", False))
 
-        def outbox(coupled, control) -> list:
-            """What to put for these results (lock held); the caller puts them after releasing the lock.
+    # ------------------------------------------------------------ puts
 
-            A put may wait for room in Zenoh's queue, which Zenoh's own threads drain; waiting with the
-            lock held would stall those threads' callbacks behind us (a deadlock until Zenoh gives up).
-            """
-            items = []
-            if coupled is not None:
-                data = encode(coupled, tag=tag)
-                last_coupled[:] = [data]
-                items.append((coupled_pub, data))
-            if control is not None:
-                data = encode(control, tag=tag)
-                last_control[:] = [data]
-                items.append((control_pub, data))
-            if core.events:
-                wake.put("events")
-            if core.neighbours - set(subs):
-                wake.put("subscribe")
-            return items
+    def outbox(self, coupled, control) -> list:
+        """What to put for these results (lock held); the caller puts them after releasing the lock.
 
-        sender = Sender()
-        send = sender.send
+        A put may wait for room in Zenoh's queue, which Zenoh's own threads drain; waiting with the
+        lock held would stall those threads' callbacks behind us (a deadlock until Zenoh gives up).
+        """
+        items = []
+        if coupled is not None:
+            self.last_coupled = encode(coupled, tag=self.tag)
+            items.append((self.coupled_pub, self.last_coupled))
+        if control is not None:
+            self.last_control = encode(control, tag=self.tag)
+            items.append((self.control_pub, self.last_control))
+        if self.core.events:
+            self.wake.put("events")
+        if self.core.neighbours - set(self.subs):
+            self.wake.put("subscribe")
+        return items
 
-        def on_state(sample) -> None:
-            msg = rejects.decoded(decode, sample.payload.to_bytes(), kind=Kind.STATE, index=index, tag=tag)
-            if msg is None:
+    def resend(self, *, control: bool) -> list:
+        """The last coupled message (and the last control) again, to put (lock held)."""
+        items = [] if self.last_coupled is None else [(self.coupled_pub, self.last_coupled)]
+        if control and self.last_control is not None:
+            items.append((self.control_pub, self.last_control))
+        return items
+
+    # ------------------------------------------------------------ Zenoh callbacks
+
+    def on_state(self, sample) -> None:
+        core = self.core
+        msg = self.rejects.decoded(decode, sample.payload.to_bytes(), kind=Kind.STATE, index=self.index, tag=self.tag)
+        if msg is None:
+            return
+        with self.lock:
+            if core.is_final(msg):
+                self.done.set()
+                self.wake.put("done")
                 return
-            with lock:
-                if core.is_final(msg):
-                    done.set()
-                    wake.put("done")
-                    return
-                if not core.expects_state(msg):
-                    if msg.tick != core.tick:
-                        rejects.count("tick")
-                    return
-                coupled = core.on_state(msg)
-                items = outbox(coupled, core.try_control() if coupled is not None else None)
-            send(items)
-
-        def on_coupled(sample, j: int) -> None:
-            msg = rejects.decoded(decode, sample.payload.to_bytes(), kind=Kind.COUPLED, index=j, tag=tag)
-            if msg is None:
+            if not core.expects_state(msg):
+                if msg.tick != core.tick:
+                    self.rejects.count("tick")
                 return
-            with lock:
-                if not core.on_coupled(msg):
-                    rejects.count("tick")
-                    return
-                items = outbox(None, core.try_control())
-            send(items)
+            coupled = core.on_state(msg)
+            items = self.outbox(coupled, core.try_control() if coupled is not None else None)
+        self.sender.send(items)
 
-        last_control: list[bytes] = []
+    def on_coupled(self, sample, *, robot: int) -> None:
+        msg = self.rejects.decoded(decode, sample.payload.to_bytes(), kind=Kind.COUPLED, index=robot, tag=self.tag)
+        if msg is None:
+            return
+        with self.lock:
+            if not self.core.on_coupled(msg):
+                self.rejects.count("tick")
+                return
+            items = self.outbox(None, self.core.try_control())
+        self.sender.send(items)
 
-        def on_nudge(sample) -> None:
-            # the plant waits on a tick: re-send what we sent last (receivers drop duplicates)
-            with lock:
-                items = [(coupled_pub, d) for d in last_coupled] + [(control_pub, d) for d in last_control]
-            send(items)
+    def on_nudge(self, sample) -> None:
+        # the plant waits on a tick: re-send what we sent last (receivers drop duplicates)
+        with self.lock:
+            items = self.resend(control=True)
+        self.sender.send(items)
 
-        def on_link(sample) -> None:
-            # a new listener of our coupled key: give it the message it may have missed
-            with lock:
-                items = [(coupled_pub, d) for d in last_coupled] if sample.kind == zenoh.SampleKind.PUT else []
-            send(items)
+    def on_link(self, sample) -> None:
+        # a new listener of our coupled key: give it the message it may have missed
+        import zenoh
 
-        subs: dict[int, object] = {}
-        link_tokens: dict[int, object] = {}
+        with self.lock:
+            items = self.resend(control=False) if sample.kind == zenoh.SampleKind.PUT else []
+        self.sender.send(items)
 
-        def subscribe_neighbours() -> None:
-            for j in sorted(core.neighbours - set(subs)):
-                subs[j] = session.declare_subscriber(keys.coupled(j), direct(lambda s, j=j: on_coupled(s, j)))
-                link_tokens[j] = session.liveliness().declare_token(keys.link(j, index))
+    def on_presence(self, member: Member, up: bool) -> None:
+        role, j = member
+        if member == ORCHESTRATOR:
+            self.wake.put(("supervisor", up))
+        elif role == "agent" and not up:
+            self.wake.put(("lost", j))
 
-        state_sub = session.declare_subscriber(keys.state(index), direct(on_state))
-        link_watch = session.liveliness().declare_subscriber(keys.links_to(index), on_link)
-        nudge_sub = session.declare_subscriber(keys.nudge(), on_nudge)
-        subscribe_neighbours()
-        alive = session.liveliness().declare_token(keys.alive("agent", index))
-        prev, nxt = ring_neighbours(index, n)
-        needed = {("plant", None), ("agent", prev), ("agent", nxt)}
-        missing = presence.wait_for(needed, timeout=spec_timeout_s, stop=stop)
-        ready = None
+    # ------------------------------------------------------------ the main thread
+
+    def subscribe_neighbours(self) -> None:
+        for j in sorted(self.core.neighbours - set(self.subs)):
+            self.subs[j] = self.session.declare_subscriber(self.keys.coupled(j),
+                                                           direct(partial(self.on_coupled, robot=j)))
+            self.link_tokens[j] = self.session.liveliness().declare_token(self.keys.link(j, self.index))
+
+    def supervisor_alive(self) -> bool:
+        # ask, rather than trust the last liveliness sample: after a freeze the DELETE of the
+        # old link can arrive after the PUT of the new one
+        return any(r.ok is not None for r in self.session.liveliness().get(self.keys.alive("orchestrator"),
+                                                                           timeout=1.0))
+
+    def serve(self, *, spec_timeout_s: float) -> bool:
+        """Subscribe, wait for the plant and both neighbours, then serve until the run ends.
+
+        Returns True if the orchestrator stayed out of sight for the spec's grace (it died, or we
+        are cut off for good).
+        """
+        session, keys, index, stop = self.session, self.keys, self.index, self.stop
+        self.listeners = [session.declare_subscriber(keys.state(index), direct(self.on_state)),
+                          session.liveliness().declare_subscriber(keys.links_to(index), self.on_link),
+                          session.declare_subscriber(keys.nudge(), self.on_nudge)]
+        self.subscribe_neighbours()
+        self.alive = session.liveliness().declare_token(keys.alive("agent", index))
+        prev, nxt = ring_neighbours(index, self.spec.robots)
+        missing = self.presence.wait_for({("plant", None), ("agent", prev), ("agent", nxt)},
+                                         timeout=spec_timeout_s, stop=stop)
+        lost_supervisor = False
         if not missing and not stop.is_set():
-            ready = session.liveliness().declare_token(keys.ready(index))
+            self.ready = session.liveliness().declare_token(keys.ready(index))
             log.info("agent %d ready (neighbours %d and %d)", index, prev, nxt)
-            def supervisor_alive() -> bool:
-                # ask, rather than trust the last liveliness sample: after a freeze the DELETE of the
-                # old link can arrive after the PUT of the new one
-                return any(r.ok is not None for r in session.liveliness().get(keys.alive("orchestrator"),
-                                                                              timeout=1.0))
-
-            if _serve(wake=wake, core=core, lock=lock, done=done, stop=stop, presence=presence,
-                      subscribe=subscribe_neighbours, outbox=outbox, send=send, event_pub=event_pub,
-                      supervisor_alive=supervisor_alive, grace_s=spec.supervisor_grace_s):
-                lost_supervisor.set()
+            lost_supervisor = self.main_loop(grace_s=self.spec.supervisor_grace_s)
         elif missing:
             log.error("agent %d: never saw %s", index, sorted(m for m in missing))
-        log.info("agent %d stopping (%s)", index, "run complete" if done.is_set() else "stop requested")
-        stats = dict(core.stats) | {f"rejected_{k}": v for k, v in rejects.counts.items()}
+        log.info("agent %d stopping (%s)", index, "run complete" if self.done.is_set() else "stop requested")
+        stats = dict(self.core.stats) | {f"rejected_{k}": v for k, v in self.rejects.counts.items()}
         if stats:
-            event_pub.put(json.dumps({"kind": "receive-stats", "robot": index, "tick": core.tick, **stats}))
-        undeclare_all(listeners=[state_sub, link_watch, nudge_sub, *subs.values(), watcher],
-                      tokens=[ready, alive, *link_tokens.values()],
-                      publishers=[coupled_pub, control_pub, event_pub], lock=lock, sender=sender)
-        log.info("agent %d: closing its Zenoh session", index)
-    rejects.flush()
-    if lost_supervisor.is_set():
-        log.warning("agent %d: the orchestrator is gone; stopping", index)
-        return 1
-    return 0 if done.is_set() or stop.is_set() else 1
+            self.event_pub.put(json.dumps({"kind": "receive-stats", "robot": index, "tick": self.core.tick, **stats}))
+        return lost_supervisor
 
+    def main_loop(self, *, grace_s: float) -> bool:
+        """The main thread: neighbour losses, new subscriptions, events; until done or stop.
 
-def _serve(*, wake, core: AgentCore, lock, done, stop, presence: Presence, subscribe, outbox, send, event_pub,
-           supervisor_alive, grace_s: float) -> bool:
-    """The main thread: neighbour losses, new subscriptions, events; until done or stop.
-
-    Returns True if the orchestrator stayed out of sight for ``grace_s`` (it died, or we are cut
-    off for good); a shorter absence, e.g. while this process was frozen, is ridden out.
-    """
-    supervisor_gone_at: float | None = None
-    stuck_at: list = [None, 0.0]  # the tick this agent has been waiting on a neighbour at, since when
-    while not (done.is_set() or stop.is_set()):
-        if supervisor_gone_at is not None and time.monotonic() - supervisor_gone_at > grace_s:
-            if not supervisor_alive():
-                return True
-            supervisor_gone_at = None
-        try:
-            item = wake.get(timeout=0.2)
-        except queue.Empty:
-            # stuck a while on a neighbour that is gone? (its loss was heard before this tick's state,
-            # which the plant sent while it still counted that robot in). Not at once: just after a
-            # network comes back, tokens arrive a little after the data.
+        Returns True if the orchestrator stayed out of sight for ``grace_s`` (it died, or we are cut
+        off for good); a shorter absence, e.g. while this process was frozen, is ridden out.
+        """
+        core, lock, presence = self.core, self.lock, self.presence
+        supervisor_gone_at: float | None = None
+        stuck_tick: int | None = None  # the tick this agent has been waiting on a neighbour at
+        stuck_since = 0.0
+        while not (self.done.is_set() or self.stop.is_set()):
+            if supervisor_gone_at is not None and time.monotonic() - supervisor_gone_at > grace_s:
+                if not self.supervisor_alive():
+                    return True
+                supervisor_gone_at = None
+            try:
+                item = self.wake.get(timeout=0.2)
+            except queue.Empty:
+                # stuck a while on a neighbour that is gone? (its loss was heard before this tick's state,
+                # which the plant sent while it still counted that robot in). Not at once: just after a
+                # network comes back, tokens arrive a little after the data.
+                with lock:
+                    stuck, tick = core.waiting_on(), core.tick
+                now = time.monotonic()
+                if not stuck or tick != stuck_tick:
+                    stuck_tick, stuck_since = (tick if stuck else None), now
+                elif now - stuck_since > STUCK_S:
+                    for j in stuck:
+                        if not presence.has(("agent", j)):
+                            self.wake.put(("lost", j))
+                continue
+            if isinstance(item, tuple) and item[0] == "supervisor":
+                supervisor_gone_at = None if item[1] else time.monotonic()
+                continue
+            if isinstance(item, tuple) and item[0] == "lost":
+                live = {j for role, j in presence.present if role == "agent"}
+                with lock:
+                    core.neighbour_lost(item[1], live)
+                    items = self.outbox(None, core.try_control())
+                self.sender.send(items)
             with lock:
-                stuck, tick = core.waiting_on(), core.tick
-            now = time.monotonic()
-            if not stuck or tick != stuck_at[0]:
-                stuck_at[:] = [tick if stuck else None, now]
-            elif now - stuck_at[1] > STUCK_S:
-                for j in stuck:
-                    if not presence.has(("agent", j)):
-                        wake.put(("lost", j))
-            continue
-        if isinstance(item, tuple) and item[0] == "supervisor":
-            supervisor_gone_at = None if item[1] else time.monotonic()
-            continue
-        if isinstance(item, tuple) and item[0] == "lost":
-            live = {j for role, j in presence.present if role == "agent"}
+                events, core.events = core.events, []
+            for event in events:
+                self.event_pub.put(json.dumps(event))
+            self.subscribe_neighbours()
             with lock:
-                core.neighbour_lost(item[1], live)
-                items = outbox(None, core.try_control())
-            send(items)
-        with lock:
-            events, core.events = core.events, []
-        for event in events:
-            event_pub.put(json.dumps(event))
-        subscribe()
-        with lock:
-            items = outbox(None, core.try_control())
-        send(items)
-    return False
+                items = self.outbox(None, core.try_control())
+            self.sender.send(items)
+        return False
+
+    def close(self, *, watcher) -> None:
+        undeclare_all(listeners=[*self.listeners, *self.subs.values(), watcher],
+                      tokens=[self.ready, self.alive, *self.link_tokens.values()],
+                      publishers=[self.coupled_pub, self.control_pub, self.event_pub], lock=self.lock,
+                      sender=self.sender)
+        log.info("agent %d: closing its Zenoh session", self.index)

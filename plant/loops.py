@@ -5,79 +5,102 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Iterator
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from plant.core import PlantCore
 from swarmcore.liveliness import Presence
 from swarmcore.process import clock_thread_priority, ordinary_thread_priority
-from swarmcore.specs import PlantSpec
+
+if TYPE_CHECKING:  # the shell imports this module: its type only, for the annotations
+    from plant.runtime import PlantShell
 
 log = logging.getLogger(__name__)
 CLOCK_PRIORITY = 10  # SCHED_FIFO priority of the realtime clock's thread (1..99; low: kernel threads first)
 NUDGE_AFTER_S = 0.5  # [s] a tick this late gets its messages re-sent (a put can be lost before routes exist)
 
 
-def barrier_loop(*, core: PlantCore, lock, finished, stop, failure, spec: PlantSpec, holding, gos, go_arrived,
-                  presence: Presence, ready: Presence, advance, publish_states, send, emit, progress, progress_period_s,
-                  nudge) -> None:
-    """Watch the barrier: deadlines, holds at fault ticks, nudges, progress; until tick K or stop."""
-    last_tick, last_change, last_progress, last_nudge = -1, time.monotonic(), 0.0, 0.0
-    while not (finished.is_set() or stop.is_set()):
-        finished.wait(0.02)
-        now = time.monotonic()
-        if holding:
-            k = holding[0]
-            with go_arrived:
-                go_arrived.wait_for(lambda: k in gos or stop.is_set(), timeout=spec.tick_deadline_s * 4)
-            go = gos.pop(k, None)
-            if go is None:
-                if not stop.is_set():
-                    failure.append(f"tick {k}: the orchestrator never released the fault hold")
-                break
-            await_go(go, presence=presence, ready=ready, timeout=spec.tick_deadline_s, stop=stop)
-            with lock:
-                for i in go.get("gone", []):
-                    if i in core.live:
-                        emit({"kind": "lost", "robot": i, "tick": k})
-                        core.lose(i)
-                for i in go.get("ready", []):
-                    if i not in core.live and ready.has(("agent", i)) and presence.has(("agent", i)):
-                        core.join(i)
-                        emit({"kind": "rejoined", "robot": i, "tick": k})
-                holding.pop(0)
-                items = publish_states()
-            send(items)
-            last_change = time.monotonic()
-            continue
-        with lock:
-            tick, waiting_for = core.tick, core.missing()
-        if tick != last_tick:
-            last_tick, last_change = tick, now
-        elif now - last_change > NUDGE_AFTER_S and now - last_nudge > NUDGE_AFTER_S and not waiting_for:
-            # waiting for nobody yet not advancing: every robot is lost (admit whoever is back), or the
-            # step that completed the tick never ran; either way, move on from here
-            last_nudge = now
-            with lock:
-                items = (advance() if core.live and core.complete else publish_states()) if core.tick == tick else []
-            send(items)
-            if not core.live:
-                emit({"kind": "no-robots", "tick": tick})
-        elif now - last_change > NUDGE_AFTER_S and now - last_nudge > NUDGE_AFTER_S and waiting_for:
-            last_nudge = now  # again every NUDGE_AFTER_S while stuck: a re-sent message can be dropped too
-            nudge(tick, waiting_for)
-        elif now - last_change > spec.tick_deadline_s:
-            failure.append(f"tick {tick}: no control from robots {waiting_for} within {spec.tick_deadline_s:g} s"
-                           if waiting_for else f"tick {tick}: every robot was lost and none came back within "
-                           f"{spec.tick_deadline_s:g} s")
-            break
-        if now - last_progress >= progress_period_s:
-            progress(tick)
-            last_progress = now
+class BarrierWatch:
+    """The lock-step plant's main thread: deadlines, holds at fault ticks, nudges, progress; until tick K or stop."""
+
+    def __init__(self, *, plant: PlantShell, progress_period_s: float) -> None:
+        self.plant = plant
+        self.progress_period_s = progress_period_s
+        self.deadline_s = plant.spec.tick_deadline_s
+        self.last_tick = -1
+        self.last_change = time.monotonic()  # when the tick last moved on
+        self.last_progress = 0.0
+        self.last_nudge = 0.0
+
+    def watch(self) -> str | None:
+        """Watch until tick K (None) or stop (None), or until the run must fail (why)."""
+        plant = self.plant
+        while not (plant.finished.is_set() or plant.stop.is_set()):
+            plant.finished.wait(0.02)
+            now = time.monotonic()
+            if plant.holding:
+                failure = self.release_hold(plant.holding[0])
+                if failure is not None or plant.stop.is_set():
+                    return failure
+                self.last_change = time.monotonic()
+                continue
+            with plant.lock:
+                tick, waiting_for = plant.core.tick, plant.core.missing()
+            if tick != self.last_tick:
+                self.last_tick, self.last_change = tick, now
+            elif now - self.last_change > NUDGE_AFTER_S and now - self.last_nudge > NUDGE_AFTER_S and not waiting_for:
+                # waiting for nobody yet not advancing: every robot is lost (admit whoever is back), or the
+                # step that completed the tick never ran; either way, move on from here
+                self.last_nudge = now
+                self.move_on(tick)
+            elif now - self.last_change > NUDGE_AFTER_S and now - self.last_nudge > NUDGE_AFTER_S and waiting_for:
+                self.last_nudge = now  # again every NUDGE_AFTER_S while stuck: a re-sent message can be dropped too
+                plant.nudge(tick, waiting_for)
+            elif now - self.last_change > self.deadline_s:
+                return (f"tick {tick}: no control from robots {waiting_for} within {self.deadline_s:g} s"
+                        if waiting_for else f"tick {tick}: every robot was lost and none came back within "
+                        f"{self.deadline_s:g} s")
+            if now - self.last_progress >= self.progress_period_s:
+                plant.put_progress(tick)
+                self.last_progress = now
+        return None
+
+    def release_hold(self, k: int) -> str | None:
+        """Tick ``k`` is held: wait for the orchestrator's go, apply who is gone or back, release the agents."""
+        plant, core = self.plant, self.plant.core
+        with plant.go_arrived:
+            plant.go_arrived.wait_for(lambda: k in plant.gos or plant.stop.is_set(), timeout=self.deadline_s * 4)
+        go = plant.gos.pop(k, None)
+        if go is None:
+            return None if plant.stop.is_set() else f"tick {k}: the orchestrator never released the fault hold"
+        await_go(go, presence=plant.presence, ready=plant.ready, timeout=self.deadline_s, stop=plant.stop)
+        with plant.lock:
+            for i in go.get("gone", []):
+                if i in core.live:
+                    plant.emit({"kind": "lost", "robot": i, "tick": k})
+                    core.lose(i)
+            for i in go.get("ready", []):
+                if i not in core.live and plant.ready.has(("agent", i)) and plant.presence.has(("agent", i)):
+                    core.join(i)
+                    plant.emit({"kind": "rejoined", "robot": i, "tick": k})
+            plant.holding.pop(0)
+            items = plant.publish_states()
+        plant.send(items)
+        return None
+
+    def move_on(self, tick: int) -> None:
+        """Nobody is waited for at ``tick``: step if the barrier is complete, else re-publish (admitting returners)."""
+        plant = self.plant
+        with plant.lock:
+            core = plant.core
+            items = (plant.advance() if core.live and core.complete else plant.publish_states()) \
+                if core.tick == tick else []
+        plant.send(items)
+        if not plant.core.live:
+            plant.emit({"kind": "no-robots", "tick": tick})
 
 
-def realtime_loop(*, core: PlantCore, lock, stop, dt: float, advance, send, progress,
-                   progress_period_s: float) -> np.ndarray:
+def realtime_loop(*, plant: PlantShell, progress_period_s: float) -> np.ndarray:
     """Step on the wall clock: tick k+1 at t0 + (k+1) dt, with each robot's newest control (zero-order
     hold; too old: the uncontrolled policy). Returns each step's lateness behind its deadline [s]."""
     refused = clock_thread_priority(CLOCK_PRIORITY)
@@ -85,8 +108,7 @@ def realtime_loop(*, core: PlantCore, lock, stop, dt: float, advance, send, prog
         log.warning("plant: the realtime clock runs without real-time scheduling (%s): expect missed "
                     "deadlines on a busy host (docs/protocol.md)", refused)
     try:
-        return _clock(core=core, lock=lock, stop=stop, dt=dt, advance=advance, send=send, progress=progress,
-                      progress_period_s=progress_period_s)
+        return _clock(plant=plant, progress_period_s=progress_period_s)
     finally:
         if not refused:
             ordinary_thread_priority()  # closing, writing the trace: no business in the real-time class
@@ -103,21 +125,21 @@ def clock_ticks(*, dt: float, ticks: int, wait) -> Iterator[tuple[int, float]]:
         yield k, max(0.0, time.monotonic() - deadline)
 
 
-def _clock(*, core: PlantCore, lock, stop, dt: float, advance, send, progress,
-           progress_period_s: float) -> np.ndarray:
+def _clock(*, plant: PlantShell, progress_period_s: float) -> np.ndarray:
+    core = plant.core
     lateness = np.zeros(core.ticks)
     last_progress = 0.0
-    for k, late in clock_ticks(dt=dt, ticks=core.ticks, wait=stop.wait):
-        if stop.is_set():
+    for k, late in clock_ticks(dt=plant.spec.dt, ticks=core.ticks, wait=plant.stop.wait):
+        if plant.stop.is_set():
             break
         lateness[k] = late
-        with lock:
+        with plant.lock:
             core.hold_newest()
-            items = advance()
-        send(items)
+            items = plant.advance()
+        plant.send(items)
         now = time.monotonic()
         if now - last_progress >= progress_period_s:
-            progress(core.tick)
+            plant.put_progress(core.tick)
             last_progress = now
     return lateness
 

@@ -13,17 +13,18 @@ import logging
 import struct
 import threading
 import time
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 
 from plant.core import PlantCore
-from plant.loops import barrier_loop, realtime_loop
+from plant.loops import BarrierWatch, realtime_loop
 from swarmcore.batchcodec import StateBatch, encode_frame
 from swarmcore.codec import Kind, decode, run_tag
 from swarmcore.errors import RunError
 from swarmcore.keys import Keys
-from swarmcore.liveliness import Presence
+from swarmcore.liveliness import Member, Presence
 from swarmcore.process import Courier, Sender, fetch_spec, undeclare_all
 from swarmcore.rejects import RejectCounter
 from swarmcore.specs import PlantSpec
@@ -40,205 +41,239 @@ RECORDED_WAIT_S = 30.0  # [s] longest wait, at the end, for the recorder to conf
 def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Path,
               spec_timeout_s: float = 30.0, progress_period_s: float = 0.2) -> int:
     """Integrate the swarm in lock-step until tick K (or ``stop``); writes ``out/trace.npz``."""
-    import zenoh
-
-    keys, tag = Keys(run), run_tag(run)
-    finished = threading.Event()
-    failure: list[str] = []
-    lock = threading.Lock()
-    box: dict[str, object] = {}  # the core and the publishing closure, once they exist
-    gos: dict[int, dict] = {}
-    go_arrived = threading.Condition()
-
-    def on_agent(member, up) -> None:
-        role, i = member
-        if role == "agent" and up and "core" in box and i not in box["core"].live:
-            with lock:
-                pending_join.add(i)
-        if role == "agent" and not up and "core" in box:
-            items: list = []
-            with lock:
-                core = box["core"]
-                if i in core.live and core.tick < core.ticks:  # after the last tick, agents leave: no loss
-                    emit({"kind": "lost", "robot": i, "tick": core.tick})
-                    completes = core.lose(i)
-                    items = box["advance"]() if completes and not box["realtime"] else []
-            send(items)
-
-    pending_join: set[int] = set()  # agents back (ready again) that join at the next tick boundary
-
-    def on_ready(member, up) -> None:
-        role, i = member
-        if up and "core" in box and i not in box["core"].live:
-            with lock:
-                pending_join.add(i)
-
-    presence = Presence(keys, on_agent)
-    ready = Presence.ready_agents(keys)
-    ready.on_change = on_ready
+    keys = Keys(run)
+    presence, ready = Presence(keys), Presence.ready_agents(keys)  # callbacks once the shell exists
     with open_session(transport) as session:
         watchers = [presence.subscribe(session), ready.subscribe(session)]
         spec = fetch_spec(session, key=keys.config("plant"), presence=presence, parse=PlantSpec.from_json,
                           timeout_s=spec_timeout_s, stop=stop)
-        core = PlantCore(spec)
-        n, K = core.robots, core.ticks
-        hold_ticks = set(spec.hold_ticks)
-        tick_wall = np.full(K + 1, np.nan)  # wall time at which each tick's states went out
-        rejects = RejectCounter(log, where="plant")
+        plant = PlantShell(session=session, spec=spec, keys=keys, presence=presence, ready=ready, stop=stop)
+        failure = plant.serve(spec_timeout_s=spec_timeout_s, progress_period_s=progress_period_s)
+        plant.close(watchers=watchers)
+    plant.write_trace(out / TRACE_FILE)
+    if failure:
+        raise RunError(f"plant: {failure}")
+    return 0 if plant.finished.is_set() else 1
+
+
+class PlantShell:
+    """The plant of one run on an open session: its publishers, its Zenoh callbacks and the barrier.
+
+    Callbacks run on Zenoh's threads and change the core under ``lock``; puts are made after the
+    lock is released (:class:`~swarmcore.process.Sender`). The main thread runs :meth:`serve`.
+    """
+
+    def __init__(self, *, session, spec: PlantSpec, keys: Keys, presence: Presence, ready: Presence,
+                 stop: threading.Event) -> None:
+        import zenoh
+
+        self.session, self.spec, self.keys, self.tag = session, spec, keys, run_tag(keys.run)
+        self.presence, self.ready, self.stop = presence, ready, stop
+        self.core = PlantCore(spec)
+        self.realtime = spec.clock == "realtime"
+        self.hold_ticks = set(spec.hold_ticks)
+        self.lock = threading.Lock()
+        self.finished = threading.Event()  # the last states are out
+        self.recorded = threading.Event()  # the recorder holds every frame: only then may the last ones' session close
+        self.holding: list[int] = []  # ticks held for the orchestrator's go, oldest first
+        self.gos: dict[int, dict] = {}  # the orchestrator's go per held tick
+        self.go_arrived = threading.Condition()
+        self.pending_join: set[int] = set()  # agents back (ready again) that join at the next tick boundary
+        self.batch: StateBatch | None = None  # the StateBatch of the current ring: rebuilt when the ring changes
+        self.last_states: list[tuple[int, bytes]] = []  # (robot, payload) last published (a nudge re-sends them)
+        self.tick_wall = np.full(self.core.ticks + 1, np.nan)  # wall time at which each tick's states went out
+        self.latencies: list[float] = []  # state of tick k out -> a control for tick k in [s]
+        self.lateness: np.ndarray | None = None  # realtime: each step's lateness behind its deadline [s]
+        self.rejects = RejectCounter(log, where="plant")
+        self.sender = Sender()
         # states go out from Zenoh's own thread (the control callback): never wait for queue room
         # there (see Courier); a state that cannot be queued is dropped, and re-sent by the nudge
         block, drop = zenoh.CongestionControl.BLOCK, zenoh.CongestionControl.DROP
-        courier = Courier("plant-courier")  # frames and holds: must arrive, so a thread of their own
-        state_pubs = {i: session.declare_publisher(keys.state(i), congestion_control=drop, express=True)
-                      for i in range(1, n + 1)}
-        progress_pub = session.declare_publisher(keys.progress())
-        hold_pub = session.declare_publisher(keys.hold(), congestion_control=block)
-        nudge_pub = session.declare_publisher(keys.nudge(), congestion_control=block)
-        event_pub = session.declare_publisher(keys.event("plant"))
-        frame_pub = session.declare_publisher(keys.frame(), congestion_control=block) if spec.record else None
-        holding: list[int] = []
+        self.courier = Courier("plant-courier")  # frames and holds: must arrive, so a thread of their own
+        self.state_pubs = {i: session.declare_publisher(keys.state(i), congestion_control=drop, express=True)
+                           for i in range(1, self.core.robots + 1)}
+        self.progress_pub = session.declare_publisher(keys.progress())
+        self.hold_pub = session.declare_publisher(keys.hold(), congestion_control=block)
+        self.nudge_pub = session.declare_publisher(keys.nudge(), congestion_control=block)
+        self.event_pub = session.declare_publisher(keys.event("plant"))
+        self.frame_pub = session.declare_publisher(keys.frame(), congestion_control=block) if spec.record else None
+        self.listeners: list = []
+        self.alive = None
+        presence.on_change, ready.on_change = self.on_agent, self.on_ready
 
-        def emit(event: dict) -> None:
-            event_pub.put(json.dumps(event))
+    # ------------------------------------------------------------ puts
 
-        sender = Sender()
+    def emit(self, event: dict) -> None:
+        self.event_pub.put(json.dumps(event))
 
-        def send(items: list) -> None:
-            """Put (outside the lock); once the last states are out, the run is finished."""
-            sender.send(items)
+    def send(self, items: list) -> None:
+        """Put (outside the lock); once the last states are out, the run is finished."""
+        self.sender.send(items)
+        if self.core.done:
+            self.finished.set()
+
+    def put_progress(self, tick: int) -> None:
+        self.progress_pub.put(PROGRESS.pack(tick, time.time()))
+
+    # ------------------------------------------------------------ the barrier (lock held)
+
+    def publish_states(self) -> list:
+        """Release the agents into the current tick (lock held); late returners join here.
+
+        Returns the puts, made by the caller once the lock is released (see :meth:`send`).
+        """
+        core = self.core
+        for i in sorted(self.pending_join):
+            if i in core.live or not self.ready.has(("agent", i)):
+                self.pending_join.discard(i)  # back already, or its ready token went away again
+            elif self.presence.has(("agent", i)):  # both tokens seen (they arrive in either order)
+                core.join(i)
+                self.emit({"kind": "rejoined", "robot": i, "tick": core.tick})
+                self.pending_join.discard(i)
+        ring, k = core.ring(), core.tick
+        if self.batch is None or self.batch.ring is not ring:
+            self.batch = StateBatch(ring=ring, tag=self.tag)
+        payloads = self.batch.encode(tick=k, q=core.q[k], v=core.v[k])
+        self.tick_wall[k] = time.time()
+        self.last_states = list(zip(self.batch.index, payloads))
+        return [(self.state_pubs[i], data) for i, data in self.last_states]
+
+    def hold_or_publish(self) -> list:
+        """At a fault tick, hold (ask the orchestrator for its go); else release the agents (lock held)."""
+        if self.core.tick in self.hold_ticks and not self.core.done:
+            self.holding.append(self.core.tick)
+            self.courier.put(self.hold_pub, HOLD.pack(self.core.tick))
+            return []
+        return self.publish_states()
+
+    def advance(self) -> list:
+        """The barrier of the current tick is complete (lock held): step, release the agents, then record.
+
+        Returns the states to put; the frame and a hold go by courier (off the critical path).
+        """
+        core = self.core
+        frame = core.frame() if self.frame_pub is not None else None
+        core.step()
+        items = self.hold_or_publish()
+        if frame is not None:
+            self.courier.put(self.frame_pub, encode_frame(frame, tag=self.tag))
             if core.done:
-                finished.set()
+                self.courier.put(self.frame_pub, encode_frame(core.frame(), tag=self.tag))  # the final state, tick K
+        return items
 
-        batch: list = [None]  # the StateBatch of the current ring: rebuilt when the ring changes
-        last_states: list = []  # (robot, payload) of the states last published (a nudge re-sends them)
-
-        def publish_states() -> list:
-            """Release the agents into the current tick (lock held); late returners join here.
-
-            Returns the puts, made by the caller once the lock is released (see :func:`send`).
-            """
-            for i in sorted(pending_join):
-                if i in core.live or not ready.has(("agent", i)):
-                    pending_join.discard(i)  # back already, or its ready token went away again
-                elif presence.has(("agent", i)):  # both tokens seen (they arrive in either order)
-                    core.join(i)
-                    emit({"kind": "rejoined", "robot": i, "tick": core.tick})
-                    pending_join.discard(i)
-            ring, k = core.ring(), core.tick
-            if batch[0] is None or batch[0].ring is not ring:
-                batch[0] = StateBatch(ring=ring, tag=tag)
-            states = batch[0]
-            payloads = states.encode(tick=k, q=core.q[k], v=core.v[k])
-            tick_wall[k] = time.time()
-            last_states[:] = zip(states.index, payloads)
-            return [(state_pubs[i], data) for i, data in last_states]
-
-        def advance() -> list:
-            """The barrier of the current tick is complete (lock held): step, release the agents, then record.
-
-            Returns the states to put; the frame and a hold go by courier (off the critical path).
-            """
-            frame = core.frame() if frame_pub is not None else None
-            core.step()
-            if core.tick in hold_ticks and not core.done:
-                holding.append(core.tick)
-                courier.put(hold_pub, HOLD.pack(core.tick))
-                items = []
-            else:
-                items = publish_states()
-            if frame is not None:
-                courier.put(frame_pub, encode_frame(frame, tag=tag))
-                if core.done:
-                    courier.put(frame_pub, encode_frame(core.frame(), tag=tag))  # the final state, tick K
-            return items
-
-        realtime = spec.clock == "realtime"
-        latencies: list[float] = []  # state of tick k out -> a control for tick k in [s]
-        box.update(core=core, advance=advance, realtime=realtime)
-
-        def _nudge(tick: int, missing: list[int]) -> None:
-            """Re-send tick's states to the robots it waits for, and ask every agent to re-send its messages."""
-            with lock:
-                if core.tick != tick:
-                    return
-                items = [(state_pubs[i], data) for i, data in last_states if i in missing]
-            send(items)
-            nudge_pub.put(NUDGE.pack(tick))
-            emit({"kind": "nudge", "tick": tick, "waiting_for": missing})
-
-        def on_control(sample, i: int) -> None:
-            msg = rejects.decoded(decode, sample.payload.to_bytes(), kind=Kind.CONTROL, index=i, tag=tag)
-            if msg is None:
+    def nudge(self, tick: int, missing: list[int]) -> None:
+        """Re-send tick's states to the robots it waits for, and ask every agent to re-send its messages."""
+        with self.lock:
+            if self.core.tick != tick:
                 return
-            arrived = time.time()
-            if realtime:
-                with lock:
-                    core.on_control_newest(msg)
-                    if msg.tick <= core.tick:
-                        latencies.append(arrived - tick_wall[msg.tick])
-                return
-            with lock:
-                if msg.tick == core.tick:
-                    latencies.append(arrived - tick_wall[msg.tick])
-                items = advance() if core.on_control(msg) else []
-            send(items)
+            items = [(self.state_pubs[i], data) for i, data in self.last_states if i in missing]
+        self.send(items)
+        self.nudge_pub.put(NUDGE.pack(tick))
+        self.emit({"kind": "nudge", "tick": tick, "waiting_for": missing})
 
-        def on_go(sample) -> None:
-            try:
-                go = json.loads(sample.payload.to_bytes())
-                with go_arrived:
-                    gos[int(go["tick"])] = go
-                    go_arrived.notify_all()
-            except (ValueError, KeyError, TypeError):
-                rejects.count("go")
+    # ------------------------------------------------------------ Zenoh callbacks
 
-        subs = [session.declare_subscriber(keys.control(i), direct(lambda s, i=i: on_control(s, i)))
-                for i in range(1, n + 1)]  # one per robot: the index comes with the subscription, not the key
-        subs.append(session.declare_subscriber(keys.go(), on_go))
-        recorded = threading.Event()  # the recorder holds every frame: only then may the last ones' session close
-        subs.append(session.liveliness().declare_subscriber(
-            keys.recorded(), lambda s: recorded.set() if s.kind == zenoh.SampleKind.PUT else None, history=True))
-        alive = session.liveliness().declare_token(keys.alive("plant"))
-        everyone = {("agent", i) for i in range(1, n + 1)}
-        missing = ready.wait_for(everyone, timeout=spec_timeout_s, stop=stop)
+    def on_control(self, sample, *, robot: int) -> None:
+        msg = self.rejects.decoded(decode, sample.payload.to_bytes(), kind=Kind.CONTROL, index=robot, tag=self.tag)
+        if msg is None:
+            return
+        arrived = time.time()
+        core = self.core
+        if self.realtime:
+            with self.lock:
+                core.on_control_newest(msg)
+                if msg.tick <= core.tick:
+                    self.latencies.append(arrived - self.tick_wall[msg.tick])
+            return
+        with self.lock:
+            if msg.tick == core.tick:
+                self.latencies.append(arrived - self.tick_wall[msg.tick])
+            items = self.advance() if core.on_control(msg) else []
+        self.send(items)
+
+    def on_go(self, sample) -> None:
+        try:
+            go = json.loads(sample.payload.to_bytes())
+            with self.go_arrived:
+                self.gos[int(go["tick"])] = go
+                self.go_arrived.notify_all()
+        except (ValueError, KeyError, TypeError):
+            self.rejects.count("go")
+
+    def on_recorded(self, sample) -> None:
+        import zenoh
+
+        if sample.kind == zenoh.SampleKind.PUT:
+            self.recorded.set()
+
+    def on_agent(self, member: Member, up: bool) -> None:
+        role, i = member
+        if role != "agent":
+            return
+        if up:
+            self.on_ready(member, up)
+            return
+        items: list = []
+        with self.lock:
+            if i in self.core.live and self.core.tick < self.core.ticks:  # after the last tick, agents leave: no loss
+                self.emit({"kind": "lost", "robot": i, "tick": self.core.tick})
+                completes = self.core.lose(i)
+                items = self.advance() if completes and not self.realtime else []
+        self.send(items)
+
+    def on_ready(self, member: Member, up: bool) -> None:
+        _, i = member
+        if up and i not in self.core.live:
+            with self.lock:
+                self.pending_join.add(i)
+
+    # ------------------------------------------------------------ the main thread
+
+    def serve(self, *, spec_timeout_s: float, progress_period_s: float) -> str | None:
+        """Subscribe, wait for every agent (and the recorder), run the loop of the clock; the failure, if any."""
+        session, keys, core, stop = self.session, self.keys, self.core, self.stop
+        self.listeners = [session.declare_subscriber(keys.control(i), direct(partial(self.on_control, robot=i)))
+                          for i in range(1, core.robots + 1)]  # one per robot: the index comes with the subscription
+        self.listeners.append(session.declare_subscriber(keys.go(), self.on_go))
+        self.listeners.append(session.liveliness().declare_subscriber(keys.recorded(), self.on_recorded,
+                                                                      history=True))
+        self.alive = session.liveliness().declare_token(keys.alive("plant"))
+        missing = self.ready.wait_for({("agent", i) for i in range(1, core.robots + 1)},
+                                      timeout=spec_timeout_s, stop=stop)
         if missing and not stop.is_set():
-            failure.append(f"agents never became ready: {sorted(i for _, i in missing)}")
-        if spec.record and not failure and presence.wait_for({("recorder", None)}, timeout=spec_timeout_s, stop=stop):
-            failure.append("the recorder never joined")
-        if not failure and not stop.is_set():
-            log.info("plant: all %d agents ready; tick 0", n)
-            with lock:
-                if 0 in hold_ticks:
-                    holding.append(0)
-                    courier.put(hold_pub, HOLD.pack(0))
-                    items = []
-                else:
-                    items = publish_states()
-            send(items)
-            if realtime:
-                lateness = realtime_loop(core=core, lock=lock, stop=stop, dt=spec.dt, advance=advance, send=send,
-                                          progress=lambda tick: progress_pub.put(PROGRESS.pack(tick, time.time())),
-                                          progress_period_s=progress_period_s)
-                box["realtime_stats"] = {"lateness": lateness}
-            else:
-                barrier_loop(core=core, lock=lock, finished=finished, stop=stop, failure=failure, spec=spec,
-                              holding=holding, gos=gos, go_arrived=go_arrived, presence=presence, ready=ready,
-                              advance=advance, publish_states=publish_states, send=send, emit=emit,
-                              progress=lambda tick: progress_pub.put(PROGRESS.pack(tick, time.time())),
-                              progress_period_s=progress_period_s, nudge=lambda tick, missing: _nudge(tick, missing))
-            progress_pub.put(PROGRESS.pack(core.tick, time.time()))
-            if spec.record and core.done:
-                wait_recorded(recorded, presence=presence, stop=stop, timeout_s=RECORDED_WAIT_S)
-        undeclare_all(listeners=[*subs, *watchers], tokens=[alive], courier=courier,
-                      publishers=[progress_pub, hold_pub, nudge_pub, event_pub, *state_pubs.values(), frame_pub],
-                      lock=lock, sender=sender)
-    with lock:
-        write_trace(out / TRACE_FILE, core=core, tick_wall=tick_wall, rejects=dict(rejects.counts),
-                    extra={"latency": np.asarray(latencies), **box.get("realtime_stats", {})})
-    rejects.flush()
-    if failure:
-        raise RunError(f"plant: {failure[0]}")
-    return 0 if finished.is_set() else 1
+            return f"agents never became ready: {sorted(i for _, i in missing)}"
+        if self.spec.record and self.presence.wait_for({("recorder", None)}, timeout=spec_timeout_s, stop=stop):
+            return "the recorder never joined"
+        if stop.is_set():
+            return None
+        log.info("plant: all %d agents ready; tick 0", core.robots)
+        with self.lock:
+            items = self.hold_or_publish()
+        self.send(items)
+        failure = None
+        if self.realtime:
+            self.lateness = realtime_loop(plant=self, progress_period_s=progress_period_s)
+        else:
+            failure = BarrierWatch(plant=self, progress_period_s=progress_period_s).watch()
+        self.put_progress(core.tick)
+        if self.spec.record and core.done:
+            wait_recorded(self.recorded, presence=self.presence, stop=stop, timeout_s=RECORDED_WAIT_S)
+        return failure
+
+    def close(self, *, watchers: list) -> None:
+        undeclare_all(listeners=[*self.listeners, *watchers], tokens=[self.alive], courier=self.courier,
+                      publishers=[self.progress_pub, self.hold_pub, self.nudge_pub, self.event_pub,
+                                  *self.state_pubs.values(), self.frame_pub],
+                      lock=self.lock, sender=self.sender)
+
+    def write_trace(self, path: Path) -> None:
+        extra = {"latency": np.asarray(self.latencies)}
+        if self.lateness is not None:
+            extra["lateness"] = self.lateness
+        with self.lock:
+            write_trace(path, core=self.core, tick_wall=self.tick_wall, rejects=dict(self.rejects.counts),
+                        extra=extra)
+        self.rejects.flush()
 
 
 def wait_recorded(recorded: threading.Event, *, presence: Presence, stop: threading.Event, timeout_s: float) -> None:
