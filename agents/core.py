@@ -9,9 +9,11 @@ with plain floats: the same IEEE operations as the vectorised reference (the
 results are bit-identical), at a fraction of numpy's per-call cost on 2-vectors.
 
 Lost neighbours (docs/faults.md): under ``rewire`` the ring closes over a dead
-robot and the agent absorbs its share of the dead robot's integral, so that the
-integrals of the survivors sum to zero again (the invariant behind eq. 19);
-under ``hold`` a dead side keeps its last value; under ``decouple`` it is dropped.
+robot, and the agent gives back every share of its integral that went through
+a link with a robot now lost (:func:`swarmcore.control.integral_link_shares`),
+so that the integrals of the survivors sum to zero again (the invariant behind
+eq. 19), for any set of lost robots; under ``hold`` a dead side keeps its last
+value; under ``decouple`` it is dropped.
 """
 
 from __future__ import annotations
@@ -21,31 +23,16 @@ from collections import Counter
 from dataclasses import dataclass
 
 from swarmcore.codec import ControlMsg, CoupledMsg, StateMsg
-from swarmcore.control import Gains, LocalErrors, NeighbourErrors, integral_step, local_errors, robot_control
-from swarmcore.keys import ring_neighbours
-from swarmcore.ring import (
-    FRESH, NEXT_DECOUPLE, NEXT_FULL, NEXT_HOLD, PREV_DECOUPLE, PREV_FULL, PREV_HOLD, full_share_flags,
-    ring_distance, ring_links,
+from swarmcore.control import (
+    Gains, LocalErrors, NeighbourErrors, integral_link_shares, integral_step, local_errors, robot_control,
 )
+from swarmcore.keys import ring_neighbours
+from swarmcore.ring import FRESH, NEXT_DECOUPLE, NEXT_HOLD, PREV_DECOUPLE, PREV_HOLD, ring_distance, ring_links
 from swarmcore.trajectory import Samples
 
 AXES = (0, 1)
 PREV, NEXT = 0, 1
 MAX_HELD = 16  # most messages kept per neighbour
-
-
-def absorbed_integral(*, side: int, share: float, integral_lost: tuple[float, float],
-                      eps_side: tuple[float, float], dt: float) -> tuple[float, float]:
-    """The part of a lost neighbour's integral this robot takes over, so survivors' integrals sum to 0.
-
-    The lost robot j's integral after the last tick t its neighbours used it is
-    I_j(t) + dt (eps_j(t) - eps_{j-1}(t)). Its previous neighbour knows
-    eps_{j-1}(t) (its own eps), its next neighbour eps_j(t) (its own eps_prev);
-    each takes ``share`` of I_j(t) (1/2 when j was alone, 1 at the end of a run
-    of lost robots) and its own eps term.
-    """
-    sign = -1.0 if side == NEXT else 1.0
-    return tuple(share * integral_lost[a] + sign * dt * eps_side[a] for a in AXES)
 
 
 @dataclass(frozen=True, slots=True)
@@ -105,9 +92,11 @@ class AgentCore:
         self.v: tuple[float, float] = (0.0, 0.0)
         self.own: tuple[LocalErrors, LocalErrors] | None = None
         self.heard: dict[int, dict[int, CoupledMsg]] = {}
-        # per side: (neighbour, its coupled message we last used, our eps for that side then)
-        self.used: list[tuple[int, CoupledMsg, list[float]] | None] = [None, None]
-        self.known_lost: set[int] = set()  # robots this agent has seen die
+        # per robot j: the part of our integral stepped through links with j (integral_link_shares),
+        # since j's current process joined; given back when j is lost
+        self.link_shares: dict[int, list[float]] = {}
+        self.gone: set[int] = set()  # robots heard lost (liveliness) and not linked to since
+        self.released: dict[int, list[float]] = {}  # given back for a lost neighbour, until the rewire over it
         self.last_control_tick = -1
         self.stats: Counter[str] = Counter()
         self.events: list[dict] = []  # reactions worth an event, drained by the shell
@@ -173,54 +162,64 @@ class AgentCore:
         return True
 
     def neighbour_lost(self, j: int, live: set[int]) -> None:
-        """Robot j's agent is gone (liveliness): close the ring over it now if it is a neighbour."""
+        """Robot j's agent is gone (liveliness): give back its links' shares; close the ring over it now
+        if this agent is waiting on it.
+
+        Closing the ring in the middle of a tick, the new side is decoupled for this tick: the robot
+        there may have stepped this tick with j, so neither end steps through the new link before the next.
+        """
+        self.gone.add(j)
         prev, nxt, _ = self.links
+        taken = self._give_back(j)
+        if j not in (prev, nxt) and any(taken):  # an old link's shares (a robot rejoined between us since)
+            self.events.append({"kind": "released", "robot": self.index, "lost": j, "tick": self.tick,
+                                "absorbed": [round(x, 12) for x in taken]})
+        elif any(taken):
+            self.released[j] = taken  # reported with the rewire over j
         waiting = self.tick is not None and self.last_control_tick < self.tick
-        dead = set(range(1, self.robots + 1)) - live - {self.index}
-        newly, self.known_lost = dead - self.known_lost, self.known_lost | dead
         if j not in (prev, nxt) or not waiting:
             return  # not stuck on j: the plant's next state brings the new ring
         new_prev, new_next, new_flags = ring_links(i=self.index, live=live | {self.index}, robots=self.robots,
                                                    policy=self.policy)
-        new_flags |= full_share_flags(i=self.index, prev=new_prev, nxt=new_next, newly_lost=newly,
-                                      robots=self.robots)
+        if self.policy == "rewire":
+            new_flags |= (PREV_DECOUPLE if new_prev != prev else 0) | (NEXT_DECOUPLE if new_next != nxt else 0)
         self.set_links(new_prev, new_next, new_flags)
 
+    def _give_back(self, j: int) -> list[float]:
+        """Take out of our integral (at the next step) what went through links with robot j (rewire only)."""
+        shares = self.link_shares.pop(j, None)
+        if shares is None or self.policy != "rewire" or not self.absorb_lost_integral:
+            return [0.0, 0.0]
+        taken = [-x for x in shares]
+        self.absorb = [self.absorb[a] + taken[a] for a in AXES]
+        return taken
+
     def set_links(self, prev: int, nxt: int, flags: int) -> None:
-        """Take the ring neighbours for this tick; on a rewire over lost robots, absorb their integral."""
+        """Take the ring neighbours for this tick; on a rewire over lost robots, give back their links' shares."""
         old_prev, old_next, _ = self.links
+        self.links = (prev, nxt, flags)
         if prev == old_prev and nxt == old_next:  # every tick but a rewire's
-            self.links = (prev, nxt, flags & ~(PREV_FULL | NEXT_FULL))
             return
         for side, old, new in ((PREV, old_prev, prev), (NEXT, old_next, nxt)):
             if old == new:
                 continue
+            self.gone.discard(new)
             forward = side == NEXT
             farther = (ring_distance(frm=self.index, to=new, robots=self.robots, forward=forward)
                        > ring_distance(frm=self.index, to=old, robots=self.robots, forward=forward))
-            used = self.used[side]
-            if farther and self.policy == "rewire" and used is not None and used[0] == old:
-                share = 1.0 if flags & (NEXT_FULL if forward else PREV_FULL) else 0.5
-                heard = used[1]  # the lost robot's last coupled message we used: I_j = (E_j - w_j) / beta
-                integral_lost = tuple((heard.E[a] - heard.w[a]) / self.gains.beta if self.gains.beta else 0.0
-                                      for a in AXES)
-                taken = absorbed_integral(side=side, share=share, integral_lost=integral_lost,
-                                          eps_side=tuple(used[2]), dt=self.dt)
-                if self.absorb_lost_integral:
-                    self.absorb = [self.absorb[a] + taken[a] for a in AXES]
+            if farther or old in self.gone:
+                taken = [x + y for x, y in zip(self._give_back(old), self.released.pop(old, [0.0, 0.0]))]
                 self.events.append({"kind": "rewired", "robot": self.index, "lost": old, "to": new,
                                     "tick": self.tick, "absorbed": [round(x, 12) for x in taken]})
-            elif not farther:
+            else:
                 self.events.append({"kind": "rejoined-link", "robot": self.index, "to": new, "tick": self.tick})
-            self.used[side] = None
-        self.links = (prev, nxt, flags & ~(PREV_FULL | NEXT_FULL))
 
     def _restart(self, tick: int) -> None:
         self.integral, self.absorb = [0.0, 0.0], [0.0, 0.0]
         for history in self.heard.values():  # neighbours may already have sent this very tick
             for old in [t for t in history if t < tick]:
                 del history[old]
-        self.used = [None, None]
+        self.link_shares, self.released = {}, {}
         self.own, self.tick = None, None
         self.last_control_tick = tick - 1
         self.events.append({"kind": "fresh-start", "robot": self.index, "tick": tick})
@@ -289,19 +288,21 @@ class AgentCore:
         refs = self.samples[k]
         # on the realtime clock an agent can skip ticks (the plant held its last control meanwhile)
         dt = self.dt * (k - self.last_control_tick) if self.realtime and self.last_control_tick >= 0 else self.dt
-        tau, eps, eps_prev = [0.0, 0.0], [0.0, 0.0], [0.0, 0.0]
+        prev, nxt, _ = self.links
+        tau = [0.0, 0.0]
+        next_share = self.link_shares.setdefault(nxt, [0.0, 0.0]) if nxt != self.index else [0.0, 0.0]
+        prev_share = self.link_shares.setdefault(prev, [0.0, 0.0]) if prev != self.index else [0.0, 0.0]
+        eps = [0.0, 0.0]
         for a in AXES:
             out = robot_control(ref=refs[a], v=self.v[a], own=self.own[a], prev=prev_val[0][a],
                                 next=next_val[0][a], gains=self.gains)
             stepped = integral_step(integral=self.integral[a], eps=out.eps, eps_prev=out.eps_prev, dt=dt)
             self.integral[a] = stepped + self.absorb[a] if self.absorb[a] else stepped
-            tau[a], eps[a], eps_prev[a] = out.tau, out.eps, out.eps_prev
+            via_next, via_prev = integral_link_shares(eps=out.eps, eps_prev=out.eps_prev, dt=dt)
+            next_share[a] += via_next
+            prev_share[a] += via_prev
+            tau[a], eps[a] = out.tau, out.eps
         self.absorb = [0.0, 0.0]
-        prev, nxt, _ = self.links
-        if prev_val[1]:
-            self.used[PREV] = (prev, self.heard[prev][k], eps_prev)
-        if next_val[1]:
-            self.used[NEXT] = (nxt, self.heard[nxt][k], eps)
         self.last_control_tick = k
         keep = k - max(self.faults.delay_ticks, 1)
         for history in self.heard.values():

@@ -12,7 +12,7 @@ import numpy as np
 from swarmcore.batchcodec import Frame
 from swarmcore.codec import ControlMsg, StateMsg
 from swarmcore.dynamics import zoh_step
-from swarmcore.ring import FRESH, full_share_flags, ring_links
+from swarmcore.ring import FRESH, ring_links
 from swarmcore.scenario import Disturbance
 from swarmcore.simulation import disturbance_acceleration
 from swarmcore.specs import PlantSpec
@@ -56,7 +56,6 @@ class PlantCore:
 
     def links(self, i: int) -> tuple[int, int, int]:
         prev, nxt, flags = ring_links(i=i, live=self.live, robots=self.robots, policy=self.spec.neighbour_policy)
-        flags |= full_share_flags(i=i, prev=prev, nxt=nxt, newly_lost=self.lost_now, robots=self.robots)
         return prev, nxt, flags | (FRESH if i in self.fresh else 0)
 
     def ring(self) -> dict[int, tuple[int, int, int]]:

@@ -154,6 +154,18 @@ def integral_step(*, integral: np.ndarray, eps: np.ndarray, eps_prev: np.ndarray
     return integral + dt * (eps - eps_prev)
 
 
+def integral_link_shares(*, eps: np.ndarray, eps_prev: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """The integral step of eq. (7) split by ring link: (next link's share dt eps_i, previous link's -dt eps_{i-1}).
+
+    Robot i's integral changes by ``dt (eps_i - eps_{i-1})`` per tick (:func:`integral_step`). The
+    share ``dt eps_i`` is carried by the link to robot i+1, whose own step holds the same term with
+    the opposite sign (its ``-dt eps_{(i+1)-1}``); so the integrals of a ring sum to zero, the
+    condition behind eq. (19). Summed over a link's life, the shares are what robot i must give
+    back when the robot at the other end of that link is lost (docs/faults.md).
+    """
+    return dt * eps, -dt * eps_prev
+
+
 def local_errors(
     *, ref: ReferenceSample, q: np.ndarray, v: np.ndarray, integral: np.ndarray, beta: float
 ) -> LocalErrors:

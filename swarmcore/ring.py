@@ -12,24 +12,6 @@ NEXT_HOLD = 2
 PREV_DECOUPLE = 4  # drop the coupling with the previous neighbour
 NEXT_DECOUPLE = 8
 FRESH = 16  # the agent (re)starts at this tick: fresh integral, no history
-PREV_FULL = 32  # the previous side lost a run of >= 2 robots at once: take the adjacent one's whole integral
-NEXT_FULL = 64
-
-
-def gap(*, i: int, to: int, robots: int, forward: bool) -> list[int]:
-    """Robots strictly between i and ``to`` going forward or backward."""
-    steps = ring_distance(frm=i, to=to, robots=robots, forward=forward)
-    return [(i - 1 + (k if forward else -k)) % robots + 1 for k in range(1, steps)]
-
-
-def full_share_flags(*, i: int, prev: int, nxt: int, newly_lost: set[int], robots: int) -> int:
-    """PREV_FULL / NEXT_FULL where the robots lost just now between i and its neighbour are 2 or more."""
-    flags = 0
-    if len(newly_lost & set(gap(i=i, to=prev, robots=robots, forward=False))) >= 2:
-        flags |= PREV_FULL
-    if len(newly_lost & set(gap(i=i, to=nxt, robots=robots, forward=True))) >= 2:
-        flags |= NEXT_FULL
-    return flags
 
 
 def ring_distance(*, frm: int, to: int, robots: int, forward: bool) -> int:

@@ -1,41 +1,68 @@
 """The agent and plant state machines wired together in one process (no Zenoh).
 
 Messages are delivered synchronously, in order; a killed robot's core is just
-dropped and its neighbours are told, as liveliness would. Used to test the
-ring algorithms (rewire, absorption) deterministically and fast.
+dropped and its neighbours are told, as liveliness would; a returning robot is
+a new core that the plant admits with a fresh start, as after a restart. Used to
+test the ring algorithms (rewire, hand-back of integral shares) deterministically
+and fast.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
 from agents.core import AgentCore
 from plant.core import PlantCore
 from swarmcore.scenario import Scenario
+from swarmcore.formation import Reference
 from swarmcore.simulation import controller_references, formation_references, initial_state
 from swarmcore.specs import PlantSpec
 from swarmcore.trajectory import pack_reference, unpack_reference
 
 
-def run_bus(scenario: Scenario, *, kills: dict[int, list[int]], absorb: bool = True, policy: str = "rewire"):
-    """Run with robots killed just before the given ticks; returns the plant core at the end."""
+@dataclass(frozen=True, slots=True)
+class BusRun:
+    """The plant core at the end, the formation, and the sum of the live robots' integrals after each tick."""
+
+    plant: PlantCore
+    formation: Reference
+    integral_sums: np.ndarray  # (K, 2): sum over live agents of I_i after tick k's step
+    integral_scale: np.ndarray  # (K,): the largest |I_i| after tick k's step (what rounding is relative to)
+
+    def survivors_final_error(self, survivors: list[int]) -> float:
+        """Largest final position error [m] of the given robots."""
+        rows = [i - 1 for i in survivors]
+        return float(np.linalg.norm(self.formation.q_d[-1, rows] - self.plant.q[-1, rows], axis=-1).max())
+
+
+def run_bus(scenario: Scenario, *, kills: dict[int, list[int]], returns: dict[int, list[int]] | None = None,
+            absorb: bool = True, policy: str = "rewire") -> BusRun:
+    """Run with robots killed just before the ticks in ``kills``, back (fresh) just before those in ``returns``."""
     n, K, dt = scenario.swarm.robots, scenario.swarm.ticks, scenario.swarm.dt
     formation = formation_references(scenario)
     controller = controller_references(scenario, formation)
     q0, v0 = initial_state(scenario, formation)
     plant = PlantCore(PlantSpec(robots=n, dt=dt, ticks=K, q0=q0.tolist(), v0=v0.tolist(), disturbances=[],
                                 tick_deadline_s=1.0, record=False, neighbour_policy=policy))
-    agents = {}
-    for i in range(1, n + 1):
-        samples = unpack_reference(pack_reference(controller, row=i - 1), ticks=K)
-        agents[i] = AgentCore(index=i, robots=n, samples=samples, gains=scenario.gains(), dt=dt, policy=policy,
-                              absorb_lost_integral=absorb)
+    samples = {i: unpack_reference(pack_reference(controller, row=i - 1), ticks=K) for i in range(1, n + 1)}
+
+    def new_agent(i: int) -> AgentCore:
+        return AgentCore(index=i, robots=n, samples=samples[i], gains=scenario.gains(), dt=dt, policy=policy,
+                         absorb_lost_integral=absorb)
+
+    agents = {i: new_agent(i) for i in range(1, n + 1)}
+    sums, scale = np.zeros((K, 2)), np.zeros(K)
     while not plant.done:
         for j in kills.get(plant.tick, []):
             del agents[j]
             plant.lose(j)
             for core in agents.values():
                 core.neighbour_lost(j, set(agents))
+        for j in (returns or {}).get(plant.tick, []):
+            agents[j] = new_agent(j)
+            plant.join(j)
         coupled = [agents[m.index].on_state(m) for m in plant.states()]
         for c in coupled:
             for core in agents.values():
@@ -46,10 +73,7 @@ def run_bus(scenario: Scenario, *, kills: dict[int, list[int]], absorb: bool = T
             assert control is not None, f"robot {core.index} stuck at tick {plant.tick}"
             plant.on_control(control)
         assert plant.complete
+        integrals = np.array([core.integral for core in agents.values()])
+        sums[plant.tick], scale[plant.tick] = integrals.sum(axis=0), np.abs(integrals).max()
         plant.step()
-    return plant, formation
-
-
-def survivors_final_error(plant: PlantCore, formation, survivors: list[int]) -> float:
-    rows = [i - 1 for i in survivors]
-    return float(np.linalg.norm(formation.q_d[-1, rows] - plant.q[-1, rows], axis=-1).max())
+    return BusRun(plant=plant, formation=formation, integral_sums=sums, integral_scale=scale)

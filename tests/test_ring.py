@@ -2,15 +2,22 @@
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
-from agents.core import NEXT, PREV, absorbed_integral
+from swarmcore.control import integral_link_shares, integral_step
 from swarmcore.ring import NEXT_DECOUPLE, NEXT_HOLD, PREV_HOLD, nearest_live, ring_links
 from swarmcore.scenario import parse_scenario
 from swarmcore.simulation import simulate
-from tests.bus import run_bus, survivors_final_error
+from tests.bus import run_bus
 
 SEVEN = {"swarm": {"robots": 7, "dt": 0.005, "duration": 4.0, "seed": 1}, "formation": {"angle_offset": 10.0},
          "initial": {"position_noise": 0.05}}
+
+
+def rounding(result) -> float:
+    """The sum's rounding bound: one ulp of the largest integral per tick (a leak is ~1e10 times larger)."""
+    return len(result.integral_scale) * np.finfo(float).eps * result.integral_scale.max()
 
 
 def test_nearest_live_wraps_around_the_ring():
@@ -27,12 +34,13 @@ def test_ring_links_per_policy():
     assert ring_links(i=2, live=live, robots=5, policy="decouple") == (1, 3, NEXT_DECOUPLE)
 
 
-def test_absorbed_shares_add_up_to_the_lost_virtual_integral():
-    # lost robot j: I_j = 0.4, eps_j = 0.3 (known to j+1 as its eps_prev), eps_{j-1} = -0.1 (j-1's eps)
-    I, dt = 0.4, 0.01
-    prev_takes = absorbed_integral(side=NEXT, share=0.5, integral_lost=(I, I), eps_side=(-0.1, -0.1), dt=dt)
-    next_takes = absorbed_integral(side=PREV, share=0.5, integral_lost=(I, I), eps_side=(0.3, 0.3), dt=dt)
-    assert np.allclose(np.add(prev_takes, next_takes), I + dt * (0.3 - (-0.1)))
+def test_link_shares_add_up_to_the_integral_step_and_cancel_across_a_link():
+    dt, eps_i, eps_prev = 0.01, 0.3, -0.1
+    via_next, via_prev = integral_link_shares(eps=eps_i, eps_prev=eps_prev, dt=dt)
+    assert via_next + via_prev == pytest.approx(integral_step(integral=0.0, eps=eps_i, eps_prev=eps_prev, dt=dt))
+    # robot i+1 sees the same sync error eps_i as its eps_prev: its share of that link is the opposite
+    _, next_robots_share = integral_link_shares(eps=0.7, eps_prev=eps_i, dt=dt)
+    assert via_next + next_robots_share == 0.0
 
 
 SEEDS = range(10)
@@ -41,12 +49,12 @@ SEEDS = range(10)
 @pytest.fixture(scope="module", params=SEEDS, ids=lambda seed: f"seed{seed}")
 def seven(request):
     scenario = parse_scenario({**SEVEN, "swarm": {**SEVEN["swarm"], "seed": request.param}})
-    plain = run_bus(scenario, kills={})
-    return scenario, plain
+    return scenario, run_bus(scenario, kills={})
 
 
-def survivors_integral_sum(plant, formation, scenario, survivors: list[int], since: int) -> float:
+def survivors_integral_sum(run, scenario, survivors: list[int], since: int) -> float:
     """max over ticks k >= since of |sum_i I_i(k)| over the survivors, with I_i = (E_i - c_i e_i) / beta (eq. 7)."""
+    plant, formation = run.plant, run.formation
     rows = [i - 1 for i in survivors]
     e = formation.q_d[:-1] - plant.q[:-1]
     integral = (plant.E - formation.c[:-1] * e) / scenario.gains().beta
@@ -54,34 +62,101 @@ def survivors_integral_sum(plant, formation, scenario, survivors: list[int], sin
 
 
 def test_bus_without_faults_equals_the_reference(seven):
-    scenario, (plant, _) = seven
+    scenario, plain = seven
     ref = simulate(scenario)
-    assert np.array_equal(plant.q, ref.q) and np.array_equal(plant.v, ref.v)
+    assert np.array_equal(plain.plant.q, ref.q) and np.array_equal(plain.plant.v, ref.v)
 
 
 def test_rewire_keeps_the_papers_convergence_and_a_naive_one_does_not(seven):
     """Robot 3 killed at tick 100: with the absorbed integral the survivors' integrals sum to 0 (the invariant
     behind eq. 19) and they end as close as the fault-free run (within 2x; 0.8-1.5x on seeds 0-9); without it
     the sum is the lost robot's integral (3e-4 to 4e-3 on seeds 0-9), an offset that never decays."""
-    scenario, (plain, formation) = seven
+    scenario, plain = seven
     survivors = [1, 2, 4, 5, 6, 7]
-    assert survivors_integral_sum(plain, formation, scenario, list(range(1, 8)), 0) < 1e-14
-    fault_free = survivors_final_error(plain, formation, survivors)
+    assert survivors_integral_sum(plain, scenario, list(range(1, 8)), 0) < 1e-14
+    fault_free = plain.survivors_final_error(survivors)
     fixed = run_bus(scenario, kills={100: [3]})
     naive = run_bus(scenario, kills={100: [3]}, absorb=False)
-    assert survivors_final_error(*fixed, survivors) < 2 * fault_free
-    assert survivors_integral_sum(*fixed, scenario, survivors, 101) < 1e-14
-    assert survivors_integral_sum(*naive, scenario, survivors, 101) > 1e-4
+    assert fixed.survivors_final_error(survivors) < 2 * fault_free
+    assert survivors_integral_sum(fixed, scenario, survivors, 101) < 1e-14
+    assert survivors_integral_sum(naive, scenario, survivors, 101) > 1e-4
 
 
 def test_two_neighbours_and_all_but_three_killed_still_converge(seven):
     """Against the fault-free run's error of the same survivors, factor 1.5 (observed at most 1.0 on seeds 0-9)."""
-    scenario, (plain, formation) = seven
+    scenario, plain = seven
     two = run_bus(scenario, kills={100: [3, 4]})
     three = run_bus(scenario, kills={60: [2, 3], 120: [5, 6]})
     one_by_one = run_bus(scenario, kills={60: [2], 80: [3], 100: [5], 120: [6]})
-    for (plant, _), survivors, since in ((two, [1, 2, 5, 6, 7], 101), (three, [1, 4, 7], 121),
-                                         (one_by_one, [1, 4, 7], 121)):
-        assert survivors_final_error(plant, formation, survivors) < 1.5 * survivors_final_error(plain, formation,
-                                                                                              survivors)
-        assert survivors_integral_sum(plant, formation, scenario, survivors, since) < 1e-14
+    for result, survivors, since in ((two, [1, 2, 5, 6, 7], 101), (three, [1, 4, 7], 121),
+                                     (one_by_one, [1, 4, 7], 121)):
+        assert result.survivors_final_error(survivors) < 1.5 * plain.survivors_final_error(survivors)
+        assert survivors_integral_sum(result, scenario, survivors, since) < 1e-14
+
+
+@pytest.mark.parametrize("kills, survivors", [
+    ({100: [3, 4]}, [1, 2, 5, 6, 7]),
+    ({100: [2, 3, 4]}, [1, 5, 6, 7]),  # a run of three: the middle robot's integral used to be lost
+    ({100: [2, 3, 4, 5, 6]}, [1, 7]),
+    ({100: [1, 2, 3, 4, 5, 6]}, [7]),  # one survivor: its integral must come back to zero
+    ({60: [2, 3], 120: [5, 6]}, [1, 4, 7]),
+    ({60: [2], 80: [3], 100: [5], 120: [6]}, [1, 4, 7]),
+    ({100: [3], 101: [4], 102: [2]}, [1, 5, 6, 7]),  # one tick apart: no live robot between them
+])
+def test_any_set_of_lost_robots_keeps_the_integrals_summing_to_zero(kills, survivors):
+    scenario = parse_scenario(SEVEN)
+    plain = run_bus(scenario, kills={})
+    result = run_bus(scenario, kills=kills)
+    assert np.abs(result.integral_sums).max() <= rounding(result)
+    assert result.survivors_final_error(survivors) < 3 * plain.survivors_final_error(survivors)
+    naive = run_bus(scenario, kills=kills, absorb=False)
+    assert np.abs(naive.integral_sums).max() > 1e6 * rounding(naive)  # what is at stake
+
+
+LONG = {**SEVEN, "swarm": {**SEVEN["swarm"], "duration": 6.0}}
+LAST_EVENT_TICK = 300  # events in the first 1.5 s of 6 s: the swarm has time to converge again
+CONVERGED_M = 1e-3  # [m] a robot back from 0.1-1.5 s of braking is this close to its target at 6 s
+
+
+@st.composite
+def schedules(draw):
+    """Robots of an n-ring lost and back at random ticks (kills only of live robots, one always left)."""
+    n = draw(st.integers(min_value=3, max_value=7))
+    live, kills, returns = set(range(1, n + 1)), {}, {}
+    ticks = st.lists(st.integers(min_value=1, max_value=LAST_EVENT_TICK), min_size=1, max_size=6, unique=True)
+    for tick in sorted(draw(ticks)):
+        dead = sorted(set(range(1, n + 1)) - live)
+        if dead and draw(st.booleans()):
+            back = draw(st.lists(st.sampled_from(dead), min_size=1, max_size=len(dead), unique=True))
+            returns.setdefault(tick, []).extend(back)
+            live |= set(back)
+        elif len(live) > 1:
+            lost = draw(st.lists(st.sampled_from(sorted(live)), min_size=1, max_size=len(live) - 1, unique=True))
+            kills.setdefault(tick, []).extend(lost)
+            live -= set(lost)
+    return n, kills, returns, sorted(live)
+
+
+@pytest.fixture(scope="module")
+def fault_free_by_size():
+    runs = {}
+
+    def fault_free(n):
+        if n not in runs:
+            scenario = parse_scenario({**LONG, "swarm": {**LONG["swarm"], "robots": n}})
+            runs[n] = scenario, run_bus(scenario, kills={})
+        return runs[n]
+    return fault_free
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(schedule=schedules())
+def test_random_loss_and_return_schedules_keep_the_invariant_and_converge(fault_free_by_size, schedule):
+    n, kills, returns, live = schedule
+    scenario, plain = fault_free_by_size(n)
+    result = run_bus(scenario, kills=kills, returns=returns)
+    assert np.abs(result.integral_sums).max() <= rounding(result), (kills, returns)
+    # a robot back from braking starts far off and pulls its neighbours: all converge, later
+    assert result.survivors_final_error(live) < CONVERGED_M, (kills, returns)
+    if not returns:  # losses only: the survivors end where the fault-free swarm does
+        assert result.survivors_final_error(live) < 10 * plain.survivors_final_error(live), kills
