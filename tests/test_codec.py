@@ -10,7 +10,9 @@ import pytest
 from hypothesis import given, strategies as st
 
 from swarmcore.batchcodec import STATE_RECORD, Frame, StateBatch, decode_frame, encode_frame, frame_size
-from swarmcore.codec import SIZES, ControlMsg, CoupledMsg, DecodeError, Kind, StateMsg, decode, encode, run_tag
+from swarmcore.codec import (
+    SIZES, ControlMsg, CoupledMsg, DecodeError, Kind, StateMsg, check_header, decode, encode, run_tag,
+)
 from swarmcore.formation import Reference
 from swarmcore.trajectory import FIELDS, pack_reference, unpack_reference
 
@@ -163,3 +165,42 @@ def test_reference_pack_round_trip(rows):
             assert (getattr(x, name), getattr(y, name)) == (table[k, f, 0], table[k, f, 1])
     with pytest.raises(ValueError):
         unpack_reference(pack_reference(ref, row=0), ticks=len(rows))
+
+
+@pytest.mark.parametrize("kind", list(KIND.values()), ids=lambda k: k.name.lower())
+@pytest.mark.parametrize("where,fmt,value,reason,message", [
+    (0, "<2s", b"XX", "magic", "magic"),
+    (2, "<B", 9, "version", "version: 9, expected 1"),
+    (4, "<H", 4, "index", "index: 4 on the key of robot 3"),
+    (6, "<I", run_tag("other-run"), "run", "run: message of another run"),
+])
+def test_every_kind_rejects_each_header_defect_with_its_message(kind, where, fmt, value, reason, message):
+    msg = {Kind.STATE: StateMsg(3, 7, (1.0, 2.0), (3.0, 4.0), 2, 4, 0),
+           Kind.COUPLED: CoupledMsg(3, 7, (1.0, 2.0), (3.0, 4.0), (5.0, 6.0)),
+           Kind.CONTROL: ControlMsg(3, 7, (1.0, 2.0), (3.0, 4.0), (5.0, 6.0))}[kind]
+    with pytest.raises(DecodeError) as info:
+        decode(corrupt(encode(msg, tag=TAG), where, fmt, value), kind=kind, index=3, tag=TAG)
+    assert (info.value.reason, str(info.value)) == (reason, message)
+
+
+def test_size_and_kind_defects_name_what_was_expected():
+    data = encode(ControlMsg(index=3, tick=7, tau=(1.0, 2.0), eps=(0.0, 0.0), E=(0.0, 0.0)), tag=TAG)
+    with pytest.raises(DecodeError, match=r"^size: 63 bytes, expected 64$"):
+        decode(data[:-1], kind=Kind.CONTROL, index=3, tag=TAG)
+    with pytest.raises(DecodeError, match=r"^kind: 3, expected 2$"):
+        decode(data, kind=Kind.COUPLED, index=3, tag=TAG)
+    with pytest.raises(DecodeError, match=r"^size: 10 bytes, expected 64$"):
+        check_header(data[:10], size=64, kind=Kind.CONTROL, tag=TAG)
+    assert str(DecodeError("nonfinite")) == "nonfinite" and DecodeError("nonfinite").reason == "nonfinite"
+    with pytest.raises(TypeError, match="^cannot encode Frame$"):
+        encode(Frame(0, *[np.zeros(1)] * 2, *[np.zeros((1, 2))] * 5), tag=TAG)
+
+
+def test_a_message_of_another_run_is_rejected_whatever_its_tick():
+    """Even a tick that happens to equal this run's tag (the header is checked field by field)."""
+    other = run_tag("other-run")
+    for k in (0, TAG, other):
+        data = encode(CoupledMsg(index=3, tick=k, w=(1.0, 2.0), dw=(3.0, 4.0), E=(5.0, 6.0)), tag=other)
+        with pytest.raises(DecodeError) as info:
+            decode(data, kind=Kind.COUPLED, index=3, tag=TAG)
+        assert info.value.reason == "run"

@@ -22,7 +22,8 @@ from swarmcore.faults import Delay, Freeze, Garbage, Kill, Loss, Restart
 from swarmcore.formation import Reference
 from swarmcore.metrics import error_series, robot_metrics
 from swarmcore.ring import FRESH
-from swarmcore.scenario import parse_scenario
+from swarmcore.scenario import Disturbance, parse_scenario
+from swarmcore.simulation import disturbance_acceleration, formation_references
 
 # ------------------------------------------------------------------ golden bytes
 
@@ -314,3 +315,28 @@ def test_a_delayed_agent_uses_the_message_of_k_minus_lag():
     reference_core.on_coupled(coupled(3, 3))
     assert outs[0].tau == reference_core.try_control().tau
     assert outs[0].tau != outs[1].tau and delayed.stats["late"] == 2
+
+
+def test_final_position_and_velocity_are_those_of_the_last_tick():
+    rng = np.random.default_rng(1)
+    q, v = rng.normal(size=(5, 4, 2)), rng.normal(size=(5, 4, 2))
+    ref = reference(np.ones((5, 4, 2)), np.zeros((5, 4, 2)))
+    for i, m in enumerate(robot_metrics(q=q, v=v, controller=ref, formation=ref)):
+        assert m.final_position == tuple(q[-1, i]) and m.final_velocity == tuple(v[-1, i])
+
+
+def test_overlapping_disturbances_on_one_robot_add_up():
+    pushes = (Disturbance(robot=2, start=0.0, duration=1.0, force=(1.0, 2.0)),
+              Disturbance(robot=2, start=0.5, duration=1.0, force=(10.0, 20.0)),
+              Disturbance(robot=3, start=0.5, duration=0.1, force=(-1.0, 0.0)))
+    at = lambda t: disturbance_acceleration(disturbances=pushes, t=t, robots=3).tolist()  # noqa: E731
+    assert at(0.25) == [[0.0, 0.0], [1.0, 2.0], [0.0, 0.0]]
+    assert at(0.5) == [[0.0, 0.0], [11.0, 22.0], [-1.0, 0.0]]
+    assert at(1.0) == [[0.0, 0.0], [10.0, 20.0], [0.0, 0.0]] and at(1.5) == [[0.0, 0.0]] * 3
+
+
+def test_formation_references_of_some_robots_are_their_rows_of_all():
+    scenario = parse_scenario({"swarm": {"robots": 6, "dt": 0.01, "duration": 0.3}, "formation": {"angle_offset": 10.0}})
+    every, some = formation_references(scenario), formation_references(scenario, np.array([2, 5]))
+    for name in ("q_d", "dq_d", "ddq_d", "c", "dc", "ddc"):
+        assert np.array_equal(getattr(some, name), getattr(every, name)[:, [1, 4]]), name
