@@ -4,12 +4,21 @@ from __future__ import annotations
 
 import csv
 import io
+import json
 from dataclasses import dataclass
 from pathlib import Path
 
 from swarmcore.metrics import RobotMetrics
 from swarmcore.scenario import Scenario
+from experiments.grid import Axis
 from experiments.reference import run_reference
+from experiments.sweep import FAILED, SweepResult
+from swarmcore.errors import RunError
+from swarmcore.overrides import Override
+from swarmcore.scenario import MODES
+
+MODE_KEY = "control.mode"
+POLICY_KEY = "policy.neighbour"
 
 COLUMNS = (
     ("robot", "Robot"),
@@ -69,30 +78,58 @@ POLICY_COLUMNS = (("policy", "lost-neighbour policy"), ("final_position_error", 
                   ("max_formation_error", "survivors' max formation error after the faults"))
 
 
-def compare_policies(scenario: Scenario, *, out: Path) -> list[dict[str, object]]:
-    """Run the scenario's faults distributed under each lost-neighbour policy; writes policies.md/.csv."""
-    from dataclasses import replace
-
-    from orchestrator.runner import run
-    from swarmcore.errors import ConfigError
-    from swarmcore.faults import NEIGHBOUR_POLICIES
-
-    if not scenario.faults:
-        raise ConfigError(f"{scenario.name}: --policies needs a scenario with [[faults]] (e.g. a kill)")
-    rows = []
-    for policy in NEIGHBOUR_POLICIES:
-        result = run(replace(scenario, policy=replace(scenario.policy, neighbour=policy)),
-                     out=out / f"policy-{policy}", progress=False)
-        rows.append({"policy": policy, **{k: result.survivors[k] for k, _ in POLICY_COLUMNS[1:]}})
+def _write_policies(rows: list[dict[str, object]], *, name: str, out: Path) -> None:
     head = "| " + " | ".join(h for _, h in POLICY_COLUMNS) + " |"
     rule = "|---|" + "---:|" * (len(POLICY_COLUMNS) - 1)
     body = ["| " + " | ".join(str(r["policy"]) if k == "policy" else f"{r[k]:.3e}" for k, _ in POLICY_COLUMNS)
             + " |" for r in rows]
-    (out / "policies.md").write_text("\n".join([f"## Lost-neighbour policies: {scenario.name}", "", head, rule,
+    (out / "policies.md").write_text("\n".join([f"## Lost-neighbour policies: {name}", "", head, rule,
                                                 *body, ""]), encoding="utf-8")
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=[k for k, _ in POLICY_COLUMNS], lineterminator="\n")
     writer.writeheader()
     writer.writerows(rows)
     (out / "policies.csv").write_text(buf.getvalue(), encoding="utf-8")
-    return rows
+
+
+def table1_from_sweep(result: SweepResult) -> Comparison:
+    """Table 1 from a sweep over control.mode: each cell's summary.json per-robot metrics."""
+    by_mode = {}
+    for row in result.rows:
+        doc = json.loads((result.out / "cells" / row["cell"] / "run" / "summary.json").read_text(encoding="utf-8"))
+        by_mode[row[MODE_KEY]] = [RobotMetrics(**{**r, "final_position": tuple(r["final_position"]),
+                                                  "final_velocity": tuple(r["final_velocity"])})
+                                  for r in (_metric_fields(r) for r in doc["per_robot"])]
+    return Comparison(sync=by_mode["sync"], nonsync=by_mode["nonsync"])
+
+
+def _metric_fields(row: dict) -> dict:
+    names = RobotMetrics.__dataclass_fields__
+    return {k: v for k, v in row.items() if k in names}
+
+
+def compare_sweep(scenario: str | Path, *, overrides: tuple[Override, ...] = (), out: Path,
+                  policies: bool = False, progress: bool = False) -> SweepResult:
+    """`swarm compare`: a two-cell sweep over the control law (in-process), or over the lost-neighbour
+    policies (distributed, one at a time); results.csv/.parquet like any sweep, and Table 1
+    (table1.md/.csv) or policies.md/.csv."""
+    from experiments.sweep import sweep
+    from swarmcore.faults import NEIGHBOUR_POLICIES
+
+    fixed = [Axis(key=o.key, values=(o.text,)) for o in overrides]
+    swept = Axis(key=POLICY_KEY, values=NEIGHBOUR_POLICIES) if policies else Axis(key=MODE_KEY, values=MODES)
+    result = sweep(scenarios=[scenario], axes=[swept, *fixed], out=out, distributed=policies, jobs=1 if policies
+                   else None, progress=progress)
+    failed = [r for r in result.rows if r["status"] in FAILED]
+    if failed:
+        raise RunError(f"compare: cell {failed[0]['cell']} {failed[0]['status']}: {failed[0]['reason']}")
+    name = Path(scenario).stem
+    if policies:
+        rows = [{"policy": r[POLICY_KEY], **{k: r[f"survivors_{k}"] for k, _ in POLICY_COLUMNS[1:]}}
+                for r in result.rows]
+        _write_policies(rows, name=name, out=out)
+    else:
+        table = table1_from_sweep(result)
+        (out / "table1.md").write_text(table.markdown(f"Table 1: {name}"), encoding="utf-8")
+        (out / "table1.csv").write_text(table.csv(), encoding="utf-8")
+    return result

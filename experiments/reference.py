@@ -44,8 +44,16 @@ def gain_condition_warning(scenario: Scenario) -> str | None:
             f"for robot {i + 1} at t = {t:.3f} s (convergence is not guaranteed)")
 
 
+def write_reference_trace(path: Path, *, scenario: Scenario, trajectory: Trajectory) -> None:
+    """trace.npz with the plant's layout: the time axis t [s], q, v, tau, and every robot alive throughout."""
+    tmp = path.with_name(path.name + ".tmp.npz")
+    np.savez(tmp, t=sample_times(scenario), q=trajectory.q, v=trajectory.v, tau=trajectory.tau,
+             alive=np.ones(trajectory.q.shape[:2], dtype=bool))
+    tmp.replace(path)
+
+
 def run_reference(scenario: Scenario, *, out: Path | None = None) -> ReferenceResult:
-    """Simulate in-process; with ``out``, write summary.json and scenario.toml there."""
+    """Simulate in-process; with ``out``, write summary.json, scenario.toml and trace.npz there (as a run does)."""
     if (warning := gain_condition_warning(scenario)) is not None:
         log.warning("%s", warning)
     start = time.perf_counter()
@@ -57,5 +65,6 @@ def run_reference(scenario: Scenario, *, out: Path | None = None) -> ReferenceRe
                            provenance=provenance(scenario))
     if out is not None:
         (out / "scenario.toml").write_text(scenario_to_toml(scenario), encoding="utf-8")
+        write_reference_trace(out / "trace.npz", scenario=scenario, trajectory=trajectory)
         write_json(out / "summary.json", summary)
     return ReferenceResult(scenario, trajectory, metrics, summary, wall_s, out)

@@ -12,6 +12,7 @@ from swarmcore.catalog import description, shipped_scenarios
 from swarmcore.overrides import load_scenario_with, parse_override
 from swarmcore.scenario import Scenario
 from orchestrator.provenance import invoked_command
+from experiments.sweep import DEFAULT_SETTLE_M
 from orchestrator.outdir import default_out_dir, prepare_out_dir
 from agents.__main__ import add_agent_args
 from plant.__main__ import add_plant_args
@@ -86,6 +87,21 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also stream live: none (default), spawn, web, or connect URL")
     p.set_defaults(handler=_cmd_run)
 
+    p = sub.add_parser("sweep", help="run a grid of scenario keys (and files); results.csv/.parquet, sweep.png")
+    p.add_argument("scenarios", type=Path, nargs="+", metavar="SCENARIO",
+                   help="scenario files or shipped names; the grid runs on each")
+    p.add_argument("--set", dest="axes", action="append", default=[], metavar="SECTION.KEY=VALUES",
+                   help="a swept key: v1,v2,... or a:b (integers a..b-1) or a:b:step; one value: fixed (repeatable)")
+    p.add_argument("--out", type=Path, default=None,
+                   help="the sweep directory (default: runs/<scenario>-sweep-<time>); the same --out resumes")
+    p.add_argument("--distributed", action="store_true", help="run each cell as a real multi-process run")
+    p.add_argument("--jobs", type=int, default=None, metavar="N",
+                   help="cells at once (default: the core count; with --distributed 1)")
+    p.add_argument("--settle", type=float, default=DEFAULT_SETTLE_M, metavar="M",
+                   help=f"settling threshold: position error [m] (default {DEFAULT_SETTLE_M:g})")
+    p.add_argument("--no-progress", action="store_true", help="no progress output")
+    p.set_defaults(handler=_cmd_sweep)
+
     p = sub.add_parser("bench", help="measure ticks/s, launch time, memory and recording cost on this machine")
     p.add_argument("--scenario", type=Path, default=Path("scenarios/paper.toml"))
     p.add_argument("--sizes", default="5,20,50,100", help="swarm sizes, comma-separated (default 5,20,50,100)")
@@ -148,19 +164,16 @@ def _cmd_reference(args: argparse.Namespace) -> int:
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
-    from experiments.compare import compare, compare_policies
+    from experiments.compare import compare_sweep
     scenario = _scenario(args)
     if args.policies and not scenario.faults:
         raise ConfigError(f"{args.scenario}: --policies needs a scenario with [[faults]] (e.g. a kill)")
     out = _out_dir(args, scenario.name, "policies" if args.policies else "compare")
-    if args.policies:
-        compare_policies(scenario, out=out)
-        print((out / "policies.md").read_text())
-        print(f"wrote {out / 'policies.md'} and {out / 'policies.csv'}")
-        return 0
-    result = compare(scenario, out=out)
-    print(result.markdown(f"Table 1: {scenario.name}"))
-    print(f"wrote {out / 'table1.md'} and {out / 'table1.csv'}")
+    result = compare_sweep(args.scenario, overrides=tuple(parse_override(t) for t in args.overrides), out=out,
+                           policies=args.policies)
+    table = out / ("policies.md" if args.policies else "table1.md")
+    print(table.read_text(encoding="utf-8"))
+    print(f"wrote {table}, {table.with_suffix('.csv')}, " + ", ".join(str(p) for p in result.written))
     return 0
 
 
@@ -192,6 +205,28 @@ def _cmd_run(args: argparse.Namespace) -> int:
           f"{t['ticks_per_s']:.0f} ticks/s (RTF {t['real_time_factor']:.2f}), launch to tick 0 "
           f"{t['launch_to_tick0_s']:.2f} s; max final position error {worst:.3e} m")
     print(f"wrote {result.summary_path}" + (f" and {result.recording_path}" if result.recording_path else ""))
+    return 0
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from experiments.grid import parse_axis
+    from experiments.sweep import sweep
+    from orchestrator.interrupt import RunInterrupted
+
+    axes = [parse_axis(text) for text in args.axes]
+    out = args.out or default_out_dir(args.scenarios[0].stem, "sweep")
+    try:
+        result = sweep(scenarios=args.scenarios, axes=axes, out=out, distributed=args.distributed, jobs=args.jobs,
+                       settle_m=args.settle, progress=not args.no_progress)
+    except (KeyboardInterrupt, RunInterrupted):
+        print(f"swarm: interrupted; the finished cells are in {out}; run the same command to resume",
+              file=sys.stderr)
+        return 130
+    counts = {s: result.count(s) for s in dict.fromkeys(r["status"] for r in result.rows)}
+    print(f"sweep: {len(result.rows)} cells ({result.ran} run now): "
+          + ", ".join(f"{n} {s}" for s, n in counts.items()))
+    for path in result.written:
+        print(f"wrote {path}")
     return 0
 
 

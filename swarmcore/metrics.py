@@ -61,3 +61,25 @@ def robot_metrics(*, q: np.ndarray, v: np.ndarray, controller: Reference, format
         )
         for i in range(q.shape[1])
     ]
+
+
+def time_integral(*, series: np.ndarray, dt: float) -> np.ndarray:
+    """The integral over time of a sampled series, int_0^T x(t) dt, by the trapezoidal rule over axis 0.
+
+    ``series`` holds x at t_k = k dt, k = 0..K; integrating |eps_i| or |e_i| gives the integrated
+    formation or position error.
+    """
+    return np.trapezoid(series, dx=dt, axis=0)
+
+
+def settling_time(*, series: np.ndarray, dt: float, threshold: float) -> float | None:
+    """The first t_k from which ``series`` (shape (K+1,)) stays below ``threshold`` to the end [s].
+
+    None if the last sample is not below ``threshold`` (it never settles within the run).
+    """
+    above = np.flatnonzero(np.asarray(series) >= threshold)
+    if len(above) == 0:
+        return 0.0
+    if above[-1] == len(series) - 1:
+        return None
+    return float((above[-1] + 1) * dt)
