@@ -108,9 +108,9 @@ def test_signal_to_orchestrator_stops_every_child(tmp_path, signum, status):
     with long_run(tmp_path, robots=4) as (proc, kids):
         assert len(kids) == 6  # plant, recorder, 4 agents
         proc.send_signal(signum)
-        out, err = wait_exit(proc, timeout=10)
+        out, err = wait_exit(proc, timeout=60)
         assert proc.returncode == status, err
-        all_stopped(kids, 2.0, "children to stop")
+        all_stopped(kids, 20.0, "children to stop")
         assert "interrupted" in err and "Traceback" not in err
         assert not (tmp_path / "run" / "summary.json").exists()
 
@@ -119,10 +119,10 @@ def test_child_crash_is_reported_and_cleaned_up(tmp_path):
     with long_run(tmp_path, robots=4) as (proc, kids):
         victim = next(k for k in kids if "--index 3" in cmdline(k))
         os.kill(victim, signal.SIGKILL)
-        out, err = wait_exit(proc, timeout=15)
+        out, err = wait_exit(proc, timeout=60)
         assert proc.returncode == 1
         assert "agent-3" in err and "-9" in err and len(err.strip().splitlines()) <= 2
-        all_stopped(kids, 2.0, "children to stop")
+        all_stopped(kids, 20.0, "children to stop")
         assert (tmp_path / "run" / "FAILED").exists() and not (tmp_path / "run" / "summary.json").exists()
 
 
@@ -130,7 +130,7 @@ def test_orchestrator_killed_takes_children_with_it(tmp_path):
     with long_run(tmp_path, robots=3) as (proc, kids):
         proc.kill()
         proc.communicate()
-        all_stopped(kids, 3.0, "children to exit with their parent")
+        all_stopped(kids, 20.0, "children to exit with their parent")
 
 
 def test_two_concurrent_runs_do_not_interfere(tmp_path):

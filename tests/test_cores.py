@@ -1,0 +1,252 @@
+"""The agent and plant state machines, message by message (no processes, no Zenoh)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from agents.core import NEXT, PREV, AgentCore, ReceiveFaults, Window
+from plant.core import PlantCore, braking_acceleration
+from swarmcore.codec import ControlMsg, CoupledMsg, StateMsg
+from swarmcore.control import Gains, ReferenceSample
+from swarmcore.ring import FRESH, NEXT_DECOUPLE, PREV_DECOUPLE
+from swarmcore.specs import PlantSpec
+
+GAINS = Gains(lam=20.0, k_r=100.0, k_eps=1.0, beta=0.5)
+REST = ReferenceSample(q_d=1.0, dq_d=0.0, ddq_d=0.0, c=1.0, dc=0.0, ddc=0.0)
+
+
+def agent(*, index: int = 2, robots: int = 4, ticks: int = 10, realtime: bool = False, **extra) -> AgentCore:
+    return AgentCore(index=index, robots=robots, samples=[(REST, REST)] * (ticks + 1), gains=GAINS, dt=0.01,
+                     realtime=realtime, **extra)
+
+
+def state(k: int, *, index: int = 2, prev: int = 1, nxt: int = 3, flags: int = 0, q=(0.5, 0.5)) -> StateMsg:
+    return StateMsg(index=index, tick=k, q=q, v=(0.0, 0.0), prev=prev, next=nxt, flags=flags)
+
+
+def coupled(j: int, k: int, w: float = 0.0) -> CoupledMsg:
+    return CoupledMsg(index=j, tick=k, w=(w, w), dw=(0.0, 0.0), E=(0.0, 0.0))
+
+
+def step(core: AgentCore, k: int, *, w_prev: float = 0.0, w_next: float = 0.0, **state_kw) -> ControlMsg:
+    assert core.on_state(state(k, **state_kw)) is not None
+    prev, nxt, _ = core.links
+    core.on_coupled(coupled(prev, k, w_prev))
+    core.on_coupled(coupled(nxt, k, w_next))
+    out = core.try_control()
+    assert out is not None and out.tick == k
+    return out
+
+
+# ------------------------------------------------------------------ agent
+
+def test_window_holds_its_start_not_its_end():
+    w = Window(3, 6)
+    assert [k for k in range(9) if k in w] == [3, 4, 5]
+
+
+def test_receive_faults_build_windows_and_a_mask_per_tick_and_side():
+    f = ReceiveFaults.build(loss=(4, 9, 0.5), delay=(2, 7, 3), seed=1, index=5)
+    assert f.loss == Window(4, 9) and f.delay == Window(2, 7) and f.delay_ticks == 3
+    assert len(f.loss_mask) == 5 and all(len(pair) == 2 for pair in f.loss_mask)
+    assert f.loss_mask != ReceiveFaults.build(loss=(4, 9, 0.5), delay=None, seed=2, index=5).loss_mask
+    assert f.loss_mask == ReceiveFaults.build(loss=(4, 9, 0.5), delay=None, seed=1, index=5).loss_mask
+    nothing = ReceiveFaults.build(loss=None, delay=None, seed=1, index=5)
+    assert nothing == ReceiveFaults() and nothing.lag(3) == 0 and not nothing.dropped(3, PREV)
+
+
+def test_coupled_message_is_the_agents_own_errors():
+    """On a state: w = c e, dw = dc e + c de, E = w + beta I, per axis, for the state's tick."""
+    core = agent()
+    out = core.on_state(StateMsg(index=2, tick=0, q=(0.25, 2.0), v=(0.5, -1.0), prev=1, next=3))
+    assert out == CoupledMsg(index=2, tick=0, w=(0.75, -1.0), dw=(-0.5, 1.0), E=(0.75, -1.0))
+
+
+def test_the_control_message_carries_tau_eps_and_E_of_its_tick():
+    core = agent()
+    out = step(core, 0, w_prev=0.2, w_next=0.1)
+    # own w = 0.5; eps = 0.5 - 0.1; eps_prev = 0.2 - 0.5
+    assert out.index == 2 and out.eps == pytest.approx((0.4, 0.4)) and out.E == (0.5, 0.5)
+    assert core.integral == pytest.approx([0.01 * (0.4 + 0.3)] * 2)
+    assert core.last_control_tick == 0
+
+
+def test_is_final_only_right_after_the_last_control():
+    core = agent(ticks=2)
+    assert not core.is_final(state(2))
+    step(core, 0)
+    assert not core.is_final(state(2))
+    step(core, 1)
+    assert core.is_final(state(2))
+    rt = agent(ticks=2, realtime=True)
+    assert rt.is_final(state(2)) and not rt.is_final(state(1))
+
+
+def test_a_fresh_start_resets_the_integral_and_forgets_older_messages():
+    core = agent()
+    for k in range(3):
+        step(core, k, w_prev=0.3)
+    assert core.integral != [0.0, 0.0]
+    core.on_coupled(coupled(1, 5))
+    core.on_coupled(coupled(1, 4))
+    assert core.on_state(state(5, flags=FRESH)) is not None
+    assert core.integral == [0.0, 0.0] and core.absorb == [0.0, 0.0]
+    assert sorted(core.heard[1]) == [5]  # tick 4's message is before the fresh start: dropped
+    assert core.last_control_tick == 4 and core.tick == 5 and core.links == (1, 3, 0)  # FRESH is not a link flag
+    assert core.events[-1] == {"kind": "fresh-start", "robot": 2, "tick": 5}
+    core.on_coupled(coupled(3, 5))
+    out = core.try_control()
+    assert out.tick == 5 and out.E == (0.5, 0.5)  # E = w: the integral starts again from 0
+
+
+def test_waiting_on_names_the_missing_neighbours_of_this_tick():
+    core = agent()
+    assert core.waiting_on() == set()  # no state yet
+    core.on_state(state(0))
+    assert core.waiting_on() == {1, 3}
+    core.on_coupled(coupled(3, 0))
+    assert core.waiting_on() == {1}
+    core.on_coupled(coupled(1, 0))
+    core.try_control()
+    assert core.waiting_on() == set()
+
+
+def test_a_neighbour_lost_mid_tick_closes_the_ring_over_it_at_once():
+    """Robot 2 waits on robot 3 at tick 1; 3 dies: 2 links to 4 for this tick (decoupled there) and goes on."""
+    core = agent(robots=4)
+    step(core, 0)
+    core.on_state(state(1))
+    core.on_coupled(coupled(1, 1))
+    assert core.try_control() is None and core.waiting_on() == {3}
+    core.neighbour_lost(3, {1, 2, 4})
+    prev, nxt, flags = core.links
+    assert (prev, nxt) == (1, 4) and flags & NEXT_DECOUPLE and not flags & PREV_DECOUPLE
+    assert core.try_control().tick == 1
+    assert any(e["kind"] == "rewired" and e["lost"] == 3 and e["to"] == 4 for e in core.events)
+
+
+def test_a_neighbour_lost_between_ticks_waits_for_the_plants_ring():
+    core = agent(robots=4)
+    step(core, 0)
+    core.neighbour_lost(3, {1, 2, 4})
+    assert core.links[:2] == (1, 3)  # not waiting on anyone: the next state brings the new ring
+    step(core, 1, nxt=4)
+    assert core.links[:2] == (1, 4)
+
+
+def test_a_lost_robot_that_is_not_a_neighbour_changes_nothing():
+    core = agent(robots=6)
+    core.on_state(state(0))
+    core.neighbour_lost(5, {1, 2, 3, 4, 6})
+    assert core.links == (1, 3, 0) and core.waiting_on() == {1, 3}
+
+
+def test_realtime_control_uses_the_newest_message_and_the_skipped_time():
+    core = agent(realtime=True)
+    step(core, 0)
+    core.on_state(state(3))  # ticks 1 and 2 skipped: the plant held our control meanwhile
+    core.on_coupled(coupled(1, 2, 0.2))
+    core.on_coupled(coupled(3, 3))
+    out = core.try_control()
+    assert out.tick == 3
+    # eps - eps_prev = (0.5 - 0) - (0.2 - 0.5) = 0.8 over dt = 3 ticks x 0.01 s, after tick 0's 0.01 x 1.0
+    assert core.integral == pytest.approx([0.01 * 1.0 + 0.03 * 0.8] * 2)
+
+
+def test_a_dropped_message_is_replaced_by_the_last_one_heard():
+    faults = ReceiveFaults.build(loss=(1, 2, 1.0), delay=None, seed=0, index=2)
+    lossy, plain = agent(faults=faults), agent()
+    for core in (lossy, plain):
+        step(core, 0, w_prev=0.1)
+    outs = [step(core, 1, w_prev=0.4) for core in (lossy, plain)]
+    check = agent()
+    step(check, 0, w_prev=0.1)
+    assert outs[0].tau == step(check, 1, w_prev=0.1, w_next=0.0).tau != outs[1].tau
+    assert lossy.stats["dropped"] == 2
+
+
+# ------------------------------------------------------------------ plant
+
+def plant(*, n: int = 3, K: int = 5, **extra) -> PlantCore:
+    spec = PlantSpec(robots=n, dt=0.1, ticks=K, q0=[[float(i), 0.0] for i in range(n)], v0=[[1.0, 0.0]] * n,
+                     disturbances=[], tick_deadline_s=1.0, record=False, **extra)
+    return PlantCore(spec)
+
+
+def control(i: int, k: int, tau=(1.0, 0.0)) -> ControlMsg:
+    return ControlMsg(index=i, tick=k, tau=tau, eps=(0.1 * i, 0.0), E=(0.2 * i, 0.0))
+
+
+def test_braking_is_minus_brake_times_velocity():
+    assert braking_acceleration(v=np.array([2.0, -1.0]), brake=3.0).tolist() == [-6.0, 3.0]
+
+
+def test_plant_barrier_takes_one_control_per_live_robot_for_this_tick():
+    p = plant()
+    p.states()
+    assert not p.on_control(control(1, 1)) and p.missing() == [1, 2, 3]  # a later tick
+    assert not p.on_control(control(1, 0)) and not p.on_control(control(2, 0))
+    assert p.missing() == [3] and not p.complete
+    assert p.on_control(control(3, 0)) and p.complete
+    p.step()
+    assert p.tick == 1 and p.controlled[0].all() and p.received == set()
+    assert p.E[0, :, 0].tolist() == pytest.approx([0.2, 0.4, 0.6]) and p.eps[0, 2, 0] == pytest.approx(0.3)
+
+
+def test_losing_the_last_missing_robot_completes_the_tick():
+    p = plant()
+    p.states()
+    p.on_control(control(1, 0))
+    p.on_control(control(2, 0))
+    assert p.lose(3) and p.live == {1, 2}
+    assert not p.on_control(control(3, 0))  # a lost robot's control is not taken
+    p.step()
+    assert p.controlled[0].tolist() == [True, True, False]
+    assert p.tau[0, 2].tolist() == (-10.0 * p.v[0, 2]).tolist()  # the stop policy, brake 10/s
+
+
+def test_plant_ring_marks_lost_and_fresh_robots_for_one_tick():
+    p = plant(n=4)
+    first = p.ring()
+    assert first == {1: (4, 2, 0), 2: (1, 3, 0), 3: (2, 4, 0), 4: (3, 1, 0)} and p.alive[0].all()
+    assert p.ring() is first  # unchanged membership: the same object
+    p.lose(3)
+    assert p.ring() == {1: (4, 2, 0), 2: (1, 4, 0), 4: (2, 1, 0)}
+    p.tick = 1
+    p.join(3)
+    ring = p.ring()
+    assert ring[3] == (2, 4, FRESH) and ring[2] == (1, 3, 0)
+    assert p.alive[1].all()
+    p.fresh = set()
+    assert p.ring()[3] == (2, 4, 0)
+
+
+def test_frame_holds_the_controls_received_and_nothing_at_the_end():
+    p = plant(K=1)
+    p.states()
+    p.on_control(control(2, 0, tau=(3.0, 4.0)))
+    f = p.frame()
+    assert f.tick == 0 and f.controlled.tolist() == [False, True, False] and f.alive.all()
+    assert f.tau[1].tolist() == [3.0, 4.0] and f.E[1, 0] == pytest.approx(0.4)
+    p.lose(1)
+    p.step()
+    last = p.frame()
+    assert last.tick == 1 and not last.controlled.any() and last.alive.tolist() == [False, True, True]
+    assert not last.tau.any() and np.array_equal(last.q, p.q[1])
+
+
+def test_realtime_plant_holds_the_newest_control_while_it_is_young_enough():
+    p = plant(K=10, clock="realtime", max_control_age=2)
+    p.on_control_newest(control(1, 0, tau=(5.0, 0.0)))
+    p.on_control_newest(control(2, 1))  # from the future: not taken
+    assert p.hold_newest() == 2 and p.tau[0, 0, 0] == 5.0 and p.received == {1}
+    p.step()
+    p.step()
+    p.on_control_newest(control(1, 0, tau=(7.0, 0.0)))  # not newer than the one held
+    assert p.hold_newest() == 2 and p.tau[2, 0, 0] == 5.0  # age 2: still held
+    p.step()
+    assert p.hold_newest() == 3  # age 3 > 2: the uncontrolled policy
+    p.on_control_newest(control(2, 3))
+    p.lose(2)
+    assert p.hold_newest() == 2 and 2 not in p.newest  # a lost robot's last control is not held
