@@ -11,10 +11,9 @@ import numpy as np
 
 from swarmcore.batchcodec import Frame
 from swarmcore.codec import ControlMsg, StateMsg
-from swarmcore.dynamics import zoh_step
+from swarmcore.dynamics import disturbance_acceleration, zoh_step
 from swarmcore.ring import FRESH, ring_links
 from swarmcore.scenario import Disturbance
-from swarmcore.simulation import disturbance_acceleration
 from swarmcore.specs import PlantSpec
 
 

@@ -3,7 +3,7 @@
 Every function is pure and element-wise on arrays of shape ``(..., 2)``: the
 in-process reference calls them with all robots at once, an agent process with
 its own robot only. The coupling coefficient ``c_i`` is diagonal, so every
-matrix product is an element-wise product (NOTES.md).
+matrix product is an element-wise product (docs/paper.md).
 
 Robot i needs only its own state and reference, and from its two ring
 neighbours j = i-1 and j = i+1 their weighted error ``w_j`` and its rate
@@ -12,7 +12,7 @@ neighbours j = i-1 and j = i+1 their weighted error ``w_j`` and its rate
 
 References
 ----------
-Paper, Sec. III; NOTES.md "Notation" (u_i vs tau_i, the typo in eq. (12)).
+Paper, Sec. III; docs/paper.md (notation, and the corrections to the printed equations).
 """
 
 from __future__ import annotations
@@ -32,6 +32,14 @@ class Gains:
     k_r: float  # K_r [1/s]
     k_eps: float  # K_eps [1/s^2]
     beta: float  # beta [1/s]
+
+
+@dataclass(frozen=True, slots=True)
+class ControlLaw:
+    """What a control mode means: the gains, and whether the formation's c_i couples the robots."""
+
+    gains: Gains
+    coupled: bool  # True: the formation's c_i; False: c_i = 1, dc_i/dt = d2c_i/dt2 = 0
 
 
 @dataclass(frozen=True, slots=True)
@@ -74,6 +82,20 @@ class ControlOutput:
     eps_prev: np.ndarray  # eps_{i-1}
 
 
+def control_law(*, mode: str, lam: float, k_r: float, k_eps: float, beta: float) -> ControlLaw:
+    """The controller a mode stands for (Sec. IV).
+
+    ``"sync"``: eqs. (6)-(11) with the given gains and the formation's coupling c_i.
+    ``"nonsync"``: the paper's baseline, the same law without synchronization: beta = K_eps = 0 and
+    c_i = 1, which leaves a computed-torque tracking controller per robot.
+    """
+    if mode == "nonsync":
+        return ControlLaw(gains=Gains(lam=lam, k_r=k_r, k_eps=0.0, beta=0.0), coupled=False)
+    if mode == "sync":
+        return ControlLaw(gains=Gains(lam=lam, k_r=k_r, k_eps=k_eps, beta=beta), coupled=True)
+    raise ValueError(f"control mode {mode!r}: must be 'sync' or 'nonsync'")
+
+
 def position_error(*, q_d: np.ndarray, q: np.ndarray) -> np.ndarray:
     """Position error e_i = q_i^d - q_i (Sec. II)."""
     return q_d - q
@@ -102,7 +124,7 @@ def sync_error(*, w: np.ndarray, w_next: np.ndarray) -> np.ndarray:
 def coupled_error(*, w: np.ndarray, integral: np.ndarray, beta: float) -> np.ndarray:
     """Coupled position error of eq. (7): E_i = c_i e_i + beta int (eps_i - eps_{i-1}).
 
-    ``integral`` is the discrete integral state I_i of NOTES.md step 3.
+    ``integral`` is the discrete integral state I_i (docs/paper.md, "The discrete-time scheme").
     """
     return w + beta * integral
 
@@ -150,7 +172,8 @@ def control_torque(
 
 
 def integral_step(*, integral: np.ndarray, eps: np.ndarray, eps_prev: np.ndarray, dt: float) -> np.ndarray:
-    """NOTES.md step 3: I_i(k+1) = I_i(k) + dt (eps_i(k) - eps_{i-1}(k)), the integral of eq. (7)."""
+    """I_i(k+1) = I_i(k) + dt (eps_i(k) - eps_{i-1}(k)): the integral of eq. (7), forward Euler
+    (docs/paper.md, "The discrete-time scheme")."""
     return integral + dt * (eps - eps_prev)
 
 

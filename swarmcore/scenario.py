@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from swarmcore.catalog import scenario_file
-from swarmcore.control import Gains
+from swarmcore.control import ControlLaw, Gains, control_law
 from swarmcore.errors import ConfigError
 from swarmcore.faults import (
     Fault,
@@ -133,12 +133,14 @@ class Scenario:
             raise ConfigError(f'{source}: faults need clock = "lockstep" (a realtime run has no fault holds)')
         return replace(self, faults=faults, policy=policy or self.policy)
 
+    def control_law(self) -> ControlLaw:
+        """What this scenario's control mode means: gains and coupling (:func:`swarmcore.control.control_law`)."""
+        c = self.control
+        return control_law(mode=c.mode, lam=c.lam, k_r=c.k_r, k_eps=c.k_eps, beta=c.beta)
+
     def gains(self) -> Gains:
         """The controller's gains; the non-synchronous baseline has beta = K_eps = 0 (Sec. IV)."""
-        c = self.control
-        if c.mode == "nonsync":
-            return Gains(lam=c.lam, k_r=c.k_r, k_eps=0.0, beta=0.0)
-        return Gains(lam=c.lam, k_r=c.k_r, k_eps=c.k_eps, beta=c.beta)
+        return self.control_law().gains
 
     def formation_model(self) -> Formation:
         f = self.formation

@@ -12,9 +12,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from swarmcore.control import NeighbourErrors, integral_step, local_errors, robot_control
-from swarmcore.dynamics import zoh_step
+from swarmcore.dynamics import disturbance_acceleration, zoh_step
 from swarmcore.formation import Reference, formation_reference, identity_coupling
-from swarmcore.scenario import Disturbance, Scenario
+from swarmcore.scenario import Scenario
 
 
 @dataclass(frozen=True, slots=True)
@@ -38,26 +38,17 @@ def formation_references(scenario: Scenario, index: np.ndarray | None = None) ->
 
 
 def controller_references(scenario: Scenario, formation: Reference) -> Reference:
-    """What the controller uses: the formation's c_i (sync) or c_i = 1 (nonsync)."""
-    return formation if scenario.control.mode == "sync" else identity_coupling(formation)
+    """What the controller uses: the formation's c_i (sync) or c_i = 1 (nonsync), as the mode's law says."""
+    return formation if scenario.control_law().coupled else identity_coupling(formation)
 
 
 def initial_state(scenario: Scenario, formation: Reference) -> tuple[np.ndarray, np.ndarray]:
-    """NOTES.md step 0: q_i(0) = q_i^d(0) + noise * G[i-1]; v_i(0) = 0 or dq_i^d/dt(0)."""
+    """The initial state (docs/paper.md, "The discrete-time scheme"): q_i(0) = q_i^d(0) + noise * G[i-1]; v_i(0) = 0 or dq_i^d/dt(0)."""
     n = scenario.swarm.robots
     g = np.random.default_rng(scenario.swarm.seed).standard_normal((n, 2))
     q0 = formation.q_d[0] + scenario.initial.position_noise * g
     v0 = formation.dq_d[0].copy() if scenario.initial.velocity == "desired" else np.zeros((n, 2))
     return q0, v0
-
-
-def disturbance_acceleration(*, disturbances: tuple[Disturbance, ...], t: float, robots: int) -> np.ndarray:
-    """External acceleration on every robot at time ``t`` [m/s^2], shape (n, 2)."""
-    out = np.zeros((robots, 2))
-    for d in disturbances:
-        if d.start <= t < d.start + d.duration:
-            out[d.robot - 1] += d.force
-    return out
 
 
 def simulate(scenario: Scenario) -> Trajectory:

@@ -1,3 +1,4 @@
+import pytest
 import numpy as np
 from hypothesis import given, settings, strategies as st
 from hypothesis.extra.numpy import arrays
@@ -89,3 +90,15 @@ def test_closed_loop_identity_of_eq_12(w, c, k_eps):
     dr = du - c * out.tau
     residual = dr + gains.k_r * r + c * c * k_eps * (out.eps - out.eps_prev)
     assert np.allclose(residual, 0.0, atol=1e-6 * (1 + np.abs(c * out.tau).max()))
+
+
+def test_control_law_says_what_each_mode_means():
+    from swarmcore.control import ControlLaw, Gains, control_law
+
+    args = {"lam": 20.0, "k_r": 100.0, "k_eps": 1.0, "beta": 0.5}
+    assert control_law(mode="sync", **args) == ControlLaw(gains=Gains(lam=20.0, k_r=100.0, k_eps=1.0, beta=0.5),
+                                                          coupled=True)
+    assert control_law(mode="nonsync", **args) == ControlLaw(gains=Gains(lam=20.0, k_r=100.0, k_eps=0.0, beta=0.0),
+                                                             coupled=False)
+    with pytest.raises(ValueError, match="'fast'"):
+        control_law(mode="fast", **args)
