@@ -11,12 +11,15 @@ from swarmcore.errors import ConfigError, SwarmError, report
 from swarmcore.catalog import description, shipped_scenarios
 from swarmcore.overrides import load_scenario_with, parse_override
 from swarmcore.scenario import Scenario
+from orchestrator.capacity import check_capacity
 from orchestrator.provenance import invoked_command
 from experiments.sweep import DEFAULT_SETTLE_M
 from orchestrator.outdir import default_out_dir, prepare_out_dir
 from agents.__main__ import add_agent_args
 from plant.__main__ import add_plant_args
-from swarmcore.entry import add_process_args
+from swarmcore.entry import TIMEOUT_RANGE, add_process_args
+from swarmcore.scenario import RANGES
+from swarmcore.tomltable import Range, check_flag
 
 log = logging.getLogger("swarm")
 
@@ -154,6 +157,7 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
 def _cmd_reference(args: argparse.Namespace) -> int:
     from experiments.reference import run_reference
     scenario = _scenario(args)
+    check_capacity(scenario, processes=0, source=str(args.scenario))
     out = _out_dir(args, scenario.name, "reference")
     result = run_reference(scenario, out=out)
     worst = max(m.final_position_error for m in result.metrics)
@@ -166,6 +170,7 @@ def _cmd_reference(args: argparse.Namespace) -> int:
 def _cmd_compare(args: argparse.Namespace) -> int:
     from experiments.compare import compare_sweep
     scenario = _scenario(args)
+    check_capacity(scenario, processes=None if args.policies else 0, source=str(args.scenario))
     if args.policies and not scenario.faults:
         raise ConfigError(f"{args.scenario}: --policies needs a scenario with [[faults]] (e.g. a kill)")
     out = _out_dir(args, scenario.name, "policies" if args.policies else "compare")
@@ -182,10 +187,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     if args.port is not None and not 1 <= args.port <= 65535:
         raise ConfigError(f"--port {args.port}: must be 1..65535")
-    if args.tick_deadline is not None and args.tick_deadline <= 0:
-        raise ConfigError(f"--tick-deadline {args.tick_deadline!r}: must be > 0")
-    if args.startup_timeout <= 0:
-        raise ConfigError(f"--startup-timeout {args.startup_timeout!r}: must be > 0")
+    if args.tick_deadline is not None:
+        check_flag("--tick-deadline", args.tick_deadline, TIMEOUT_RANGE)
+    check_flag("--startup-timeout", args.startup_timeout, TIMEOUT_RANGE)
     mode, *rest = args.viewer
     if (mode == "connect") != bool(rest) or len(rest) > 1:
         raise ConfigError(f"--viewer {' '.join(args.viewer)}: use none, spawn, web, or connect URL")
@@ -237,8 +241,10 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         sizes = tuple(int(x) for x in args.sizes.split(","))
     except ValueError:
         raise ConfigError(f"--sizes {args.sizes!r}: must be comma-separated integers >= 3, e.g. 5,20") from None
-    if any(n < 3 for n in sizes) or args.duration <= 0 or args.repeats < 1:
-        raise ConfigError("--sizes must be >= 3, --duration > 0 and --repeats >= 1")
+    for n in sizes:
+        check_flag("--sizes", n, RANGES["swarm.robots"])
+    check_flag("--duration", args.duration, RANGES["swarm.duration"])
+    check_flag("--repeats", args.repeats, Range(low=1, high=100, integer=True))
     results = bench(scenario_path=args.scenario, sizes=sizes, duration=args.duration, repeats=args.repeats,
                     out_json=args.json, with_multihost=args.multihost)
     print(table(results))

@@ -14,6 +14,7 @@ import threading
 from dataclasses import replace
 from pathlib import Path
 
+from orchestrator.capacity import check_capacity
 from orchestrator.deploy.hosts import HostPlan, load_hosts
 from orchestrator.deploy.layout import Layout, check_port_free
 from orchestrator.deploy.secure import RunSecrets
@@ -82,6 +83,7 @@ def run(scenario: Scenario | str | Path, *, out: Path | str | None = None, force
         check_port_free(port)
     if hosts is not None and not isinstance(hosts, HostPlan):
         hosts = load_hosts(hosts)
+    source = scenario.name if isinstance(scenario, Scenario) else str(scenario)
     if not isinstance(scenario, Scenario):
         scenario = load_scenario(scenario)
     if faults is not None or policy is not None:
@@ -91,6 +93,7 @@ def run(scenario: Scenario | str | Path, *, out: Path | str | None = None, force
     layout = Layout.local(n, hub=port, reach=reach) if hosts is None else Layout.from_hosts(hosts, n, reach)
     if hosts is not None:
         _check_manual_faults(scenario, layout)
+    check_capacity(scenario, source=source)
     if tick_deadline_s is None:  # a cut-off host is noticed only after the lease: wait longer than that
         tick_deadline_s = max(5.0, 2 * layout.lease_ms / 1000 + 1.0)
     out_dir = prepare_out_dir(Path(out) if out is not None else default_out_dir(scenario.name), force=force)

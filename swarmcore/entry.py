@@ -8,12 +8,14 @@ import sys
 import threading
 from collections.abc import Callable
 
-from swarmcore.errors import ConfigError, SwarmError, report
+from swarmcore.errors import SwarmError, report
 from swarmcore.keys import check_run_id
 from swarmcore.process import exit_with_parent, stop_on_signals
+from swarmcore.tomltable import Range, check_flag
 from swarmcore.transport import Transport, add_transport_args, transport_from_args, use_lean_runtime, zenoh_logs_to_process_log
 
 EXIT_SIGNAL = {2: 130, 15: 143}  # SIGINT, SIGTERM
+TIMEOUT_RANGE = Range(low=0.0, high=3600.0, low_open=True, unit="s")  # every timeout or deadline flag
 
 
 def add_process_args(parser: argparse.ArgumentParser) -> None:
@@ -29,8 +31,7 @@ def serve(args: argparse.Namespace, name: str, body: Callable[[Transport, thread
                         stream=sys.stderr)
     try:
         check_run_id(args.run, flag="--run")
-        if args.spec_timeout <= 0:
-            raise ConfigError(f"--spec-timeout {args.spec_timeout!r}: must be > 0")
+        check_flag("--spec-timeout", args.spec_timeout, TIMEOUT_RANGE)
         transport = transport_from_args(args)
         use_lean_runtime()
         zenoh_logs_to_process_log()

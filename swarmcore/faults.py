@@ -12,9 +12,20 @@ from dataclasses import dataclass, field, fields as dataclass_fields
 from typing import Any, ClassVar
 
 from swarmcore.errors import ConfigError
+from swarmcore.tomltable import Range
 
 NEIGHBOUR_POLICIES = ("rewire", "hold", "decouple")
 DEFAULT_BRAKE = 10.0  # [1/s]
+# The allowed range of each fault parameter and of the brake (docs/scenarios.md; collected in
+# swarmcore.scenario.RANGES). A fault's ``at`` lies in (0, duration); freeze and restart end before it.
+FAULT_RANGES: dict[str, Range] = {
+    "probability": Range(low=0.0, high=1.0),
+    "ticks": Range(low=1, high=10_000, integer=True, unit="ticks"),
+    "rate": Range(low=0.0, high=10_000.0, low_open=True, unit="1/s"),
+    "duration": Range(low=0.0, high=86_400.0, low_open=True, unit="s"),
+    "after": Range(low=0.0, high=86_400.0, low_open=True, unit="s"),
+}
+BRAKE_RANGE = Range(low=0.0, high=10_000.0, low_open=True, unit="1/s")
 UNCONTROLLED_POLICIES = ("stop", "coast")
 
 
@@ -156,13 +167,8 @@ def validate_faults(faults: tuple[Fault, ...], *, robots: int, duration: float, 
         if not (isinstance(f.at, (int, float)) and math.isfinite(f.at) and 0 < f.at < duration):
             raise ConfigError(f"{where} at = {f.at!r}: must be a time in (0, {duration!r}) s")
         for name, value in f.params().items():
-            if name == "probability":
-                ok, allowed = 0.0 <= value <= 1.0, "must be in [0, 1]"
-            elif name == "ticks":
-                ok, allowed = isinstance(value, int) and value >= 1, "must be an integer >= 1"
-            else:
-                ok, allowed = isinstance(value, (int, float)) and math.isfinite(value) and value > 0, "must be > 0"
-            if not ok:
+            allowed = _param_problem(name, value)
+            if allowed is not None:
                 raise ConfigError(f"{where} {name} = {value!r}: {allowed}")
         if f.tick(dt) >= last:
             raise ConfigError(f"{where} at = {f.at!r}: that is tick {f.tick(dt)}, at or after the last tick {last}; "
@@ -198,6 +204,17 @@ def _refuse_overlaps(faults: tuple[Fault, ...], *, dt: float, source: str) -> No
             state = "stopped" if f0.kind == "freeze" else "dead"
             raise ConfigError(f"{where}: overlaps #{k0} ({f0.kind}), which holds robot {robot} {state} from "
                               f"{f0.at:g} to {f0.end():g} s; process faults on one robot must not overlap")
+
+
+def _param_problem(name: str, value: Any) -> str | None:
+    """What is wrong with a fault parameter's value (None if it is allowed)."""
+    allowed = FAULT_RANGES[name]
+    if allowed.integer:
+        if not isinstance(value, int) or isinstance(value, bool):
+            return f"must be {allowed.describe()}"
+    elif isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        return f"must be {allowed.describe()}"
+    return allowed(value)
 
 
 def parse_faults(raw: Any, *, source: str) -> tuple[Fault, ...]:
@@ -244,7 +261,8 @@ def parse_policy(raw: Any, *, source: str) -> Policy:
             raise ConfigError(f'{source}: [policy] {key} = {raw[key]!r}: must be one of '
                               + ", ".join(f'"{c}"' for c in choices))
     brake = raw.get("brake", DEFAULT_BRAKE)
-    if isinstance(brake, bool) or not isinstance(brake, (int, float)) or not brake > 0:
-        raise ConfigError(f"{source}: [policy] brake = {brake!r}: must be a number > 0")
+    if isinstance(brake, bool) or not isinstance(brake, (int, float)) or not math.isfinite(brake) \
+            or BRAKE_RANGE(brake) is not None:
+        raise ConfigError(f"{source}: [policy] brake = {brake!r}: must be {BRAKE_RANGE.describe()}")
     return Policy(neighbour=raw.get("neighbour", "rewire"), uncontrolled=raw.get("uncontrolled", "stop"),
                   brake=float(brake))

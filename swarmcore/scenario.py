@@ -15,6 +15,8 @@ from swarmcore.catalog import scenario_file
 from swarmcore.control import ControlLaw, Gains, control_law
 from swarmcore.errors import ConfigError
 from swarmcore.faults import (
+    BRAKE_RANGE,
+    FAULT_RANGES,
     Fault,
     Policy,
     fault_to_dict,
@@ -30,11 +32,9 @@ from swarmcore.formation import (
     Superellipse,
     robots_on_axis,
 )
+from swarmcore.tomltable import Range, read_toml
 from swarmcore.tomltable import Table as _Table
-from swarmcore.tomltable import non_negative as _non_negative
 from swarmcore.tomltable import one_of as _one_of
-from swarmcore.tomltable import positive as _positive
-from swarmcore.tomltable import read_toml
 
 SHAPES = ("ellipse", "circle", "superellipse")
 MODES = ("sync", "nonsync")
@@ -42,6 +42,44 @@ INITIAL_VELOCITIES = ("rest", "desired")
 
 
 CLOCKS = ("lockstep", "realtime")
+
+_LENGTH = Range(low=1e-3, high=1e4, unit="m")  # a radius
+_GAIN = Range(low=0.0, high=1e4, low_open=True)
+_TIME = Range(low=0.0, high=86_400.0, unit="s")  # a time in the run (at most a day)
+_SPAN = Range(low=0.0, high=86_400.0, low_open=True, unit="s")  # a positive length of time
+
+# Every number a scenario may hold, with its allowed range (docs/scenarios.md lists them).
+# Keyed "table.key"; overrides of scenario keys are checked against the same entries.
+RANGES: dict[str, Range] = {
+    "swarm.robots": Range(low=3, high=1000, integer=True),
+    "swarm.dt": Range(low=1e-5, high=1.0, unit="s"),
+    "swarm.duration": _SPAN,
+    "swarm.seed": Range(low=0, high=2**32 - 1, integer=True),
+    "swarm.max_control_age": Range(low=1, high=10_000, integer=True, unit="ticks"),
+    "formation.a0": _LENGTH,
+    "formation.af": _LENGTH,
+    "formation.b0": _LENGTH,
+    "formation.bf": _LENGTH,
+    "formation.rate": Range(low=1e-6, high=1e3, unit="1/s"),
+    "formation.angle_offset": Range(low=-360.0, high=360.0, unit="deg"),
+    "formation.coupling_scale": Range(low=1e-6, high=1e3),
+    "formation.exponent": Range(low=1.0, high=100.0),
+    "formation.switch.at": Range(low=0.0, high=86_400.0, low_open=True, unit="s"),
+    "formation.switch.a": _LENGTH,
+    "formation.switch.b": _LENGTH,
+    "formation.switch.exponent": Range(low=1.0, high=100.0),
+    "control.lambda": _GAIN,
+    "control.k_r": _GAIN,
+    "control.k_eps": _GAIN,
+    "control.beta": _GAIN,
+    "initial.position_noise": Range(low=0.0, high=100.0, unit="m"),
+    "disturbances.start": _TIME,
+    "disturbances.duration": _SPAN,
+    "disturbances.force": Range(low=-1e4, high=1e4, unit="m/s^2"),
+    "policy.brake": BRAKE_RANGE,
+    **{f"faults.{name}": r for name, r in FAULT_RANGES.items()},
+}
+MAX_TICKS = 10_000_000  # duration / dt: the tick counter and every per-tick array stay bounded
 
 
 @dataclass(frozen=True, slots=True)
@@ -196,52 +234,58 @@ def parse_scenario(raw: dict[str, Any], *, source: str = "scenario", name: str =
         raise ConfigError(f'{source}: [[faults]] need clock = "lockstep" (a realtime run has no fault holds; '
                           "a robot that stops sending is braked after max_control_age ticks)")
     policy = parse_policy(raw.get("policy", {}), source=source)
+    if policy.brake * swarm.dt > 1.0:
+        raise ConfigError(f"{source}: [policy] brake = {policy.brake!r}: must be <= 1/dt = {1 / swarm.dt:g} "
+                          "[1/s] (a stronger brake overshoots and diverges in one step)")
     return Scenario(swarm=swarm, formation=formation, control=control, initial=initial,
                     disturbances=disturbances, faults=faults, policy=policy, name=name)
 
 
 def _swarm(t: _Table) -> SwarmConfig:
-    robots = t.get("robots", int, check=lambda n: None if n >= 3 else "must be an integer >= 3")
-    dt = t.get("dt", float, check=_positive)
-    duration = t.get("duration", float, check=_positive)
-    seed = t.get("seed", int, 0, check=_non_negative)
+    robots = t.get("robots", int, check=RANGES["swarm.robots"])
+    dt = t.get("dt", float, check=RANGES["swarm.dt"])
+    duration = t.get("duration", float, check=RANGES["swarm.duration"])
+    seed = t.get("seed", int, 0, check=RANGES["swarm.seed"])
     clock = t.get("clock", str, "lockstep", check=_one_of(CLOCKS))
-    max_age = t.get("max_control_age", int, 4, check=lambda a: None if a >= 1 else "must be an integer >= 1 [ticks]")
+    max_age = t.get("max_control_age", int, 4, check=RANGES["swarm.max_control_age"])
     t.done()
     steps = duration / dt
     if abs(steps - round(steps)) > 1e-6 * max(1.0, steps):
         t.fail("duration", duration, f"must be a whole number of steps of dt = {dt!r} (got {steps:.6g} steps)")
+    if not 1 <= round(steps) <= MAX_TICKS:
+        t.fail("duration", duration, f"must be 1..{MAX_TICKS} steps of dt = {dt!r} (got {steps:.6g} steps)")
     return SwarmConfig(robots=robots, dt=dt, duration=duration, seed=seed, clock=clock, max_control_age=max_age)
 
 
 def _formation(t: _Table, source: str) -> FormationConfig:
     d = FormationConfig()
     shape = t.get("shape", str, d.shape, check=_one_of(SHAPES))
-    a0 = t.get("a0", float, d.a0, check=_positive)
-    af = t.get("af", float, d.af, check=_positive)
+    a0 = t.get("a0", float, d.a0, check=RANGES["formation.a0"])
+    af = t.get("af", float, d.af, check=RANGES["formation.af"])
     if shape == "circle":
         b0 = t.get("b0", float, a0, check=lambda b: None if b == a0 else "a circle needs b0 = a0 (or omit b0)")
         bf = t.get("bf", float, af, check=lambda b: None if b == af else "a circle needs bf = af (or omit bf)")
     else:
-        b0 = t.get("b0", float, d.b0, check=_positive)
-        bf = t.get("bf", float, d.bf, check=_positive)
-    rate = t.get("rate", float, d.rate, check=_positive)
-    angle_offset = t.get("angle_offset", float, d.angle_offset)
-    coupling_scale = t.get("coupling_scale", float, d.coupling_scale, check=_positive)
-    exponent = t.get("exponent", float, d.exponent, check=lambda p: None if p >= 1 else "must be >= 1")
+        b0 = t.get("b0", float, d.b0, check=RANGES["formation.b0"])
+        bf = t.get("bf", float, d.bf, check=RANGES["formation.bf"])
+    rate = t.get("rate", float, d.rate, check=RANGES["formation.rate"])
+    angle_offset = t.get("angle_offset", float, d.angle_offset, check=RANGES["formation.angle_offset"])
+    coupling_scale = t.get("coupling_scale", float, d.coupling_scale, check=RANGES["formation.coupling_scale"])
+    exponent = t.get("exponent", float, d.exponent, check=RANGES["formation.exponent"])
     raw_switches = t.get("switch", list, [])
     t.done()
     switches = []
     last_at = 0.0
     for k, raw in enumerate(raw_switches, start=1):
         s = _Table(raw, name=f"formation.switch #{k}", source=source)
-        at = s.get("at", float, check=lambda x: None if x > last_at else f"must be > {last_at!r} (switches in time order)")
+        at = s.get("at", float, check=lambda x: RANGES["formation.switch.at"](x) or (
+            None if x > last_at else f"must be > {last_at!r} (switches in time order)"))
         sh = s.get("shape", str, shape, check=_one_of(SHAPES))
-        a = s.get("a", float, check=_positive)
-        b = s.get("b", float, a if sh == "circle" else ..., check=_positive)
+        a = s.get("a", float, check=RANGES["formation.switch.a"])
+        b = s.get("b", float, a if sh == "circle" else ..., check=RANGES["formation.switch.b"])
         if sh == "circle" and b != a:
             s.fail("b", b, "a circle needs b = a (or omit b)")
-        p = s.get("exponent", float, exponent, check=lambda p: None if p >= 1 else "must be >= 1")
+        p = s.get("exponent", float, exponent, check=RANGES["formation.switch.exponent"])
         s.done()
         switches.append(SwitchConfig(at=at, shape=sh, a=a, b=b, exponent=p))
         last_at = at
@@ -253,10 +297,10 @@ def _control(t: _Table) -> ControlConfig:
     d = ControlConfig()
     c = ControlConfig(
         mode=t.get("mode", str, d.mode, check=_one_of(MODES)),
-        lam=t.get("lambda", float, d.lam, check=_positive),
-        k_r=t.get("k_r", float, d.k_r, check=_positive),
-        k_eps=t.get("k_eps", float, d.k_eps, check=_positive),
-        beta=t.get("beta", float, d.beta, check=_positive),
+        lam=t.get("lambda", float, d.lam, check=RANGES["control.lambda"]),
+        k_r=t.get("k_r", float, d.k_r, check=RANGES["control.k_r"]),
+        k_eps=t.get("k_eps", float, d.k_eps, check=RANGES["control.k_eps"]),
+        beta=t.get("beta", float, d.beta, check=RANGES["control.beta"]),
     )
     t.done()
     return c
@@ -265,7 +309,7 @@ def _control(t: _Table) -> ControlConfig:
 def _initial(t: _Table) -> InitialConfig:
     d = InitialConfig()
     c = InitialConfig(
-        position_noise=t.get("position_noise", float, d.position_noise, check=_non_negative),
+        position_noise=t.get("position_noise", float, d.position_noise, check=RANGES["initial.position_noise"]),
         velocity=t.get("velocity", str, d.velocity, check=_one_of(INITIAL_VELOCITIES)),
     )
     t.done()
@@ -279,11 +323,13 @@ def _disturbances(raw: Any, source: str, swarm: SwarmConfig) -> tuple[Disturbanc
     for k, item in enumerate(raw, start=1):
         t = _Table(item, name=f"disturbances #{k}", source=source)
         robot = t.get("robot", int, check=lambda i: None if 1 <= i <= swarm.robots else f"must be a robot index 1..{swarm.robots}")
-        start = t.get("start", float, check=_non_negative)
-        duration = t.get("duration", float, check=_positive)
+        start = t.get("start", float, check=RANGES["disturbances.start"])
+        duration = t.get("duration", float, check=RANGES["disturbances.duration"])
         force = t.get("force", list)
-        if len(force) != 2 or not all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in force):
-            t.fail("force", force, "must be two finite numbers [fx, fy] in m/s^2")
+        allowed = RANGES["disturbances.force"]
+        if len(force) != 2 or not all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+                                      and allowed(x) is None for x in force):
+            t.fail("force", force, f"must be two numbers [fx, fy], each {allowed.describe()}")
         t.done()
         out.append(Disturbance(robot=robot, start=start, duration=duration, force=(float(force[0]), float(force[1]))))
     return tuple(out)

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 import tomllib
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
@@ -21,6 +22,38 @@ def positive(x: Any) -> str | None:
 
 def non_negative(x: Any) -> str | None:
     return None if x >= 0 else "must be >= 0"
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Range:
+    """An allowed interval for one number: ``low <= x <= high`` (``<`` where open); used as a check."""
+
+    low: float
+    high: float
+    low_open: bool = False
+    high_open: bool = False
+    unit: str = ""  # e.g. "s", "m", "1/s"; "" for a plain number
+    integer: bool = False
+
+    def __call__(self, x: Any) -> str | None:
+        low_ok = x > self.low if self.low_open else x >= self.low
+        high_ok = x < self.high if self.high_open else x <= self.high
+        return None if (low_ok and high_ok) else f"must be {self.describe()}"
+
+    def describe(self) -> str:
+        """The range as a reader sees it, e.g. ``a number in (0, 3600] s``."""
+        if self.integer:
+            text = f"an integer in {self.low}..{self.high}"
+        else:
+            text = (f"a number in {'(' if self.low_open else '['}{self.low:g}, "
+                    f"{self.high:g}{')' if self.high_open else ']'}")
+        return text + (f" [{self.unit}]" if self.unit else "")
+
+
+def check_flag(flag: str, value: Any, allowed: Range) -> None:
+    """A one-line ConfigError naming a command-line ``flag``, its value and ``allowed`` (NaN is never allowed)."""
+    if allowed(value) is not None:
+        raise ConfigError(f"{flag} {value!r}: must be {allowed.describe()}")
 
 
 def one_of(choices: tuple[str, ...]) -> Check:

@@ -88,7 +88,7 @@ def test_realtime_scenario_settings_are_validated():
     assert parse_scenario(realtime_doc(max_control_age=3)).swarm.max_control_age == 3
     with pytest.raises(ConfigError, match='clock = "tick": must be one of "lockstep", "realtime"'):
         parse_scenario(realtime_doc(clock="tick"))
-    with pytest.raises(ConfigError, match="max_control_age = 0: must be an integer >= 1"):
+    with pytest.raises(ConfigError, match=r"max_control_age = 0: must be an integer in 1\.\.10000 \[ticks\]"):
         parse_scenario(realtime_doc(max_control_age=0))
     doc = realtime_doc()
     doc["faults"] = [{"kind": "kill", "robot": 2, "at": 0.1}]
