@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from swarmcore.atomic import write_atomic, write_text_atomic
 from swarmcore.formation import gain_condition_margin
 from swarmcore.metrics import RobotMetrics
 from swarmcore.scenario import Scenario, scenario_to_toml
@@ -46,10 +47,9 @@ def gain_condition_warning(scenario: Scenario) -> str | None:
 
 def write_reference_trace(path: Path, *, scenario: Scenario, trajectory: Trajectory) -> None:
     """trace.npz with the plant's layout: the time axis t [s], q, v, tau, and every robot alive throughout."""
-    tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez(tmp, t=sample_times(scenario), q=trajectory.q, v=trajectory.v, tau=trajectory.tau,
-             alive=np.ones(trajectory.q.shape[:2], dtype=bool))
-    tmp.replace(path)
+    arrays = dict(t=sample_times(scenario), q=trajectory.q, v=trajectory.v, tau=trajectory.tau,
+                  alive=np.ones(trajectory.q.shape[:2], dtype=bool))
+    write_atomic(path, lambda f: np.savez(f, **arrays))
 
 
 def run_reference(scenario: Scenario, *, out: Path | None = None) -> ReferenceResult:
@@ -57,14 +57,15 @@ def run_reference(scenario: Scenario, *, out: Path | None = None) -> ReferenceRe
     if (warning := gain_condition_warning(scenario)) is not None:
         log.warning("%s", warning)
     start = time.perf_counter()
-    trajectory = simulate(scenario)
-    wall_s = time.perf_counter() - start
-    metrics = trajectory_metrics(scenario, trajectory)
+    with np.errstate(over="ignore", invalid="ignore"):  # a diverging state: summary.json lists it (non_finite)
+        trajectory = simulate(scenario)
+        wall_s = time.perf_counter() - start
+        metrics = trajectory_metrics(scenario, trajectory)
     summary = summary_dict(scenario, metrics, timing={"wall_s": wall_s,
                                                       "ticks_per_s": scenario.swarm.ticks / wall_s},
                            provenance=provenance(scenario))
     if out is not None:
-        (out / "scenario.toml").write_text(scenario_to_toml(scenario), encoding="utf-8")
+        write_text_atomic(out / "scenario.toml", scenario_to_toml(scenario))
         write_reference_trace(out / "trace.npz", scenario=scenario, trajectory=trajectory)
-        write_json(out / "summary.json", summary)
+        summary = write_json(out / "summary.json", summary)
     return ReferenceResult(scenario, trajectory, metrics, summary, wall_s, out)

@@ -164,7 +164,7 @@ def _cmd_reference(args: argparse.Namespace) -> int:
     print(f"reference: {scenario.swarm.robots} robots, {scenario.swarm.ticks} ticks in {result.wall_s:.3f} s; "
           f"max final position error {worst:.3e} m")
     print(f"wrote {out / 'summary.json'}")
-    return 0
+    return _degraded(result.summary)
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
@@ -209,7 +209,17 @@ def _cmd_run(args: argparse.Namespace) -> int:
           f"{t['ticks_per_s']:.0f} ticks/s (RTF {t['real_time_factor']:.2f}), launch to tick 0 "
           f"{t['launch_to_tick0_s']:.2f} s; max final position error {worst:.3e} m")
     print(f"wrote {result.summary_path}" + (f" and {result.recording_path}" if result.recording_path else ""))
-    return 0
+    return _degraded(result.summary)
+
+
+def _degraded(summary: dict) -> int:
+    """1 (with a one-line warning) if the run diverged: summary.json holds null for its non-finite values."""
+    where = summary.get("non_finite")
+    if not where:
+        return 0
+    print(f"swarm: warning: the state diverged: {len(where)} values in summary.json are not finite (null there, "
+          f"listed under non_finite, first {where[0]}); lower the gains or dt", file=sys.stderr)
+    return 1
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:

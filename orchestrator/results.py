@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import logging
+import math
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -10,10 +12,13 @@ from typing import Any
 
 import numpy as np
 
+from swarmcore.atomic import write_text_atomic
 from swarmcore.control import position_error
 from swarmcore.metrics import RobotMetrics, ring_sync_error, robot_metrics
 from swarmcore.scenario import Scenario
 from swarmcore.simulation import Trajectory, controller_references, formation_references
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True, slots=True)
@@ -79,11 +84,42 @@ def summary_dict(scenario: Scenario, metrics: list[RobotMetrics], **extra: Any) 
     return doc
 
 
-def write_json(path: Path, doc: dict[str, Any]) -> None:
-    """Write atomically: a reader never sees half a file."""
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
-    tmp.replace(path)
+def finite_document(doc: Any, *, where: str = "") -> tuple[Any, list[str]]:
+    """``doc`` with every non-finite float (inf, nan) replaced by None, and the paths replaced."""
+    if isinstance(doc, float):
+        return (doc, []) if math.isfinite(doc) else (None, [where])
+    if isinstance(doc, Mapping):
+        out, replaced = {}, []
+        for key, value in doc.items():
+            out[key], found = finite_document(value, where=f"{where}.{key}" if where else str(key))
+            replaced += found
+        return out, replaced
+    if isinstance(doc, (list, tuple)):
+        out, replaced = [], []
+        for k, value in enumerate(doc):
+            item, found = finite_document(value, where=f"{where}[{k}]")
+            out.append(item)
+            replaced += found
+        return out, replaced
+    return doc, []
+
+
+def strict_summary(doc: dict[str, Any]) -> dict[str, Any]:
+    """The summary as strict JSON allows it: a non-finite number (a diverged run) becomes null, and
+    ``non_finite`` lists where (so the document says it is degraded instead of being invalid JSON)."""
+    clean, replaced = finite_document(doc)
+    if replaced:
+        log.warning("summary: %d values are not finite (the state diverged?), written as null: %s%s",
+                    len(replaced), ", ".join(replaced[:5]), " ..." if len(replaced) > 5 else "")
+        clean["non_finite"] = replaced
+    return clean
+
+
+def write_json(path: Path, doc: dict[str, Any]) -> dict[str, Any]:
+    """Write ``doc`` as strict JSON (see :func:`strict_summary`), atomically; the document written."""
+    clean = strict_summary(doc)
+    write_text_atomic(path, json.dumps(clean, indent=2, allow_nan=False) + "\n")
+    return clean
 
 
 def survivor_metrics(scenario: Scenario, trajectory: Trajectory, alive: np.ndarray, *,

@@ -298,7 +298,7 @@ class Supervisor:
                                provenance=provenance(sc))
         for row, up in zip(summary["per_robot"], alive_end):
             row["alive"] = bool(up)
-        write_json(out_dir / "summary.json", summary)
+        summary = write_json(out_dir / "summary.json", summary)
         return RunResult(scenario=sc, run_id=self.run_id, out=out_dir, summary=summary, metrics=metrics,
                          events=self.events.items, trajectory=trajectory,
                          pids=tuple(c.pid for c in children.all()))

@@ -13,6 +13,10 @@ class RunError(SwarmError, RuntimeError):
     """A distributed run failed (a process died, a deadline passed, a peer never joined)."""
 
 
+class OutputError(RunError):
+    """An output file could not be written (a full disk, a read-only directory); the message names it."""
+
+
 def report(exc: SwarmError, *, program: str) -> int:
     """Print ``program: error: <one line>`` to stderr; the exit status: 2 for bad input, 1 otherwise."""
     import sys

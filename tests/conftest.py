@@ -33,3 +33,24 @@ mode = "{mode}"
 position_noise = 0.05
 {extra}
 """
+
+
+def _refuse_constant(name: str):
+    raise ValueError(f"not strict JSON: {name}")
+
+
+def load_strict_json(path: Path):
+    """``path`` parsed as strict JSON: NaN, Infinity and -Infinity are errors."""
+    import json
+    return json.loads(path.read_text(encoding="utf-8"), parse_constant=_refuse_constant)
+
+
+@pytest.fixture(autouse=True)
+def _summaries_are_strict_json(request):
+    """Every summary.json a test writes under its tmp_path must be strict JSON (no NaN or Infinity)."""
+    yield
+    tmp = request.node.funcargs.get("tmp_path") if hasattr(request.node, "funcargs") else None
+    if tmp is None:
+        return
+    for path in Path(tmp).rglob("summary.json"):
+        load_strict_json(path)
