@@ -13,6 +13,7 @@ import logging
 import os
 import resource
 from dataclasses import dataclass
+from pathlib import Path
 
 from swarmcore.errors import ConfigError
 from swarmcore.scenario import Scenario
@@ -107,3 +108,42 @@ def _available_memory() -> int | None:
     except (OSError, ValueError):
         return None
     return None
+
+
+# Measured: trace.npz ~65 B per (tick, robot), recording.rrd ~300 B per (tick, robot) on top of
+# ~0.3 MB of its own; logs and the rest a few MB.
+OUTPUT_BYTES_PER_ROBOT_TICK = 400
+OUTPUT_BYTES_FIXED = 8 * 2**20
+
+
+def output_bytes(scenario: Scenario) -> int:
+    """The run directory's size, about, with a recording [bytes]."""
+    return OUTPUT_BYTES_PER_ROBOT_TICK * scenario.swarm.robots * (scenario.swarm.ticks + 1) + OUTPUT_BYTES_FIXED
+
+
+def check_output_space(path: Path, *, need_bytes: int, flag: str = "--out") -> None:
+    """One-line ConfigError if the directory ``path`` (or the existing parent it will be made in)
+    is not writable or its file system has less than ``need_bytes`` free."""
+    existing = Path(path)
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        return  # prepare_out_dir names this case
+    if not os.access(existing, os.W_OK | os.X_OK):
+        why = "read-only file system" if _read_only(existing) else "permission denied"
+        raise ConfigError(f"{flag} {path}: cannot write in {existing} ({why}); choose another {flag}")
+    try:
+        st = os.statvfs(existing)
+    except OSError:
+        return
+    free = st.f_bavail * st.f_frsize
+    if free < need_bytes:
+        raise ConfigError(f"{flag} {path}: the run needs about {need_bytes / 2**20:.0f} MB there, "
+                          f"{free / 2**20:.0f} MB are free; free some space or choose another {flag}")
+
+
+def _read_only(path: Path) -> bool:
+    try:
+        return bool(os.statvfs(path).f_flag & os.ST_RDONLY)
+    except OSError:
+        return False

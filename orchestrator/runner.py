@@ -9,12 +9,13 @@ from __future__ import annotations
 
 import secrets
 import shlex
+import shutil
 import sys
 import threading
 from dataclasses import replace
 from pathlib import Path
 
-from orchestrator.capacity import check_capacity
+from orchestrator.capacity import check_capacity, check_output_space, output_bytes
 from orchestrator.deploy.hosts import HostPlan, load_hosts
 from orchestrator.deploy.layout import Layout, check_port_free
 from orchestrator.deploy.secure import RunSecrets
@@ -24,7 +25,8 @@ from orchestrator.interrupt import RunInterrupted, StopSignals
 from orchestrator.outdir import default_out_dir, prepare_out_dir
 from orchestrator.results import RunResult
 from orchestrator.supervisor import Supervisor
-from swarmcore.errors import ConfigError, RunError
+from swarmcore.atomic import write_text_atomic
+from swarmcore.errors import ConfigError, OutputError, RunError
 from swarmcore.faults import PROCESS_FAULT_KINDS, Fault, Policy
 from swarmcore.keys import Keys, check_run_id
 from swarmcore.scenario import Scenario, load_scenario, scenario_to_toml
@@ -96,9 +98,16 @@ def run(scenario: Scenario | str | Path, *, out: Path | str | None = None, force
     check_capacity(scenario, source=source)
     if tick_deadline_s is None:  # a cut-off host is noticed only after the lease: wait longer than that
         tick_deadline_s = max(5.0, 2 * layout.lease_ms / 1000 + 1.0)
+    check_output_space(Path(out) if out is not None else Path("runs"), need_bytes=output_bytes(scenario))
+    made = out is None or not Path(out).exists()
     out_dir = prepare_out_dir(Path(out) if out is not None else default_out_dir(scenario.name), force=force)
-    (out_dir / "scenario.toml").write_text(scenario_to_toml(scenario), encoding="utf-8")
-    (out_dir / "logs").mkdir(exist_ok=True)
+    try:
+        write_text_atomic(out_dir / "scenario.toml", scenario_to_toml(scenario))
+        (out_dir / "logs").mkdir(exist_ok=True)
+    except (OutputError, OSError) as exc:
+        if made:  # leave no half-made run directory behind
+            shutil.rmtree(out_dir, ignore_errors=True)
+        raise ConfigError(f"--out {out_dir}: {exc if isinstance(exc, OutputError) else exc.strerror}") from None
     stop = threading.Event()
     signals = StopSignals(stop=stop)
     restore = signals.install()

@@ -28,7 +28,8 @@ from orchestrator.provenance import provenance
 from orchestrator.results import RunResult, fault_rates, latency_timing, realtime_timing, run_timing
 from orchestrator.results import survivor_metrics, summary_dict, trajectory_metrics, write_json
 from orchestrator.spec_server import SpecServer, process_specs
-from swarmcore.errors import RunError
+from swarmcore.atomic import write_text_atomic
+from swarmcore.errors import OutputError, RunError
 from swarmcore.faults import fault_to_dict
 from swarmcore.keys import Keys
 from swarmcore.liveliness import Presence
@@ -182,8 +183,11 @@ class Supervisor:
                         log.warning("agents still running after the plant finished: %s; stopping them",
                                     [c.name for c in self.children.running()])
                     self.events.add("stop")
-                    result = self._finish(launch)
-                    if self.record:
+                    try:
+                        result = self._finish(launch)
+                    except OutputError as exc:  # e.g. the disk filled up: a failed run naming it
+                        failure = str(exc)
+                    if self.record and result is not None:
                         session.put(keys.summary(), json.dumps(result.summary))
                         if not self.children.wait(30.0, only=lambda c: c.name == "recorder"):
                             failure = "recorder did not finish writing recording.rrd within 30 s"
@@ -198,13 +202,20 @@ class Supervisor:
                 for h in handles:
                     h.undeclare()
         if failure is not None and not self.stop.is_set():
-            (self.out_dir / "FAILED").write_text(failure + "\n", encoding="utf-8")
+            self._mark("FAILED", failure)
             (self.out_dir / "summary.json").unlink(missing_ok=True)
             raise RunError(failure)
         if result is None:
-            (self.out_dir / "INTERRUPTED").write_text("stopped by a signal before the end\n", encoding="utf-8")
+            self._mark("INTERRUPTED", "stopped by a signal before the end")
             raise RunError("run stopped before the end")
         return result
+
+    def _mark(self, name: str, reason: str) -> None:
+        """The run directory's ``FAILED``/``INTERRUPTED`` marker, whole or not at all (a full disk: logged)."""
+        try:
+            write_text_atomic(self.out_dir / name, reason + "\n")
+        except OutputError as exc:
+            log.error("%s; the run ended: %s", exc, reason)
 
     def _announce_manual(self) -> None:
         if not self.manual:

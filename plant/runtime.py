@@ -20,6 +20,7 @@ import numpy as np
 
 from plant.core import PlantCore
 from plant.loops import BarrierWatch, realtime_loop
+from swarmcore.atomic import write_atomic
 from swarmcore.batchcodec import StateBatch, encode_frame
 from swarmcore.codec import Kind, decode, run_tag
 from swarmcore.errors import RunError
@@ -295,8 +296,7 @@ def write_trace(path: Path, *, core: PlantCore, tick_wall: np.ndarray, rejects: 
     the control latencies (state of tick k out -> control for k in) and, on the realtime clock,
     each step's lateness [s]."""
     k = core.tick
-    tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez(tmp, t=np.arange(k + 1) * core.dt, q=core.q[: k + 1], v=core.v[: k + 1], tau=core.tau[:k], tick_wall=tick_wall[: k + 1],
-             alive=core.alive[: k + 1], controlled=core.controlled[: k + 1], ticks=np.array(core.ticks),
-             rejected=np.array(sum(rejects.values())), **(extra or {}))
-    tmp.replace(path)
+    arrays = dict(t=np.arange(k + 1) * core.dt, q=core.q[: k + 1], v=core.v[: k + 1], tau=core.tau[:k], tick_wall=tick_wall[: k + 1],
+                  alive=core.alive[: k + 1], controlled=core.controlled[: k + 1], ticks=np.array(core.ticks),
+                  rejected=np.array(sum(rejects.values())), **(extra or {}))
+    write_atomic(path, lambda f: np.savez(f, **arrays))  # a full disk: OutputError, no temporary file left

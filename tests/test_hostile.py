@@ -168,3 +168,53 @@ def test_docs_give_every_range():
         shown = allowed.describe().removeprefix("a number in ").removeprefix("an integer in ")
         assert f"`{key}`" in doc or f"`{name}`" in doc, key
         assert shown in doc, (key, shown)
+
+
+# ---------------------------------------------------------------- output trouble
+
+@pytest.fixture
+def small_disk(tmp_path):
+    """Mounts a tmpfs of the size asked for (root only); unmounted after the test."""
+    import os
+
+    if os.geteuid() != 0:
+        pytest.skip("mounting a small file system needs root")
+    mounts = []
+
+    def mount(size: str, *, read_only: bool = False):
+        where = tmp_path / f"disk{len(mounts)}"
+        where.mkdir()
+        options = f"size={size}" + (",ro" if read_only else "")
+        subprocess.run(["mount", "-t", "tmpfs", "-o", options, "tmpfs", str(where)], check=True)
+        mounts.append(where)
+        return where
+
+    yield mount
+    for where in reversed(mounts):
+        subprocess.run(["umount", "-l", str(where)], check=False)
+
+
+def test_a_full_disk_leaves_no_temporary_file_and_the_old_file_intact(small_disk):
+    from swarmcore.atomic import write_atomic, write_text_atomic
+    from swarmcore.errors import OutputError
+
+    disk = small_disk("1m")
+    write_text_atomic(disk / "summary.json", '{"ok": true}\n')
+    with pytest.raises(OutputError, match=r"cannot write .*summary.json: No space left on device"):
+        write_atomic(disk / "summary.json", lambda f: f.write(b"x" * 2**21))
+    assert sorted(p.name for p in disk.iterdir()) == ["summary.json"]
+    assert load_strict_json(disk / "summary.json") == {"ok": True}
+
+
+def test_read_only_and_full_output_directories_are_refused_before_the_run(tmp_path, capsys, small_disk):
+    path = tmp_path / "s.toml"
+    path.write_text(GOOD)
+    read_only = small_disk("1m", read_only=True)
+    refused(capsys, ["run", path, "--out", read_only / "run"], "(read-only file system); choose another --out")
+    refused(capsys, ["run", path, "--out", read_only, "--force"], "(read-only file system); choose another --out")
+    full = small_disk("2m")
+    refused(capsys, ["run", path, "--out", full / "run"], "MB are free; free some space or choose another --out")
+    a_file = tmp_path / "file"
+    a_file.write_text("x")
+    refused(capsys, ["run", path, "--out", a_file / "run"], "Not a directory")
+    assert not (full / "run").exists() and list(read_only.iterdir()) == []
