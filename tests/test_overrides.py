@@ -88,7 +88,7 @@ def test_cli_set_shows_in_the_resolved_scenario_and_provenance(tmp_path):
 
 def test_cli_bad_set_is_exit_2_and_nothing_written(tmp_path):
     r = swarm("reference", "paper", "--set", "control.k_r=-3", "--out", tmp_path / "ref", cwd=tmp_path)
-    assert r.returncode == 2 and "k_r = -3.0: must be > 0" in r.stderr
+    assert r.returncode == 2 and "k_r = -3.0: must be a number in (0, 10000]" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and not (tmp_path / "ref").exists()
     r = swarm("run", "paper", "--set", "control.beta=1,2", cwd=tmp_path)
     assert r.returncode == 2 and "swarm sweep" in r.stderr
