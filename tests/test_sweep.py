@@ -123,7 +123,7 @@ def test_sweep_resumes_and_reruns_only_unfinished_cells(tmp_path):
 
 def test_sweep_cli_refuses_a_bad_value_before_running(tmp_path):
     r = swarm("sweep", "paper", "--set", "control.beta=0.5,-5", "--out", tmp_path / "s", cwd=tmp_path)
-    assert r.returncode == 2 and "beta = -5.0: must be > 0" in r.stderr
+    assert r.returncode == 2 and "beta = -5.0: must be a number in (0, 10000]" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and not (tmp_path / "s").exists()
     r = swarm("sweep", "paper", "--set", "control.beta=1", "--jobs", "0", "--out", tmp_path / "s", cwd=tmp_path)
     assert r.returncode == 2 and "--jobs 0: must be >= 1" in r.stderr
