@@ -132,6 +132,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print one JSON document instead")
     p.set_defaults(handler=_cmd_inspect)
 
+    p = sub.add_parser("export", help="a run's per-tick, per-robot series (states, references, errors) as a table")
+    p.add_argument("run", type=Path, metavar="RUN", help="a run directory (swarm run, swarm reference, a sweep cell's run/)")
+    p.add_argument("--format", choices=("csv", "parquet"), default="csv", help="csv (default) or parquet")
+    p.add_argument("--out", type=Path, default=None, help="the file to write (default: RUN/series.<format>)")
+    p.set_defaults(handler=_cmd_export)
+
     p = sub.add_parser("report", help="figures (PNG) and Table 1 (Markdown) from run recordings")
     p.add_argument("runs", type=Path, nargs="+", metavar="DIR", help="run directories (or recording.rrd files)")
     p.add_argument("--out", type=Path, default=None, help="directory for the report (default: FIRST_DIR/report)")
@@ -267,6 +273,12 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
     from recorder.inspect import format_inspection, inspect_recording
     ins = inspect_recording(args.recording)
     print(json.dumps(ins.to_json(), indent=2) if args.json else format_inspection(ins))
+    return 0
+
+
+def _cmd_export(args: argparse.Namespace) -> int:
+    from experiments.export import export_run
+    print(f"wrote {export_run(args.run, fmt=args.format, out=args.out)}")
     return 0
 
 

@@ -292,11 +292,11 @@ def wait_recorded(recorded: threading.Event, *, presence: Presence, stop: thread
 def write_trace(path: Path, *, core: PlantCore, tick_wall: np.ndarray, rejects: dict[str, int],
                 extra: dict[str, np.ndarray] | None = None) -> None:
     """The time axis t_k = k dt [s], states up to the last completed tick, controls, liveness and per-tick
-    wall times (atomic write);
+    wall times (atomic write), the agents' coupled errors E_i (eq. 7);
     the control latencies (state of tick k out -> control for k in) and, on the realtime clock,
     each step's lateness [s]."""
     k = core.tick
-    arrays = dict(t=np.arange(k + 1) * core.dt, q=core.q[: k + 1], v=core.v[: k + 1], tau=core.tau[:k], tick_wall=tick_wall[: k + 1],
-                  alive=core.alive[: k + 1], controlled=core.controlled[: k + 1], ticks=np.array(core.ticks),
-                  rejected=np.array(sum(rejects.values())), **(extra or {}))
+    arrays = dict(t=np.arange(k + 1) * core.dt, q=core.q[: k + 1], v=core.v[: k + 1], tau=core.tau[:k], E=core.E[:k],
+                  tick_wall=tick_wall[: k + 1], alive=core.alive[: k + 1], controlled=core.controlled[: k + 1],
+                  ticks=np.array(core.ticks), rejected=np.array(sum(rejects.values())), **(extra or {}))
     write_atomic(path, lambda f: np.savez(f, **arrays))  # a full disk: OutputError, no temporary file left
