@@ -82,4 +82,4 @@ def settling_time(*, series: np.ndarray, dt: float, threshold: float) -> float |
         return 0.0
     if above[-1] == len(series) - 1:
         return None
-    return float((above[-1] + 1) * dt)
+    return round(float((above[-1] + 1) * dt), 9)  # t_k, without the float noise of k * dt

@@ -18,6 +18,7 @@ from swarmcore.overrides import load_scenario_with, parse_override
 from swarmcore.simulation import sample_times, simulate
 from swarmcore.control import position_error
 from swarmcore.metrics import ring_sync_error
+from tests.conftest import ROOT
 
 SHORT = Axis(key="swarm.duration", values=("0.5",))
 
@@ -152,3 +153,18 @@ def test_distributed_sweep_equals_the_reference_sweep(tmp_path):
             assert d[key] == pytest.approx(r[key], rel=1e-9, abs=1e-12)
         assert d["robots_alive"] == 5 and "ticks_per_s" in d
     assert (tmp_path / "dist" / "cells" / dist.rows[0]["cell"] / "run" / "recording.rrd").exists()
+
+
+def test_the_study_in_docs_experiments_md_is_what_its_commands_print(tmp_path):
+    """docs/experiments.md: run its first sweep as shown, then its first snippet; the doc holds the output."""
+    import re
+
+    doc = (ROOT / "docs" / "experiments.md").read_text(encoding="utf-8")
+    command = next(line for line in re.findall(r"```sh\n(.*?)```", doc, flags=re.S)[0].splitlines()
+                   if line.startswith("bin/swarm sweep") and "runs/study" in line)
+    r = swarm(*command.split()[1:], "--jobs", "2", "--no-progress", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    snippet = re.findall(r"```python\n(.*?)```", doc, flags=re.S)[0]
+    done = subprocess.run([sys.executable, "-c", snippet], cwd=tmp_path, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() in doc
