@@ -13,7 +13,9 @@ import logging
 import multiprocessing
 import os
 import shutil
+import signal
 import sys
+import threading
 import time
 import tomllib
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -38,6 +40,7 @@ log = logging.getLogger(__name__)
 ROW_FILE = "row.json"  # in a cell's directory once it has finished
 PLAN_FILE = "sweep.json"  # in the sweep's directory: what it sweeps, to refuse resuming a different sweep
 FAILED = ("invalid", "failed", "error")  # statuses of cells that produced no result (run again on resume)
+# the others: "ok", "diverged" (non-finite states or errors), or a run summary's own status
 DEFAULT_SETTLE_M = 1e-3  # [m] settling: every robot's position error below this to the end
 
 
@@ -169,9 +172,14 @@ def run_cell(cell: Cell, *, directory: Path, distributed: bool, settle_m: float)
     row: dict[str, Any] = {**keys, "status": status, "reason": reason, "cell": cell.name}
     robots: list[dict[str, Any]] = []
     if trajectory is not None and scenario is not None:
-        extra = integrated(scenario=scenario, trajectory=trajectory, settle_m=settle_m)
+        with np.errstate(over="ignore", invalid="ignore"):  # a diverged cell: non-finite errors, status says so
+            extra = integrated(scenario=scenario, trajectory=trajectory, settle_m=settle_m)
         row.update(summary_metrics(summary))
         row.update(extra["swarm"])
+        bad = [k for k, v in row.items() if isinstance(v, float) and not np.isfinite(v)]
+        if status == "ok" and (summary.get("non_finite") or bad):
+            status = row["status"] = "diverged"
+            row["reason"] = "non-finite values: " + ", ".join(map(str, summary.get("non_finite") or bad))[:300]
         for per, more in zip(summary["per_robot"], extra["per_robot"]):
             robots.append({**keys, "status": status, "cell": cell.name, "robot": per["index"],
                            **{k: v for k, v in per.items() if k != "index" and not isinstance(v, list)}, **more})
@@ -242,16 +250,30 @@ def sweep(*, scenarios: list[str | Path], axes: list[Axis], out: Path, distribut
         log.info("sweep %s: %d of %d cells already finished; running the other %d", out, len(results),
                  len(cells), len(todo))
     bar = CellProgress(total=len(todo), stream=stream, enabled=progress)
+    restore = _terminate_as_interrupt()
     try:
         _run_all(cells, todo, results, out=out, jobs=min(jobs, max(len(todo), 1)), distributed=distributed,
                  settle_m=settle_m, bar=bar)
     finally:
+        restore()
         bar.close()
         rows = [results[k]["row"] for k in sorted(results)]
         robots = [r for k in sorted(results) for r in results[k]["robots"]]
         written = write_tables(rows=rows, robots=robots, out=out,
                                keys=["scenario", *(a.key for a in axes)]) if rows else ()
     return SweepResult(out=out, rows=rows, robots=robots, ran=len(todo), written=tuple(written))
+
+
+def _terminate_as_interrupt():
+    """SIGTERM stops the sweep like Ctrl-C: the running cells end, the finished ones are tabulated."""
+    if threading.current_thread() is not threading.main_thread():
+        return lambda: None
+
+    def handler(signum, _frame):
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    return lambda: signal.signal(signal.SIGTERM, previous)
 
 
 def _run_all(cells: list[Cell], todo: list[int], results: dict[int, dict[str, Any]], *, out: Path, jobs: int,

@@ -25,7 +25,7 @@ def plotted_metrics(rows: list[dict[str, Any]], keys: list[str]) -> list[str]:
 
 
 def _number(v: Any) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool)
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and bool(np.isfinite(v))
 
 
 def plot_sweep(rows: list[dict[str, Any]], *, keys: list[str], path: Path) -> Path | None:

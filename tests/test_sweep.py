@@ -1,6 +1,7 @@
 """swarm sweep: the grid, the results tables against independently computed values, resuming, compare."""
 
 import csv
+import signal
 import json
 import subprocess
 import sys
@@ -19,6 +20,7 @@ from swarmcore.simulation import sample_times, simulate
 from swarmcore.control import position_error
 from swarmcore.metrics import ring_sync_error
 from tests.conftest import ROOT
+from tests.procs import wait_until
 
 SHORT = Axis(key="swarm.duration", values=("0.5",))
 
@@ -168,3 +170,31 @@ def test_the_study_in_docs_experiments_md_is_what_its_commands_print(tmp_path):
     done = subprocess.run([sys.executable, "-c", snippet], cwd=tmp_path, capture_output=True, text=True, timeout=60)
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip() in doc
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_an_interrupted_sweep_keeps_its_finished_cells_and_resumes(tmp_path, signum):
+    args = ["sweep", "paper", "--set", "swarm.seed=0:12", "--set", "initial.position_noise=0.01",
+            "--set", "swarm.duration=0.5", "--jobs", "1", "--no-progress", "--out", tmp_path / "s"]
+    proc = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", *map(str, args)], cwd=tmp_path,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    wait_until(lambda: len(list((tmp_path / "s").glob("cells/*/row.json"))) >= 2 or proc.poll() is not None,
+               timeout_s=120, what="two finished cells")
+    proc.send_signal(signum)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "run the same command to resume" in err and "Traceback" not in err
+    with (tmp_path / "s" / "results.csv").open() as f:
+        kept = len(list(csv.DictReader(f)))
+    assert 2 <= kept < 12
+    again = swarm(*args, cwd=tmp_path)
+    assert again.returncode == 0, again.stderr
+    assert f"12 cells ({12 - kept} run now): 12 ok" in again.stdout
+
+
+def test_a_diverging_cell_is_a_row_that_says_so(tmp_path):
+    axes = [parse_axis("control.lambda=20,10000"), parse_axis("control.k_r=10000"), parse_axis("swarm.dt=0.05"),
+            parse_axis("swarm.duration=2.0")]
+    result = sweep(scenarios=["paper"], axes=axes, out=tmp_path / "s", jobs=1, progress=False)
+    assert [r["status"] for r in result.rows] == ["ok", "diverged"]
+    assert result.rows[1]["reason"].startswith("non-finite values: ")
