@@ -1,38 +1,39 @@
 """Agent i's lock-step logic, free of I/O: messages in, messages out.
 
 At tick k the agent gets its state and its ring neighbours from the plant,
-publishes w_i, dw_i/dt and E_i, and once it holds both neighbours' values for
-tick k it computes tau_i with the shared control functions and steps its integral.
+publishes what its control law publishes (the paper's law: w_i, dw_i/dt and E_i),
+and once it holds both neighbours' values for tick k it asks the law for tau_i
+and its next state (docs/laws.md). Nothing here knows which law it runs.
 
-The shared functions are element-wise, so the agent calls them once per axis
-with plain floats: the same IEEE operations as the vectorised reference (the
-results are bit-identical), at a fraction of numpy's per-call cost on 2-vectors.
+A law is element-wise, so the agent calls it once per axis with plain floats:
+the same IEEE operations as the vectorised reference (the results are
+bit-identical), at a fraction of numpy's per-call cost on 2-vectors.
 
 Lost neighbours (docs/faults.md): under ``rewire`` the ring closes over a dead
-robot, and the agent gives back every share of its integral that went through
-a link with a robot now lost (:func:`swarmcore.control.integral_link_shares`),
-so that the integrals of the survivors sum to zero again (the invariant behind
-eq. 19), for any set of lost robots; under ``hold`` a dead side keeps its last
-value; under ``decouple`` it is dropped.
+robot, and the agent gives back every share of its state that went through a
+link with a robot now lost (the law's ``link_prev``/``link_next``; the paper's
+law: :func:`swarmcore.control.integral_link_shares`), so that the integrals of
+the survivors sum to zero again (the invariant behind eq. 19), for any set of
+lost robots; under ``hold`` a dead side keeps its last values; under
+``decouple`` it is dropped (the neighbour's values are replaced by the robot's own).
 """
 
 from __future__ import annotations
 
+import math
 import random
 from collections import Counter
 from dataclasses import dataclass
 
 from swarmcore.codec import ControlMsg, CoupledMsg, StateMsg
-from swarmcore.control import (
-    Gains, LocalErrors, NeighbourErrors, integral_link_shares, integral_step, local_errors, robot_control,
-)
 from swarmcore.keys import ring_neighbours
+from swarmcore.laws.base import NEXT, PREV, Law, LawError, LawOutput
 from swarmcore.ring import FRESH, NEXT_DECOUPLE, NEXT_HOLD, PREV_DECOUPLE, PREV_HOLD, ring_distance, ring_links
 from swarmcore.trajectory import Samples
 
 AXES = (0, 1)
-PREV, NEXT = 0, 1
 MAX_HELD = 16  # most messages kept per neighbour
+_isfinite = math.isfinite
 
 
 @dataclass(frozen=True, slots=True)
@@ -77,26 +78,28 @@ class ReceiveFaults:
 class AgentCore:
     """The state machine of one robot's controller."""
 
-    def __init__(self, *, index: int, robots: int, samples: Samples, gains: Gains, dt: float,
+    def __init__(self, *, index: int, robots: int, samples: Samples, law: Law, dt: float,
                  policy: str = "rewire", faults: ReceiveFaults = ReceiveFaults(),
                  absorb_lost_integral: bool = True, realtime: bool = False) -> None:
         self.index, self.robots = index, robots
         self.realtime = realtime  # act on the newest data: no waiting for this tick's neighbour messages
         self.samples = samples  # robot i's reference [tick][axis] (swarmcore.trajectory)
-        self.gains, self.dt, self.policy, self.faults = gains, dt, policy, faults
+        self.law, self.dt, self.policy, self.faults = law, dt, policy, faults
         self.absorb_lost_integral = absorb_lost_integral  # False only to show what a naive rewire does
         self.links = (*ring_neighbours(index, robots), 0)  # prev, next, flags
-        self.integral = [0.0, 0.0]
-        self.absorb = [0.0, 0.0]  # integral taken over from lost neighbours, added at the next step
+        self.state: list[tuple] = [law.initial_state() for _ in AXES]  # the law's persistent state per axis
+        self.absorb: list[tuple] | None = None  # state given back for lost neighbours, added at the next step
+        self.zero: list[tuple] = [(0.0,) * law.state_size for _ in AXES]
         self.tick: int | None = None
+        self.q: tuple[float, float] = (0.0, 0.0)
         self.v: tuple[float, float] = (0.0, 0.0)
-        self.own: tuple[LocalErrors, LocalErrors] | None = None
+        self.own: tuple[tuple, tuple] | None = None  # per axis: (published values, the law's local data)
         self.heard: dict[int, dict[int, CoupledMsg]] = {}
-        # per robot j: the part of our integral stepped through links with j (integral_link_shares),
+        # per robot j, per axis: the part of our state stepped through links with j (the law's link shares),
         # since j's current process joined; given back when j is lost
-        self.link_shares: dict[int, list[float]] = {}
+        self.link_shares: dict[int, list[tuple]] = {}
         self.gone: set[int] = set()  # robots heard lost (liveliness) and not linked to since
-        self.released: dict[int, list[float]] = {}  # given back for a lost neighbour, until the rewire over it
+        self.released: dict[int, list[tuple]] = {}  # given back for a lost neighbour, until the rewire over it
         self.last_control_tick = -1
         self.stats: Counter[str] = Counter()
         self.events: list[dict] = []  # reactions worth an event, drained by the shell
@@ -136,14 +139,22 @@ class AgentCore:
             return None
         if msg.flags & FRESH:
             self._restart(msg.tick)
-        self.tick, self.v = msg.tick, msg.v
+        self.tick, self.q, self.v = msg.tick, msg.q, msg.v
         self.set_links(msg.prev, msg.next, msg.flags & ~FRESH)
-        refs = self.samples[msg.tick]
-        own = tuple(local_errors(ref=refs[a], q=msg.q[a], v=msg.v[a], integral=self.integral[a],
-                                 beta=self.gains.beta) for a in AXES)
+        refs, law, state = self.samples[msg.tick], self.law, self.state
+        try:
+            own = (law.publish(ref=refs[0], q=msg.q[0], v=msg.v[0], state=state[0]),
+                   law.publish(ref=refs[1], q=msg.q[1], v=msg.v[1], state=state[1]))
+            x, y = own[0][0], own[1][0]
+            ok = len(x) == len(y) == law.published
+        except Exception as exc:  # a plugin law may raise anything: the run fails naming it
+            raise LawError(f'law "{law.name}" raised {type(exc).__name__} for robot {self.index} at tick '
+                           f"{msg.tick}: {exc}") from None
+        if not ok:
+            raise LawError(f'law "{law.name}" published {len(x)} values per axis for robot {self.index} at tick '
+                           f"{msg.tick}: it declares published = {law.published}")
         self.own = own
-        return CoupledMsg(index=self.index, tick=msg.tick, w=(own[0].w, own[1].w), dw=(own[0].dw, own[1].dw),
-                          E=(own[0].E, own[1].E))
+        return CoupledMsg(index=self.index, tick=msg.tick, values=(x, y))
 
     def on_coupled(self, msg: CoupledMsg) -> bool:
         """A neighbour's coupled message, kept while it may still be used; False if its tick is implausible."""
@@ -171,10 +182,10 @@ class AgentCore:
         self.gone.add(j)
         prev, nxt, _ = self.links
         taken = self._give_back(j)
-        if j not in (prev, nxt) and any(taken):  # an old link's shares (a robot rejoined between us since)
+        if j not in (prev, nxt) and any(map(any, taken)):  # an old link's shares (a robot rejoined between us since)
             self.events.append({"kind": "released", "robot": self.index, "lost": j, "tick": self.tick,
-                                "absorbed": [round(x, 12) for x in taken]})
-        elif any(taken):
+                                "absorbed": _flat(taken)})
+        elif any(map(any, taken)):
             self.released[j] = taken  # reported with the rewire over j
         waiting = self.tick is not None and self.last_control_tick < self.tick
         if j not in (prev, nxt) or not waiting:
@@ -185,13 +196,14 @@ class AgentCore:
             new_flags |= (PREV_DECOUPLE if new_prev != prev else 0) | (NEXT_DECOUPLE if new_next != nxt else 0)
         self.set_links(new_prev, new_next, new_flags)
 
-    def _give_back(self, j: int) -> list[float]:
-        """Take out of our integral (at the next step) what went through links with robot j (rewire only)."""
+    def _give_back(self, j: int) -> list[tuple]:
+        """Take out of our state (at the next step) what went through links with robot j (rewire only)."""
         shares = self.link_shares.pop(j, None)
         if shares is None or self.policy != "rewire" or not self.absorb_lost_integral:
-            return [0.0, 0.0]
-        taken = [-x for x in shares]
-        self.absorb = [self.absorb[a] + taken[a] for a in AXES]
+            return self.zero
+        taken = [tuple(self.law.give_back(shares=shares[a])) for a in AXES]
+        held = self.absorb or self.zero
+        self.absorb = [tuple(h + t for h, t in zip(held[a], taken[a])) for a in AXES]
         return taken
 
     def set_links(self, prev: int, nxt: int, flags: int) -> None:
@@ -208,14 +220,15 @@ class AgentCore:
             farther = (ring_distance(frm=self.index, to=new, robots=self.robots, forward=forward)
                        > ring_distance(frm=self.index, to=old, robots=self.robots, forward=forward))
             if farther or old in self.gone:
-                taken = [x + y for x, y in zip(self._give_back(old), self.released.pop(old, [0.0, 0.0]))]
+                given, released = self._give_back(old), self.released.pop(old, self.zero)
+                taken = [tuple(x + y for x, y in zip(given[a], released[a])) for a in AXES]
                 self.events.append({"kind": "rewired", "robot": self.index, "lost": old, "to": new,
-                                    "tick": self.tick, "absorbed": [round(x, 12) for x in taken]})
+                                    "tick": self.tick, "absorbed": _flat(taken)})
             else:
                 self.events.append({"kind": "rejoined-link", "robot": self.index, "to": new, "tick": self.tick})
 
     def _restart(self, tick: int) -> None:
-        self.integral, self.absorb = [0.0, 0.0], [0.0, 0.0]
+        self.state, self.absorb = [self.law.initial_state() for _ in AXES], None
         for history in self.heard.values():  # neighbours may already have sent this very tick
             for old in [t for t in history if t < tick]:
                 del history[old]
@@ -226,25 +239,25 @@ class AgentCore:
 
     # ------------------------------------------------------------ control
 
-    def _side_value(self, side: int, k: int) -> tuple[NeighbourErrors, NeighbourErrors, bool] | None:
-        """Per-axis (w, dw) of the neighbour on ``side`` for tick k, and whether it is fresh data."""
+    def _side_value(self, side: int, k: int) -> tuple[tuple, bool] | None:
+        """Per-axis published values of the neighbour on ``side`` for tick k, and whether they are fresh."""
         prev, nxt, flags = self.links
         j = prev if side == PREV else nxt
         own = self.own
         if j == self.index or flags & (PREV_DECOUPLE if side == PREV else NEXT_DECOUPLE):
-            return _pair(own[0].w, own[1].w, own[0].dw, own[1].dw), False
+            return (own[0][0], own[1][0]), False
         history = self.heard.get(j, {})
         if flags & (PREV_HOLD if side == PREV else NEXT_HOLD):
             if not history:
-                return _pair(own[0].w, own[1].w, own[0].dw, own[1].dw), False
+                return (own[0][0], own[1][0]), False
             msg = history[max(history)]
-            return _pair(msg.w[0], msg.w[1], msg.dw[0], msg.dw[1]), False
+            return msg.values, False
         if self.realtime:  # the newest message up to this tick, fresh only if it is this tick's
             newest = max((t for t in history if t <= k), default=None)
             if newest is None:
                 return None
             msg = history[newest]
-            return _pair(msg.w[0], msg.w[1], msg.dw[0], msg.dw[1]), newest == k
+            return msg.values, newest == k
         lag = self.faults.lag(k)
         if lag:
             older = [t for t in history if t <= k - lag]
@@ -254,17 +267,17 @@ class AgentCore:
                 return None
             self.stats["late"] += 1
             msg = history[max(older)]
-            return _pair(msg.w[0], msg.w[1], msg.dw[0], msg.dw[1]), False
+            return msg.values, False
         if self.faults.dropped(k, side):
             older = [t for t in history if t < k]
             if older:
                 self.stats["dropped"] += 1
                 msg = history[max(older)]
-                return _pair(msg.w[0], msg.w[1], msg.dw[0], msg.dw[1]), False
+                return msg.values, False
         msg = history.get(k)
         if msg is None:
             return None
-        return _pair(msg.w[0], msg.w[1], msg.dw[0], msg.dw[1]), True
+        return msg.values, True
 
     def waiting_on(self) -> set[int]:
         """Neighbours whose message for the current tick is still missing (empty when not waiting)."""
@@ -285,24 +298,41 @@ class AgentCore:
         next_val = self._side_value(NEXT, k)
         if next_val is None:
             return None
-        refs = self.samples[k]
+        refs, law, own, state, q, v = self.samples[k], self.law, self.own, self.state, self.q, self.v
         # on the realtime clock an agent can skip ticks (the plant held its last control meanwhile)
         dt = self.dt * (k - self.last_control_tick) if self.realtime and self.last_control_tick >= 0 else self.dt
-        prev, nxt, _ = self.links
-        tau = [0.0, 0.0]
-        next_share = self.link_shares.setdefault(nxt, [0.0, 0.0]) if nxt != self.index else [0.0, 0.0]
-        prev_share = self.link_shares.setdefault(prev, [0.0, 0.0]) if prev != self.index else [0.0, 0.0]
-        eps = [0.0, 0.0]
-        for a in AXES:
-            out = robot_control(ref=refs[a], v=self.v[a], own=self.own[a], prev=prev_val[0][a],
-                                next=next_val[0][a], gains=self.gains)
-            stepped = integral_step(integral=self.integral[a], eps=out.eps, eps_prev=out.eps_prev, dt=dt)
-            self.integral[a] = stepped + self.absorb[a] if self.absorb[a] else stepped
-            via_next, via_prev = integral_link_shares(eps=out.eps, eps_prev=out.eps_prev, dt=dt)
-            next_share[a] += via_next
-            prev_share[a] += via_prev
-            tau[a], eps[a] = out.tau, out.eps
-        self.absorb = [0.0, 0.0]
+        (px, py), (nx, ny) = prev_val[0], next_val[0]
+        try:
+            ox = law.control(ref=refs[0], q=q[0], v=v[0], local=own[0][1], prev=px, next=nx, state=state[0],
+                             dt=dt)
+            oy = law.control(ref=refs[1], q=q[1], v=v[1], local=own[1][1], prev=py, next=ny, state=state[1],
+                             dt=dt)
+        except Exception as exc:  # a plugin law may raise anything: the run fails naming it
+            raise LawError(f'law "{law.name}" raised {type(exc).__name__} for robot {self.index} at tick {k}: '
+                           f"{exc}") from None
+        try:
+            ok = (type(ox) is LawOutput and type(oy) is LawOutput and _isfinite(ox.tau) and _isfinite(oy.tau)
+                  and len(ox.state) == len(oy.state) == law.state_size)
+        except TypeError:  # tau not a number, state not a tuple
+            ok = False
+        if not ok:
+            raise LawError(_bad_output(law, ox, oy, robot=self.index, tick=k))
+        if self.absorb is None:
+            self.state = [ox.state, oy.state]
+        else:
+            self.state = [tuple(s + d for s, d in zip(o.state, a)) for o, a in zip((ox, oy), self.absorb)]
+            self.absorb = None
+        if law.state_size:  # what went through each link this tick, given back if the robot there is lost
+            prev, nxt, _ = self.links
+            none = self.zero[0]
+            if nxt != self.index:
+                held = self.link_shares.get(nxt) or self.zero
+                self.link_shares[nxt] = [tuple(h + d for h, d in zip(held[a], o.link_next or none))
+                                         for a, o in zip(AXES, (ox, oy))]
+            if prev != self.index:
+                held = self.link_shares.get(prev) or self.zero
+                self.link_shares[prev] = [tuple(h + d for h, d in zip(held[a], o.link_prev or none))
+                                          for a, o in zip(AXES, (ox, oy))]
         self.last_control_tick = k
         keep = k - max(self.faults.delay_ticks, 1)
         for history in self.heard.values():
@@ -310,9 +340,25 @@ class AgentCore:
                 newest = max(history)
                 for old in [t for t in history if t < keep and t != newest]:
                     del history[old]
-        E = (self.own[0].E, self.own[1].E)
-        return ControlMsg(index=self.index, tick=k, tau=tuple(tau), eps=tuple(eps), E=E)
+        return ControlMsg(index=self.index, tick=k, tau=(ox.tau, oy.tau), eps=(ox.sync_error, oy.sync_error),
+                          E=(ox.coupled_error, oy.coupled_error))
 
 
-def _pair(wx: float, wy: float, dwx: float, dwy: float) -> tuple[NeighbourErrors, NeighbourErrors]:
-    return (NeighbourErrors(w=wx, dw=dwx), NeighbourErrors(w=wy, dw=dwy))
+def _flat(per_axis: list[tuple]) -> list[float]:
+    """Per-axis state values as one list for an event (x values, then y values)."""
+    return [round(x, 12) for a in AXES for x in per_axis[a]]
+
+
+def _bad_output(law: Law, *outputs: object, robot: int, tick: int) -> str:
+    """The one line for a law's control that is not a LawOutput with a finite tau and its declared state."""
+    for out in outputs:
+        if type(out) is not LawOutput:
+            return (f'law "{law.name}" returned {type(out).__name__} for robot {robot} at tick {tick}: '
+                    "control() must return a LawOutput")
+    for out in outputs:
+        if not isinstance(out.state, tuple) or len(out.state) != law.state_size:
+            return (f'law "{law.name}" returned a state of {out.state!r} for robot {robot} at tick {tick}: '
+                    f"it declares state_size = {law.state_size} (a tuple)")
+    taus = [o.tau for o in outputs]
+    return f'law "{law.name}" returned a non-finite control {taus} for robot {robot} at tick {tick}'
+

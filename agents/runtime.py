@@ -16,6 +16,7 @@ from functools import partial
 from agents.core import AgentCore, ReceiveFaults
 from swarmcore.codec import Kind, decode, encode, run_tag
 from swarmcore.keys import Keys, ring_neighbours
+from swarmcore.laws.base import LawError
 from swarmcore.liveliness import Member, Presence
 from swarmcore.process import Sender, fetch_spec, lower_priority, undeclare_all
 from swarmcore.rejects import RejectCounter
@@ -41,6 +42,8 @@ def run_agent(*, index: int, run: str, transport: Transport, stop: threading.Eve
         lost_supervisor = agent.serve(spec_timeout_s=spec_timeout_s)
         agent.close(watcher=watcher)
     agent.rejects.flush()
+    if agent.law_failure is not None:  # the law broke its contract: the run fails, naming it
+        raise agent.law_failure
     if lost_supervisor:
         log.warning("agent %d: the orchestrator is gone; stopping", index)
         return 1
@@ -64,9 +67,11 @@ class AgentShell:
         faults = ReceiveFaults.build(loss=tuple(spec.loss) if spec.loss else None,
                                      delay=tuple(spec.delay) if spec.delay else None,
                                      seed=spec.seed, index=index)
-        self.core = AgentCore(index=index, robots=spec.robots, samples=spec.samples(),
-                              gains=spec.controller_gains(), dt=spec.dt, policy=spec.neighbour_policy,
-                              faults=faults, realtime=spec.clock == "realtime")
+        self.law = spec.control_law()
+        self.core = AgentCore(index=index, robots=spec.robots, samples=spec.samples(), law=self.law,
+                              dt=spec.dt, policy=spec.neighbour_policy, faults=faults,
+                              realtime=spec.clock == "realtime")
+        self.law_failure: LawError | None = None  # set by a callback whose law call raised
         if self.core.realtime:
             lower_priority(AGENT_NICE_REALTIME)  # the plant's clock comes first: a late step is a missed deadline
         self.lock = threading.Lock()
@@ -135,20 +140,35 @@ class AgentShell:
                 if msg.tick != core.tick:
                     self.rejects.count("tick")
                 return
-            coupled = core.on_state(msg)
-            items = self.outbox(coupled, core.try_control() if coupled is not None else None)
+            try:
+                coupled = core.on_state(msg)
+                items = self.outbox(coupled, core.try_control() if coupled is not None else None)
+            except LawError as exc:
+                self.fail(exc)
+                return
         self.sender.send(items)
 
     def on_coupled(self, sample, *, robot: int) -> None:
-        msg = self.rejects.decoded(decode, sample.payload.to_bytes(), kind=Kind.COUPLED, index=robot, tag=self.tag)
+        msg = self.rejects.decoded(decode, sample.payload.to_bytes(), kind=Kind.COUPLED, index=robot, tag=self.tag,
+                                   width=self.law.published)
         if msg is None:
             return
         with self.lock:
             if not self.core.on_coupled(msg):
                 self.rejects.count("tick")
                 return
-            items = self.outbox(None, self.core.try_control())
+            try:
+                items = self.outbox(None, self.core.try_control())
+            except LawError as exc:
+                self.fail(exc)
+                return
         self.sender.send(items)
+
+    def fail(self, exc: LawError) -> None:
+        """The law raised or returned what it may not (lock held): stop serving; the process exits with it."""
+        if self.law_failure is None:
+            self.law_failure = exc
+            self.wake.put("failed")
 
     def on_nudge(self, sample) -> None:
         # the plant waits on a tick: re-send what we sent last (receivers drop duplicates)
@@ -244,6 +264,8 @@ class AgentShell:
                         if not presence.has(("agent", j)):
                             self.wake.put(("lost", j))
                 continue
+            if item == "failed":
+                return False
             if isinstance(item, tuple) and item[0] == "supervisor":
                 supervisor_gone_at = None if item[1] else time.monotonic()
                 continue

@@ -65,8 +65,8 @@ def _cell(x: float | int) -> str:
 
 def compare(scenario: Scenario, *, out: Path | None = None) -> Comparison:
     """Run both controllers on the same scenario; with ``out``, write table1.md and table1.csv."""
-    result = Comparison(sync=run_reference(scenario.with_mode("sync")).metrics,
-                        nonsync=run_reference(scenario.with_mode("nonsync")).metrics)
+    result = Comparison(sync=run_reference(scenario.with_law("sync")).metrics,
+                        nonsync=run_reference(scenario.with_law("nonsync")).metrics)
     if out is not None:
         (out / "table1.md").write_text(result.markdown(f"Table 1: {scenario.name}"), encoding="utf-8")
         (out / "table1.csv").write_text(result.csv(), encoding="utf-8")
@@ -133,3 +133,40 @@ def compare_sweep(scenario: str | Path, *, overrides: tuple[Override, ...] = (),
         (out / "table1.md").write_text(table.markdown(f"Table 1: {name}"), encoding="utf-8")
         (out / "table1.csv").write_text(table.csv(), encoding="utf-8")
     return result
+
+
+LAW_COLUMNS = (("law", "law"), ("max_formation_error", "max formation error, any robot"),
+               ("max_position_error", "max position error, any robot [m]"),
+               ("final_position_error", "max final position error [m]"),
+               ("survivors_final_position_error", "survivors' final position error [m]"),
+               ("survivors_max_formation_error", "survivors' max formation error after the faults"))
+
+
+def compare_laws(scenario: Scenario, laws: list[str], *, out: Path | None = None) -> list[dict[str, object]]:
+    """The same metrics for each law on the same scenario (in-process reference, faults included);
+    each law with its default parameters, or the scenario's for the law it already names.
+    With ``out``, write laws.md and laws.csv."""
+    rows = []
+    for law in laws:
+        variant = scenario if law == scenario.control.law else scenario.with_law(law)
+        result = run_reference(variant)
+        m = result.metrics
+        survivors = result.summary.get("survivors")
+        rows.append({"law": law, "max_formation_error": max(r.max_formation_error for r in m),
+                     "max_position_error": max(r.max_position_error for r in m),
+                     "final_position_error": max(r.final_position_error for r in m),
+                     "survivors_final_position_error": survivors["final_position_error"] if survivors else None,
+                     "survivors_max_formation_error": survivors["max_formation_error"] if survivors else None})
+    columns = [c for c in LAW_COLUMNS if any(r[c[0]] is not None for r in rows)]
+    head = "| " + " | ".join(h for _, h in columns) + " |"
+    rule = "|---|" + "---:|" * (len(columns) - 1)
+    body = ["| " + " | ".join(str(r["law"]) if k == "law" else f"{r[k]:.3e}" for k, _ in columns) + " |" for r in rows]
+    markdown = "\n".join([f"## Control laws: {scenario.name}", "", head, rule, *body, ""])
+    if out is not None:
+        (out / "laws.md").write_text(markdown, encoding="utf-8")
+        buf = io.StringIO()
+        writer = csv.DictWriter(buf, fieldnames=[k for k, _ in columns], lineterminator="\n", extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(rows)
+        (out / "laws.csv").write_text(buf.getvalue(), encoding="utf-8")
+    return rows

@@ -11,12 +11,13 @@ from typing import Any
 import numpy as np
 
 from swarmcore.atomic import write_atomic, write_text_atomic
-from swarmcore.formation import gain_condition_margin
+from swarmcore.laws.preflight import preflight, stability_warning
 from swarmcore.metrics import RobotMetrics
 from swarmcore.scenario import Scenario, scenario_to_toml
-from swarmcore.simulation import Trajectory, formation_references, sample_times, simulate
+from swarmcore.simulation import Trajectory, sample_times, simulate
+from experiments.inprocess import check_reproducible, run_in_process
 from orchestrator.provenance import provenance
-from orchestrator.results import summary_dict, trajectory_metrics, write_json
+from orchestrator.results import summary_dict, survivor_metrics, trajectory_metrics, write_json
 
 log = logging.getLogger(__name__)
 
@@ -32,40 +33,53 @@ class ReferenceResult:
 
 
 def gain_condition_warning(scenario: Scenario) -> str | None:
-    """Theorem 1's K_r >= lambda_max(d(c^-1)/dt c), checked along the reference; a message if violated."""
-    if scenario.control.mode != "sync":
-        return None
-    margin = gain_condition_margin(formation_references(scenario))
-    k, i = np.unravel_index(np.argmax(margin), margin.shape)
-    worst = float(margin[k, i])
-    if worst <= scenario.control.k_r:
-        return None
-    t = float(sample_times(scenario)[k])
-    return (f"Theorem 1 gain condition violated: K_r = {scenario.control.k_r:g} < {worst:.4g} "
-            f"for robot {i + 1} at t = {t:.3f} s (convergence is not guaranteed)")
+    """The law's stability condition (the paper's law: Theorem 1's K_r bound); a message if violated."""
+    return stability_warning(scenario)
 
 
-def write_reference_trace(path: Path, *, scenario: Scenario, trajectory: Trajectory) -> None:
-    """trace.npz with the plant's layout: the time axis t [s], q, v, tau, and every robot alive throughout."""
+def write_reference_trace(path: Path, *, scenario: Scenario, trajectory: Trajectory,
+                          alive: np.ndarray | None = None) -> None:
+    """trace.npz with the plant's layout: the time axis t [s], q, v, tau, and who was alive (default: all)."""
     arrays = dict(t=sample_times(scenario), q=trajectory.q, v=trajectory.v, tau=trajectory.tau,
-                  alive=np.ones(trajectory.q.shape[:2], dtype=bool))
+                  alive=np.ones(trajectory.q.shape[:2], dtype=bool) if alive is None else alive)
     write_atomic(path, lambda f: np.savez(f, **arrays))
 
 
 def run_reference(scenario: Scenario, *, out: Path | None = None) -> ReferenceResult:
-    """Simulate in-process; with ``out``, write summary.json, scenario.toml and trace.npz there (as a run does)."""
-    if (warning := gain_condition_warning(scenario)) is not None:
-        log.warning("%s", warning)
+    """Simulate in-process; with ``out``, write summary.json, scenario.toml and trace.npz there (as a run does).
+
+    Without faults: the vectorised loop (:func:`swarmcore.simulation.simulate`). With faults: the
+    distributed runtime's own agent and plant cores on the in-process bus
+    (:mod:`experiments.inprocess`), so kills, restarts, freezes, loss, delay, garbage and the
+    lost-neighbour policies act exactly as in ``swarm run``. ConfigError for a realtime scenario,
+    whose run depends on the wall clock.
+    """
+    check_reproducible(scenario)
+    stability = preflight(scenario)
     start = time.perf_counter()
+    extra: dict[str, Any] = {}
+    alive = None
     with np.errstate(over="ignore", invalid="ignore"):  # a diverging state: summary.json lists it (non_finite)
-        trajectory = simulate(scenario)
+        if scenario.faults:
+            bus = run_in_process(scenario)
+            trajectory, alive = bus.trajectory, bus.alive
+            fault_ticks = sorted({f["tick"] for f in bus.faults})
+            extra = {"events": bus.events, "faults": bus.faults, "rejected_messages": bus.rejected,
+                     "policy": {"neighbour": scenario.policy.neighbour, "uncontrolled": scenario.policy.uncontrolled},
+                     "survivors": survivor_metrics(scenario, trajectory, alive[-1],
+                                                   since_tick=fault_ticks[-1] if fault_ticks else 0)}
+        else:
+            trajectory = simulate(scenario)
         wall_s = time.perf_counter() - start
         metrics = trajectory_metrics(scenario, trajectory)
-    summary = summary_dict(scenario, metrics, timing={"wall_s": wall_s,
-                                                      "ticks_per_s": scenario.swarm.ticks / wall_s},
+    summary = summary_dict(scenario, metrics, stability=stability, **extra,
+                           timing={"wall_s": wall_s, "ticks_per_s": scenario.swarm.ticks / wall_s},
                            provenance=provenance(scenario))
+    if alive is not None:
+        for row, up in zip(summary["per_robot"], alive[-1]):
+            row["alive"] = bool(up)
     if out is not None:
         write_text_atomic(out / "scenario.toml", scenario_to_toml(scenario))
-        write_reference_trace(out / "trace.npz", scenario=scenario, trajectory=trajectory)
+        write_reference_trace(out / "trace.npz", scenario=scenario, trajectory=trajectory, alive=alive)
         summary = write_json(out / "summary.json", summary)
     return ReferenceResult(scenario, trajectory, metrics, summary, wall_s, out)

@@ -66,6 +66,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_scenario(p)
     p.add_argument("--policies", action="store_true",
                    help="instead: run the scenario's faults distributed under each lost-neighbour policy")
+    p.add_argument("--laws", default=None, metavar="A,B,...",
+                   help="instead: the same metrics for each named control law, e.g. sync,nonsync,consensus "
+                        "(docs/laws.md)")
     _add_out(p, "table1.md and table1.csv")
     p.set_defaults(handler=_cmd_compare)
 
@@ -174,9 +177,20 @@ def _cmd_reference(args: argparse.Namespace) -> int:
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
-    from experiments.compare import compare_sweep
+    from experiments.compare import compare_laws, compare_sweep
+    from swarmcore.laws import allowed_laws, is_known
     scenario = _scenario(args)
     check_capacity(scenario, processes=None if args.policies else 0, source=str(args.scenario))
+    if args.laws is not None:
+        laws = [name.strip() for name in args.laws.split(",")]
+        for name in laws:
+            if not name or not is_known(name):
+                raise ConfigError(f"--laws {args.laws}: {name!r} {allowed_laws()}")
+        out = _out_dir(args, scenario.name, "laws")
+        compare_laws(scenario, laws, out=out)
+        print((out / "laws.md").read_text())
+        print(f"wrote {out / 'laws.md'} and {out / 'laws.csv'}")
+        return 0
     if args.policies and not scenario.faults:
         raise ConfigError(f"{args.scenario}: --policies needs a scenario with [[faults]] (e.g. a kill)")
     out = _out_dir(args, scenario.name, "policies" if args.policies else "compare")

@@ -74,7 +74,8 @@ def summary_dict(scenario: Scenario, metrics: list[RobotMetrics], **extra: Any) 
         "robots": scenario.swarm.robots,
         "ticks": scenario.swarm.ticks,
         "dt": scenario.swarm.dt,
-        "mode": scenario.control.mode,
+        "mode": scenario.control.law,
+        "law": {"name": scenario.control.law, "parameters": scenario.control.model.parameters()},
         "per_robot": [
             {**asdict(m), "final_position": list(m.final_position), "final_velocity": list(m.final_velocity)}
             for m in metrics

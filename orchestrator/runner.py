@@ -27,6 +27,7 @@ from orchestrator.results import RunResult
 from orchestrator.supervisor import Supervisor
 from swarmcore.atomic import write_text_atomic
 from swarmcore.errors import ConfigError, OutputError, RunError
+from swarmcore.laws.preflight import preflight
 from swarmcore.faults import PROCESS_FAULT_KINDS, Fault, Policy
 from swarmcore.keys import Keys, check_run_id
 from swarmcore.scenario import Scenario, load_scenario, scenario_to_toml
@@ -96,6 +97,7 @@ def run(scenario: Scenario | str | Path, *, out: Path | str | None = None, force
     if hosts is not None:
         _check_manual_faults(scenario, layout)
     check_capacity(scenario, source=source)
+    stability = preflight(scenario)  # a broken law fails here, before any process starts
     if tick_deadline_s is None:  # a cut-off host is noticed only after the lease: wait longer than that
         tick_deadline_s = max(5.0, 2 * layout.lease_ms / 1000 + 1.0)
     check_output_space(Path(out) if out is not None else Path("runs"), need_bytes=output_bytes(scenario))
@@ -117,8 +119,8 @@ def run(scenario: Scenario | str | Path, *, out: Path | str | None = None, force
         if secure:
             layout = layout.secured()
             vault = RunSecrets(out_dir / "secrets", root=Keys(run_id).root, robots=n)
-        job = Supervisor(run_id=run_id, vault=vault, scenario=scenario, out_dir=out_dir, layout=layout,
-                   record=record, viewer=viewer, viewer_url=viewer_url, show_progress=progress,
+        job = Supervisor(run_id=run_id, vault=vault, scenario=scenario, stability=stability, out_dir=out_dir,
+                   layout=layout, record=record, viewer=viewer, viewer_url=viewer_url, show_progress=progress,
                    tick_deadline_s=tick_deadline_s, startup_timeout_s=startup_timeout_s, stop=stop,
                    command=command or shlex.join([sys.executable, "-m", "orchestrator"]))
         return job.execute()

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import base64
 import uuid
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from orchestrator.deploy.layout import Layout
@@ -23,13 +23,14 @@ def process_specs(*, scenario: Scenario, keys: Keys, layout: Layout, out_dir: Pa
     sc = scenario
     specs = {}
     formation = formation_references(sc)
-    controller, gains = controller_references(sc, formation), sc.gains()
+    controller = controller_references(sc, formation)
     for i in range(1, sc.swarm.robots + 1):
         loss, delay = receive_windows(sc, i)
         reference = base64.b64encode(pack_reference(controller, row=i - 1)).decode("ascii")
         specs[keys.config("agent", i)] = AgentSpec(
             index=i, robots=sc.swarm.robots, dt=sc.swarm.dt, ticks=sc.swarm.ticks, seed=sc.swarm.seed,
-            clock=sc.swarm.clock, gains=asdict(gains), reference=reference, neighbour_policy=sc.policy.neighbour,
+            clock=sc.swarm.clock, law=sc.control.law, law_parameters=sc.control.model.parameters(),
+            reference=reference, neighbour_policy=sc.policy.neighbour,
             loss=loss, delay=delay, supervisor_grace_s=layout.supervisor_grace_s).to_json()
     q0, v0 = initial_state(sc, formation)
     specs[keys.config("plant")] = PlantSpec(

@@ -58,6 +58,7 @@ class Supervisor:
     stop: threading.Event
     run_id: str
     vault: RunSecrets | None = None  # credentials of a --secure run
+    stability: dict | None = None  # the law's preflight record (swarmcore.laws.preflight), for summary.json
     command: str = "swarm"  # how the user starts swarm, for the commands printed for processes started by hand
     events: EventLog = field(default_factory=EventLog)
     tick0_wall: list[float] = field(default_factory=list)
@@ -305,6 +306,7 @@ class Supervisor:
                                + [{**fault_to_dict(f), "tick": f.tick(sc.swarm.dt)} for f in sc.faults
                                   if f.kind in ("loss", "delay")],
                                policy={"neighbour": sc.policy.neighbour, "uncontrolled": sc.policy.uncontrolled},
+                               stability=self.stability,
                                survivors=survivor_metrics(sc, trajectory, alive_end, since_tick=last_fault),
                                provenance=provenance(sc))
         for row, up in zip(summary["per_robot"], alive_end):

@@ -289,7 +289,7 @@ def format_inspection(ins: Inspection) -> str:
              f"{ins.blueprints} blueprint{'s' if ins.blueprints != 1 else ''})"]
     lines += ["", "scenario (meta/scenario):"]
     lines += [f"  {line}" for line in (ins.scenario_toml or "(none recorded)").strip().splitlines()]
-    lines += ["", f"robots: {ins.robots}" + (f", mode {ins.mode}" if ins.mode else "")]
+    lines += ["", f"robots: {ins.robots}" + (f", law {ins.mode}" if ins.mode else "")]
     span = f" (ticks {ins.tick_values.min()}..{ins.tick_values.max()})" if ins.ticks else ""
     if ins.summary:
         missing = ins.missing_ticks()

@@ -59,13 +59,16 @@ class StateMsg:
 
 @dataclass(frozen=True, slots=True)
 class CoupledMsg:
-    """Agent i -> its neighbours: w_i, dw_i/dt and the coupled error E_i of eq. (7) at tick k."""
+    """Agent i -> its neighbours: the values its control law publishes at tick k, per axis.
+
+    ``values[a]`` holds the law's ``published`` numbers for axis a (x, y); the
+    paper's law publishes (w_i, dw_i/dt, E_i). On the wire: every x value, then
+    every y value (docs/laws.md).
+    """
 
     index: int
     tick: int
-    w: Vec2
-    dw: Vec2
-    E: Vec2
+    values: tuple[tuple[float, ...], tuple[float, ...]]
 
 
 @dataclass(frozen=True, slots=True)
@@ -82,10 +85,11 @@ class ControlMsg:
 _HEADER_FORMAT = "<2sBBHIIH"
 HEADER = struct.Struct(_HEADER_FORMAT)
 _WHOLE = {Kind.STATE: struct.Struct(_HEADER_FORMAT + "4dHHB3x"),  # q, v; then prev, next, flags, padding
-          Kind.COUPLED: struct.Struct(_HEADER_FORMAT + "6d"),  # w, dw, E
           Kind.CONTROL: struct.Struct(_HEADER_FORMAT + "6d")}  # tau, eps, E
-_TYPES = {Kind.STATE: StateMsg, Kind.COUPLED: CoupledMsg, Kind.CONTROL: ControlMsg}
+_TYPES = {Kind.STATE: StateMsg, Kind.CONTROL: ControlMsg}
 SIZES = {k: s.size for k, s in _WHOLE.items()}
+MAX_WIDTH = 64  # most numbers per axis a law may publish
+_COUPLED: dict[int, struct.Struct] = {}  # published numbers per axis -> layout: header, x values, y values
 MAX_TICK = 2**32 - 1
 _isfinite = math.isfinite
 
@@ -93,6 +97,21 @@ _isfinite = math.isfinite
 def run_tag(run: str) -> int:
     """The 32-bit tag of a run id carried in every header."""
     return zlib.crc32(run.encode("utf-8"))
+
+
+def coupled_layout(width: int) -> struct.Struct:
+    """The coupled message's layout for a law publishing ``width`` numbers per axis."""
+    layout = _COUPLED.get(width)
+    if layout is None:
+        if not 1 <= width <= MAX_WIDTH:
+            raise ValueError(f"coupled width {width}: must be 1..{MAX_WIDTH} numbers per axis")
+        layout = _COUPLED[width] = struct.Struct(f"{_HEADER_FORMAT}{2 * width}d")
+    return layout
+
+
+def coupled_size(width: int) -> int:
+    """Bytes of a coupled message of ``width`` numbers per axis."""
+    return coupled_layout(width).size
 
 
 def encode(msg: StateMsg | CoupledMsg | ControlMsg, *, tag: int) -> bytes:
@@ -103,8 +122,11 @@ def encode(msg: StateMsg | CoupledMsg | ControlMsg, *, tag: int) -> bytes:
         return _WHOLE[Kind.STATE].pack(MAGIC, VERSION, Kind.STATE, msg.index, tag, msg.tick, 0,
                                        qx, qy, vx, vy, msg.prev, msg.next, msg.flags)
     if t is CoupledMsg:
-        kind, ((a, b), (c, d), (e, f)) = Kind.COUPLED, (msg.w, msg.dw, msg.E)
-    elif t is ControlMsg:
+        x, y = msg.values
+        if len(x) != len(y):
+            raise ValueError(f"coupled message of robot {msg.index}: {len(x)} x values but {len(y)} y values")
+        return coupled_layout(len(x)).pack(MAGIC, VERSION, Kind.COUPLED, msg.index, tag, msg.tick, 0, *x, *y)
+    if t is ControlMsg:
         kind, ((a, b), (c, d), (e, f)) = Kind.CONTROL, (msg.tau, msg.eps, msg.E)
     else:
         raise TypeError(f"cannot encode {t.__name__}")
@@ -127,12 +149,14 @@ def check_header(data: bytes, *, size: int, kind: Kind, tag: int) -> tuple[int, 
     return index, tick
 
 
-def decode(data: bytes, *, kind: Kind, index: int, tag: int) -> StateMsg | CoupledMsg | ControlMsg:
+def decode(data: bytes, *, kind: Kind, index: int, tag: int,
+           width: int = 0) -> StateMsg | CoupledMsg | ControlMsg:
     """Decode and validate a message expected to be ``kind`` from robot ``index`` of run ``tag``.
 
-    Raises :class:`DecodeError` with a reason: size, magic, version, kind, index, run, nonfinite.
+    A coupled message needs its law's ``width`` (numbers per axis). Raises
+    :class:`DecodeError` with a reason: size, magic, version, kind, index, run, nonfinite.
     """
-    layout = _WHOLE[kind]
+    layout = coupled_layout(width) if kind == Kind.COUPLED else _WHOLE[kind]
     if len(data) != layout.size:
         raise DecodeError("size", f"{len(data)} bytes, expected {layout.size}")
     f = layout.unpack(data)
@@ -144,6 +168,11 @@ def decode(data: bytes, *, kind: Kind, index: int, tag: int) -> StateMsg | Coupl
         if not (_isfinite(f[7]) and _isfinite(f[8]) and _isfinite(f[9]) and _isfinite(f[10])):
             raise DecodeError("nonfinite")
         return StateMsg(index, f[5], f[7:9], f[9:11], f[11], f[12], f[13])
+    if kind == Kind.COUPLED:
+        body = f[7:]
+        if not all(map(_isfinite, body)):
+            raise DecodeError("nonfinite")
+        return CoupledMsg(index, f[5], (body[:width], body[width:]))
     if not all(map(_isfinite, f[7:13])):
         raise DecodeError("nonfinite")
     return _TYPES[kind](index, f[5], f[7:9], f[9:11], f[11:13])

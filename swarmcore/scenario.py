@@ -12,7 +12,6 @@ from pathlib import Path
 from typing import Any
 
 from swarmcore.catalog import scenario_file
-from swarmcore.control import ControlLaw, Gains, control_law
 from swarmcore.errors import ConfigError
 from swarmcore.faults import (
     BRAKE_RANGE,
@@ -32,19 +31,22 @@ from swarmcore.formation import (
     Superellipse,
     robots_on_axis,
 )
+from swarmcore.laws import BUILTINS, allowed_laws, is_known, law_class
+from swarmcore.laws.base import Law, LawError
+from swarmcore.laws.consensus import ConsensusLaw
+from swarmcore.laws.sync import SyncLaw
 from swarmcore.tomltable import Range, read_toml
 from swarmcore.tomltable import Table as _Table
 from swarmcore.tomltable import one_of as _one_of
 
 SHAPES = ("ellipse", "circle", "superellipse")
-MODES = ("sync", "nonsync")
+MODES = ("sync", "nonsync")  # the paper's law and its baseline (swarm compare sweeps control.mode over them)
 INITIAL_VELOCITIES = ("rest", "desired")
 
 
 CLOCKS = ("lockstep", "realtime")
 
 _LENGTH = Range(low=1e-3, high=1e4, unit="m")  # a radius
-_GAIN = Range(low=0.0, high=1e4, low_open=True)
 _TIME = Range(low=0.0, high=86_400.0, unit="s")  # a time in the run (at most a day)
 _SPAN = Range(low=0.0, high=86_400.0, low_open=True, unit="s")  # a positive length of time
 
@@ -68,10 +70,7 @@ RANGES: dict[str, Range] = {
     "formation.switch.a": _LENGTH,
     "formation.switch.b": _LENGTH,
     "formation.switch.exponent": Range(low=1.0, high=100.0),
-    "control.lambda": _GAIN,
-    "control.k_r": _GAIN,
-    "control.k_eps": _GAIN,
-    "control.beta": _GAIN,
+    **{f"control.{key}": r for law in (*BUILTINS.values(), ConsensusLaw) for key, r in law.ranges.items()},
     "initial.position_noise": Range(low=0.0, high=100.0, unit="m"),
     "disturbances.start": _TIME,
     "disturbances.duration": _SPAN,
@@ -124,11 +123,15 @@ class FormationConfig:
 
 @dataclass(frozen=True, slots=True)
 class ControlConfig:
-    mode: str = "sync"
-    lam: float = 20.0  # "lambda" in the file
-    k_r: float = 100.0
-    k_eps: float = 1.0
-    beta: float = 0.5
+    """``[control]``: which law (docs/laws.md) and its parameters (the law's own dataclass)."""
+
+    law: str = "sync"  # a built-in, an entry point of swarm_sync.laws, or "package.module:Name"
+    model: Law = field(default_factory=SyncLaw)
+
+    @property
+    def mode(self) -> str:
+        """The law's name (``mode`` was the key before laws were plugins)."""
+        return self.law
 
 
 @dataclass(frozen=True, slots=True)
@@ -158,8 +161,14 @@ class Scenario:
     policy: Policy = field(default_factory=Policy)
     name: str = "scenario"
 
+    def with_law(self, law: str) -> Scenario:
+        """This scenario under another law, with the parameters of the current one it accepts."""
+        cls = law_class(law)
+        table = _Table(self.control.model.parameters(), name="control", source=f"law {law!r}")
+        return replace(self, control=ControlConfig(law=law, model=cls.from_table(table)))
+
     def with_mode(self, mode: str) -> Scenario:
-        return replace(self, control=replace(self.control, mode=mode))
+        return self.with_law(mode)
 
     def with_faults(self, faults: tuple[Fault, ...] | list[Fault], *, policy: Policy | None = None,
                     source: str = "faults") -> Scenario:
@@ -170,15 +179,6 @@ class Scenario:
         if self.swarm.clock == "realtime" and faults:
             raise ConfigError(f'{source}: faults need clock = "lockstep" (a realtime run has no fault holds)')
         return replace(self, faults=faults, policy=policy or self.policy)
-
-    def control_law(self) -> ControlLaw:
-        """What this scenario's control mode means: gains and coupling (:func:`swarmcore.control.control_law`)."""
-        c = self.control
-        return control_law(mode=c.mode, lam=c.lam, k_r=c.k_r, k_eps=c.k_eps, beta=c.beta)
-
-    def gains(self) -> Gains:
-        """The controller's gains; the non-synchronous baseline has beta = K_eps = 0 (Sec. IV)."""
-        return self.control_law().gains
 
     def formation_model(self) -> Formation:
         f = self.formation
@@ -294,16 +294,20 @@ def _formation(t: _Table, source: str) -> FormationConfig:
 
 
 def _control(t: _Table) -> ControlConfig:
-    d = ControlConfig()
-    c = ControlConfig(
-        mode=t.get("mode", str, d.mode, check=_one_of(MODES)),
-        lam=t.get("lambda", float, d.lam, check=RANGES["control.lambda"]),
-        k_r=t.get("k_r", float, d.k_r, check=RANGES["control.k_r"]),
-        k_eps=t.get("k_eps", float, d.k_eps, check=RANGES["control.k_eps"]),
-        beta=t.get("beta", float, d.beta, check=RANGES["control.beta"]),
-    )
+    """The law named by ``law`` (or its alias ``mode``), its parameters read and checked by the law."""
+    law = t.get("law", str, None)
+    mode = t.get("mode", str, None)
+    if law is not None and mode is not None and law != mode:
+        t.fail("mode", mode, f'is an alias of law (= "{law}"): give one of them')
+    name = law or mode or "sync"
+    if not is_known(name):
+        t.fail("law" if law else "mode", name, allowed_laws())
+    try:
+        model = law_class(name).from_table(t)
+    except LawError as exc:
+        raise ConfigError(f"{t.source}: [control] {exc}") from None
     t.done()
-    return c
+    return ControlConfig(law=name, model=model)
 
 
 def _initial(t: _Table) -> InitialConfig:
@@ -337,6 +341,14 @@ def _disturbances(raw: Any, source: str, swarm: SwarmConfig) -> tuple[Disturbanc
 
 # ---------------------------------------------------------------- writing
 
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    return repr(value)
+
+
 def scenario_to_toml(scenario: Scenario) -> str:
     """The resolved scenario (every default filled in) as a TOML document that loads back equal."""
     s, f, c, i = scenario.swarm, scenario.formation, scenario.control, scenario.initial
@@ -349,9 +361,9 @@ def scenario_to_toml(scenario: Scenario) -> str:
     for sw in f.switches:
         lines += ["[[formation.switch]]", f"at = {sw.at!r}", f'shape = "{sw.shape}"', f"a = {sw.a!r}",
                   f"b = {sw.b!r}", f"exponent = {sw.exponent!r}", ""]
-    lines += ["[control]", f'mode = "{c.mode}"', f"lambda = {c.lam!r}", f"k_r = {c.k_r!r}",
-              f"k_eps = {c.k_eps!r}", f"beta = {c.beta!r}", "",
-              "[initial]", f"position_noise = {i.position_noise!r}", f'velocity = "{i.velocity}"', ""]
+    lines += ["[control]", f'law = "{c.law}"']
+    lines += [f"{key} = {_toml_value(value)}" for key, value in c.model.parameters().items()]
+    lines += ["", "[initial]", f"position_noise = {i.position_noise!r}", f'velocity = "{i.velocity}"', ""]
     for d in scenario.disturbances:
         lines += ["[[disturbances]]", f"robot = {d.robot}", f"start = {d.start!r}", f"duration = {d.duration!r}",
                   f"force = [{d.force[0]!r}, {d.force[1]!r}]", ""]

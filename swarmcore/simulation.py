@@ -1,8 +1,9 @@
 """The whole swarm in one process: the reference every distributed run must equal.
 
-The loop calls exactly the functions an agent calls (:func:`local_errors`,
-:func:`robot_control`, :func:`integral_step`) and the plant's :func:`zoh_step`,
-vectorised over robots, with the ring neighbours taken by ``np.roll``.
+The loop calls exactly what an agent calls, the scenario's control law
+(:mod:`swarmcore.laws`: ``publish`` then ``control``), and the plant's
+:func:`zoh_step`, vectorised over robots and axes, with the ring neighbours'
+published values taken by ``np.roll``.
 """
 
 from __future__ import annotations
@@ -11,9 +12,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from swarmcore.control import NeighbourErrors, integral_step, local_errors, robot_control
 from swarmcore.dynamics import disturbance_acceleration, zoh_step
-from swarmcore.formation import Reference, formation_reference, identity_coupling
+from swarmcore.formation import Reference, formation_reference
+from swarmcore.laws.base import LawError
 from swarmcore.scenario import Scenario
 
 
@@ -38,8 +39,8 @@ def formation_references(scenario: Scenario, index: np.ndarray | None = None) ->
 
 
 def controller_references(scenario: Scenario, formation: Reference) -> Reference:
-    """What the controller uses: the formation's c_i (sync) or c_i = 1 (nonsync), as the mode's law says."""
-    return formation if scenario.control_law().coupled else identity_coupling(formation)
+    """What the controller uses: the law's view of the formation (the paper's law: its c_i; nonsync: c_i = 1)."""
+    return scenario.control.model.controller_reference(formation)
 
 
 def initial_state(scenario: Scenario, formation: Reference) -> tuple[np.ndarray, np.ndarray]:
@@ -56,20 +57,28 @@ def simulate(scenario: Scenario) -> Trajectory:
     n, K, dt = scenario.swarm.robots, scenario.swarm.ticks, scenario.swarm.dt
     formation = formation_references(scenario)
     controller = controller_references(scenario, formation)
-    gains = scenario.gains()
+    law = scenario.control.model
     q = np.empty((K + 1, n, 2))
     v = np.empty((K + 1, n, 2))
     tau = np.empty((K, n, 2))
     q[0], v[0] = initial_state(scenario, formation)
-    integral = np.zeros((n, 2))
+    state = tuple(np.zeros((n, 2)) for _ in range(law.state_size))
     for k in range(K):
         ref = controller.sample(k)
-        own = local_errors(ref=ref, q=q[k], v=v[k], integral=integral, beta=gains.beta)
-        prev = NeighbourErrors(w=np.roll(own.w, 1, axis=0), dw=np.roll(own.dw, 1, axis=0))
-        nxt = NeighbourErrors(w=np.roll(own.w, -1, axis=0), dw=np.roll(own.dw, -1, axis=0))
-        out = robot_control(ref=ref, v=v[k], own=own, prev=prev, next=nxt, gains=gains)
-        integral = integral_step(integral=integral, eps=out.eps, eps_prev=out.eps_prev, dt=dt)
+        try:
+            values, local = law.publish(ref=ref, q=q[k], v=v[k], state=state)
+            prev = tuple(np.roll(x, 1, axis=0) for x in values)
+            nxt = tuple(np.roll(x, -1, axis=0) for x in values)
+            out = law.control(ref=ref, q=q[k], v=v[k], local=local, prev=prev, next=nxt, state=state, dt=dt)
+        except Exception as exc:  # a plugin law may raise anything: one line naming it and the tick
+            raise LawError(f'law "{law.name}" raised {type(exc).__name__} at tick {k}: {exc}') from None
+        state = out.state
         tau[k] = out.tau
+        bad = np.isnan(tau[k]).any(axis=1) & np.isfinite(q[k]).all(axis=1) & np.isfinite(v[k]).all(axis=1)
+        if bad.any():  # NaN from a finite state is the law's doing (a diverging state overflows to inf first)
+            robot = int(np.flatnonzero(bad)[0]) + 1
+            raise LawError(f'law "{law.name}" returned a non-finite control {tau[k, robot - 1].tolist()} '
+                           f"for robot {robot} at tick {k}")
         push = disturbance_acceleration(disturbances=scenario.disturbances, t=k * dt, robots=n) if scenario.disturbances else 0.0
         q[k + 1], v[k + 1] = zoh_step(q=q[k], v=v[k], tau=out.tau + push, dt=dt)
     return Trajectory(q=q, v=v, tau=tau)

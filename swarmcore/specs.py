@@ -14,11 +14,11 @@ import json
 from dataclasses import asdict, dataclass, field
 from typing import TYPE_CHECKING, Any
 
-from swarmcore.control import Gains
 from swarmcore.errors import ConfigError
 from swarmcore.trajectory import Samples, unpack_reference
 
 if TYPE_CHECKING:
+    from swarmcore.laws.base import Law
     from swarmcore.scenario import Scenario
 
 SPEC_VERSION = 1
@@ -32,7 +32,8 @@ class AgentSpec:
     ticks: int  # K
     seed: int  # of the scenario (seeds the receive-path loss)
     clock: str  # "lockstep" or "realtime"
-    gains: dict[str, float]  # lam, k_r, k_eps, beta: swarmcore.control.Gains
+    law: str  # the scenario's [control] law (swarmcore.laws)
+    law_parameters: dict[str, Any]  # its parameters, as [control] keys
     reference: str  # base64 of swarmcore.trajectory.pack_reference: robot i's reference at ticks 0..K
     neighbour_policy: str = "rewire"
     loss: list | None = None  # [start tick, end tick, probability] of this robot's receive-path loss
@@ -46,8 +47,11 @@ class AgentSpec:
     def from_json(data: bytes) -> AgentSpec:
         return _build(AgentSpec, _load(data, "agent"), "agent")
 
-    def controller_gains(self) -> Gains:
-        return _build(Gains, self.gains, f"agent {self.index}")
+    def control_law(self) -> Law:
+        """The law this robot runs, loaded and validated as from the scenario (ConfigError naming it)."""
+        from swarmcore.laws import law_from_parameters
+
+        return law_from_parameters(self.law, self.law_parameters)
 
     def samples(self) -> Samples:
         """Robot i's reference per tick and axis; ConfigError if the spec does not carry ticks+1 of them."""

@@ -49,7 +49,7 @@ def run_bus(scenario: Scenario, *, kills: dict[int, list[int]], returns: dict[in
     samples = {i: unpack_reference(pack_reference(controller, row=i - 1), ticks=K) for i in range(1, n + 1)}
 
     def new_agent(i: int) -> AgentCore:
-        return AgentCore(index=i, robots=n, samples=samples[i], gains=scenario.gains(), dt=dt, policy=policy,
+        return AgentCore(index=i, robots=n, samples=samples[i], law=scenario.control.model, dt=dt, policy=policy,
                          absorb_lost_integral=absorb)
 
     agents = {i: new_agent(i) for i in range(1, n + 1)}
@@ -73,7 +73,7 @@ def run_bus(scenario: Scenario, *, kills: dict[int, list[int]], returns: dict[in
             assert control is not None, f"robot {core.index} stuck at tick {plant.tick}"
             plant.on_control(control)
         assert plant.complete
-        integrals = np.array([core.integral for core in agents.values()])
+        integrals = np.array([[axis[0] for axis in core.state] for core in agents.values()])
         sums[plant.tick], scale[plant.tick] = integrals.sum(axis=0), np.abs(integrals).max()
         plant.step()
     return BusRun(plant=plant, formation=formation, integral_sums=sums, integral_scale=scale)

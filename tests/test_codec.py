@@ -11,7 +11,8 @@ from hypothesis import given, strategies as st
 
 from swarmcore.batchcodec import STATE_RECORD, Frame, StateBatch, decode_frame, encode_frame, frame_size
 from swarmcore.codec import (
-    SIZES, ControlMsg, CoupledMsg, DecodeError, Kind, StateMsg, check_header, decode, encode, run_tag,
+    SIZES, ControlMsg, CoupledMsg, DecodeError, Kind, StateMsg, check_header, coupled_size, decode, encode,
+    run_tag,
 )
 from swarmcore.formation import Reference
 from swarmcore.trajectory import FIELDS, pack_reference, unpack_reference
@@ -25,27 +26,35 @@ tick = st.integers(0, 2**32 - 1)
 messages = st.one_of(
     st.builds(StateMsg, index=index, tick=tick, q=vec, v=vec, prev=st.integers(0, 65535),
               next=st.integers(0, 65535), flags=st.integers(0, 255)),
-    st.builds(CoupledMsg, index=index, tick=tick, w=vec, dw=vec, E=vec),
+    st.integers(1, 8).flatmap(lambda m: st.builds(
+        CoupledMsg, index=index, tick=tick,
+        values=st.tuples(st.tuples(*[finite] * m), st.tuples(*[finite] * m)))),
     st.builds(ControlMsg, index=index, tick=tick, tau=vec, eps=vec, E=vec),
 )
 KIND = {StateMsg: Kind.STATE, CoupledMsg: Kind.COUPLED, ControlMsg: Kind.CONTROL}
 
 
+def width(msg) -> int:
+    """Numbers per axis of a coupled message (its law's ``published``); 0 for the fixed layouts."""
+    return len(msg.values[0]) if type(msg) is CoupledMsg else 0
+
+
 @given(messages)
 def test_round_trip(msg):
     data = encode(msg, tag=TAG)
-    assert len(data) == SIZES[KIND[type(msg)]]
-    assert decode(data, kind=KIND[type(msg)], index=msg.index, tag=TAG) == msg
+    assert len(data) == (16 + 16 * width(msg) if width(msg) else SIZES[KIND[type(msg)]])
+    assert not width(msg) or coupled_size(width(msg)) == len(data)
+    assert decode(data, kind=KIND[type(msg)], index=msg.index, tag=TAG, width=width(msg)) == msg
 
 
 REASONS = {"size", "magic", "version", "kind", "index", "run", "nonfinite"}
 
 
-@given(st.binary(max_size=300), st.sampled_from(list(KIND.values())), index)
-def test_random_bytes_are_rejected_with_a_reason(data, kind, i):
+@given(st.binary(max_size=300), st.sampled_from(list(KIND.values())), index, st.integers(1, 8))
+def test_random_bytes_are_rejected_with_a_reason(data, kind, i, m):
     """Random bytes never decode (a valid message needs "SW", version, kind, this run's 32-bit tag and the index)."""
     with pytest.raises(DecodeError) as info:
-        decode(data, kind=kind, index=i, tag=TAG)
+        decode(data, kind=kind, index=i, tag=TAG, width=m)
     assert info.value.reason in REASONS
 
 
@@ -57,15 +66,15 @@ def test_a_corrupted_message_is_rejected_or_decodes_to_exactly_its_bytes(msg, da
         raw[data.draw(st.integers(0, len(raw) - 1))] = data.draw(st.integers(0, 255))
     kind = KIND[type(msg)]
     magic, version, got_kind, got_index, got_tag, _, _ = struct.unpack_from("<2sBBHIIH", raw)
-    floats = struct.unpack_from("<4d" if kind == Kind.STATE else "<6d", raw, 16)
+    floats = struct.unpack_from("<4d" if kind == Kind.STATE else f"<{2 * width(msg) or 6}d", raw, 16)
     valid = (magic, version, got_kind, got_index, got_tag) == (b"SW", 1, kind, msg.index, TAG) and \
         all(math.isfinite(x) for x in floats)
     if not valid:
         with pytest.raises(DecodeError) as info:
-            decode(bytes(raw), kind=kind, index=msg.index, tag=TAG)
+            decode(bytes(raw), kind=kind, index=msg.index, tag=TAG, width=width(msg))
         assert info.value.reason in REASONS
         return
-    back = decode(bytes(raw), kind=kind, index=msg.index, tag=TAG)
+    back = decode(bytes(raw), kind=kind, index=msg.index, tag=TAG, width=width(msg))
     again = bytearray(encode(back, tag=TAG))
     for skip in (14, 15) if kind != Kind.STATE else (14, 15, 53, 54, 55):  # reserved and padding bytes
         again[skip] = raw[skip]
@@ -77,7 +86,7 @@ def test_truncated_and_over_long_payloads(msg, cut):
     data = encode(msg, tag=TAG)
     for bad in (data[:-cut], data + b"\0" * cut):
         with pytest.raises(DecodeError) as info:
-            decode(bad, kind=KIND[type(msg)], index=msg.index, tag=TAG)
+            decode(bad, kind=KIND[type(msg)], index=msg.index, tag=TAG, width=width(msg))
         assert info.value.reason == "size"
 
 
@@ -176,10 +185,10 @@ def test_reference_pack_round_trip(rows):
 ])
 def test_every_kind_rejects_each_header_defect_with_its_message(kind, where, fmt, value, reason, message):
     msg = {Kind.STATE: StateMsg(3, 7, (1.0, 2.0), (3.0, 4.0), 2, 4, 0),
-           Kind.COUPLED: CoupledMsg(3, 7, (1.0, 2.0), (3.0, 4.0), (5.0, 6.0)),
+           Kind.COUPLED: CoupledMsg(3, 7, ((1.0, 3.0, 5.0), (2.0, 4.0, 6.0))),
            Kind.CONTROL: ControlMsg(3, 7, (1.0, 2.0), (3.0, 4.0), (5.0, 6.0))}[kind]
     with pytest.raises(DecodeError) as info:
-        decode(corrupt(encode(msg, tag=TAG), where, fmt, value), kind=kind, index=3, tag=TAG)
+        decode(corrupt(encode(msg, tag=TAG), where, fmt, value), kind=kind, index=3, tag=TAG, width=3)
     assert (info.value.reason, str(info.value)) == (reason, message)
 
 
@@ -188,7 +197,7 @@ def test_size_and_kind_defects_name_what_was_expected():
     with pytest.raises(DecodeError, match=r"^size: 63 bytes, expected 64$"):
         decode(data[:-1], kind=Kind.CONTROL, index=3, tag=TAG)
     with pytest.raises(DecodeError, match=r"^kind: 3, expected 2$"):
-        decode(data, kind=Kind.COUPLED, index=3, tag=TAG)
+        decode(data, kind=Kind.COUPLED, index=3, tag=TAG, width=3)
     with pytest.raises(DecodeError, match=r"^size: 10 bytes, expected 64$"):
         check_header(data[:10], size=64, kind=Kind.CONTROL, tag=TAG)
     assert str(DecodeError("nonfinite")) == "nonfinite" and DecodeError("nonfinite").reason == "nonfinite"
@@ -200,7 +209,7 @@ def test_a_message_of_another_run_is_rejected_whatever_its_tick():
     """Even a tick that happens to equal this run's tag (the header is checked field by field)."""
     other = run_tag("other-run")
     for k in (0, TAG, other):
-        data = encode(CoupledMsg(index=3, tick=k, w=(1.0, 2.0), dw=(3.0, 4.0), E=(5.0, 6.0)), tag=other)
+        data = encode(CoupledMsg(index=3, tick=k, values=((1.0, 3.0, 5.0), (2.0, 4.0, 6.0))), tag=other)
         with pytest.raises(DecodeError) as info:
-            decode(data, kind=Kind.COUPLED, index=3, tag=TAG)
+            decode(data, kind=Kind.COUPLED, index=3, tag=TAG, width=3)
         assert info.value.reason == "run"

@@ -8,17 +8,23 @@ import pytest
 from agents.core import NEXT, PREV, AgentCore, ReceiveFaults, Window
 from plant.core import PlantCore, braking_acceleration
 from swarmcore.codec import ControlMsg, CoupledMsg, StateMsg
-from swarmcore.control import Gains, ReferenceSample
+from swarmcore.control import ReferenceSample
+from swarmcore.laws.sync import SyncLaw
 from swarmcore.ring import FRESH, NEXT_DECOUPLE, PREV_DECOUPLE
 from swarmcore.specs import PlantSpec
 
-GAINS = Gains(lam=20.0, k_r=100.0, k_eps=1.0, beta=0.5)
+LAW = SyncLaw(lam=20.0, k_r=100.0, k_eps=1.0, beta=0.5)
 REST = ReferenceSample(q_d=1.0, dq_d=0.0, ddq_d=0.0, c=1.0, dc=0.0, ddc=0.0)
 
 
 def agent(*, index: int = 2, robots: int = 4, ticks: int = 10, realtime: bool = False, **extra) -> AgentCore:
-    return AgentCore(index=index, robots=robots, samples=[(REST, REST)] * (ticks + 1), gains=GAINS, dt=0.01,
+    return AgentCore(index=index, robots=robots, samples=[(REST, REST)] * (ticks + 1), law=LAW, dt=0.01,
                      realtime=realtime, **extra)
+
+
+def integral(core: AgentCore) -> list[float]:
+    """The paper's law's state: the integral I_i of eq. (7), per axis."""
+    return [axis[0] for axis in core.state]
 
 
 def state(k: int, *, index: int = 2, prev: int = 1, nxt: int = 3, flags: int = 0, q=(0.5, 0.5)) -> StateMsg:
@@ -26,7 +32,7 @@ def state(k: int, *, index: int = 2, prev: int = 1, nxt: int = 3, flags: int = 0
 
 
 def coupled(j: int, k: int, w: float = 0.0) -> CoupledMsg:
-    return CoupledMsg(index=j, tick=k, w=(w, w), dw=(0.0, 0.0), E=(0.0, 0.0))
+    return CoupledMsg(index=j, tick=k, values=((w, 0.0, 0.0), (w, 0.0, 0.0)))  # the paper's law: w, dw, E
 
 
 def step(core: AgentCore, k: int, *, w_prev: float = 0.0, w_next: float = 0.0, **state_kw) -> ControlMsg:
@@ -60,7 +66,7 @@ def test_coupled_message_is_the_agents_own_errors():
     """On a state: w = c e, dw = dc e + c de, E = w + beta I, per axis, for the state's tick."""
     core = agent()
     out = core.on_state(StateMsg(index=2, tick=0, q=(0.25, 2.0), v=(0.5, -1.0), prev=1, next=3))
-    assert out == CoupledMsg(index=2, tick=0, w=(0.75, -1.0), dw=(-0.5, 1.0), E=(0.75, -1.0))
+    assert out == CoupledMsg(index=2, tick=0, values=((0.75, -0.5, 0.75), (-1.0, 1.0, -1.0)))
 
 
 def test_the_control_message_carries_tau_eps_and_E_of_its_tick():
@@ -68,7 +74,7 @@ def test_the_control_message_carries_tau_eps_and_E_of_its_tick():
     out = step(core, 0, w_prev=0.2, w_next=0.1)
     # own w = 0.5; eps = 0.5 - 0.1; eps_prev = 0.2 - 0.5
     assert out.index == 2 and out.eps == pytest.approx((0.4, 0.4)) and out.E == (0.5, 0.5)
-    assert core.integral == pytest.approx([0.01 * (0.4 + 0.3)] * 2)
+    assert integral(core) == pytest.approx([0.01 * (0.4 + 0.3)] * 2)
     assert core.last_control_tick == 0
 
 
@@ -87,11 +93,11 @@ def test_a_fresh_start_resets_the_integral_and_forgets_older_messages():
     core = agent()
     for k in range(3):
         step(core, k, w_prev=0.3)
-    assert core.integral != [0.0, 0.0]
+    assert integral(core) != [0.0, 0.0]
     core.on_coupled(coupled(1, 5))
     core.on_coupled(coupled(1, 4))
     assert core.on_state(state(5, flags=FRESH)) is not None
-    assert core.integral == [0.0, 0.0] and core.absorb == [0.0, 0.0]
+    assert integral(core) == [0.0, 0.0] and core.absorb is None
     assert sorted(core.heard[1]) == [5]  # tick 4's message is before the fresh start: dropped
     assert core.last_control_tick == 4 and core.tick == 5 and core.links == (1, 3, 0)  # FRESH is not a link flag
     assert core.events[-1] == {"kind": "fresh-start", "robot": 2, "tick": 5}
@@ -151,7 +157,7 @@ def test_realtime_control_uses_the_newest_message_and_the_skipped_time():
     out = core.try_control()
     assert out.tick == 3
     # eps - eps_prev = (0.5 - 0) - (0.2 - 0.5) = 0.8 over dt = 3 ticks x 0.01 s, after tick 0's 0.01 x 1.0
-    assert core.integral == pytest.approx([0.01 * 1.0 + 0.03 * 0.8] * 2)
+    assert integral(core) == pytest.approx([0.01 * 1.0 + 0.03 * 0.8] * 2)
 
 
 def test_a_dropped_message_is_replaced_by_the_last_one_heard():

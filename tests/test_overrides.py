@@ -28,7 +28,7 @@ def sets(*texts):
 def test_overrides_are_typed_by_the_schema():
     s = load_scenario_with("paper", sets("control.beta=5", "swarm.robots=7", "control.mode=nonsync",
                                          "formation.angle_offset=10", "policy.neighbour=hold"))
-    assert s.control.beta == 5.0 and isinstance(s.control.beta, float)
+    assert s.control.model.beta == 5.0 and isinstance(s.control.model.beta, float)
     assert s.swarm.robots == 7 and s.control.mode == "nonsync" and s.policy.neighbour == "hold"
     assert s.formation.angle_offset == 10.0
 

@@ -17,9 +17,10 @@ from agents.core import NEXT, PREV, AgentCore, ReceiveFaults
 from orchestrator.faults import receive_windows, schedule
 from swarmcore.batchcodec import Frame, decode_frame, encode_frame
 from swarmcore.codec import ControlMsg, CoupledMsg, DecodeError, Kind, StateMsg, decode, encode, run_tag
-from swarmcore.control import Gains, ReferenceSample
+from swarmcore.control import ReferenceSample
 from swarmcore.faults import Delay, Freeze, Garbage, Kill, Loss, Restart
 from swarmcore.formation import Reference
+from swarmcore.laws.sync import SyncLaw
 from swarmcore.metrics import error_series, robot_metrics
 from swarmcore.ring import FRESH
 from swarmcore.scenario import Disturbance, parse_scenario
@@ -50,8 +51,8 @@ def test_run_tag_is_crc32_of_the_run_id():
 @pytest.mark.parametrize("msg,golden", [
     (StateMsg(index=3, tick=258, q=(1.0, -2.0), v=(0.5, 0.25), prev=2, next=4, flags=17),
      header("01", "0300", "02010000") + f64(1.0, -2.0, 0.5, 0.25) + "0200" "0400" "11" "000000"),
-    (CoupledMsg(index=3, tick=258, w=(1.0, -2.0), dw=(0.5, 0.25), E=(3.0, -0.125)),
-     header("02", "0300", "02010000") + f64(1.0, -2.0, 0.5, 0.25, 3.0, -0.125)),
+    (CoupledMsg(index=3, tick=258, values=((1.0, 0.5, 3.0), (-2.0, 0.25, -0.125))),  # the paper's law: w, dw, E
+     header("02", "0300", "02010000") + f64(1.0, 0.5, 3.0, -2.0, 0.25, -0.125)),  # every x value, then every y
     (ControlMsg(index=3, tick=258, tau=(1.0, -2.0), eps=(0.5, 0.25), E=(3.0, -0.125)),
      header("03", "0300", "02010000") + f64(1.0, -2.0, 0.5, 0.25, 3.0, -0.125)),
 ], ids=["state", "coupled", "control"])
@@ -59,7 +60,7 @@ def test_golden_bytes_of_every_message_kind(msg, golden):
     """Field order and widths as docs/protocol.md gives them; decoding the golden bytes gives the message back."""
     assert encode(msg, tag=TAG).hex() == golden
     kind = {StateMsg: Kind.STATE, CoupledMsg: Kind.COUPLED, ControlMsg: Kind.CONTROL}[type(msg)]
-    assert decode(bytes.fromhex(golden), kind=kind, index=3, tag=TAG) == msg
+    assert decode(bytes.fromhex(golden), kind=kind, index=3, tag=TAG, width=3) == msg
 
 
 def golden_frame() -> tuple[Frame, str]:
@@ -84,7 +85,7 @@ def test_golden_bytes_of_a_frame():
 
 SAMPLES = {
     Kind.STATE: StateMsg(index=3, tick=5, q=(1.0, 2.0), v=(3.0, 4.0), prev=2, next=4),
-    Kind.COUPLED: CoupledMsg(index=3, tick=5, w=(1.0, 2.0), dw=(3.0, 4.0), E=(5.0, 6.0)),
+    Kind.COUPLED: CoupledMsg(index=3, tick=5, values=((1.0, 3.0, 5.0), (2.0, 4.0, 6.0))),
     Kind.CONTROL: ControlMsg(index=3, tick=5, tau=(1.0, 2.0), eps=(3.0, 4.0), E=(5.0, 6.0)),
 }
 FLOAT_FIELDS = {Kind.STATE: 4, Kind.COUPLED: 6, Kind.CONTROL: 6}  # float64s after the 16-byte header
@@ -95,12 +96,12 @@ BAD_NUMBERS = [math.nan, math.inf, -math.inf]
 @pytest.mark.parametrize("bad", BAD_NUMBERS, ids=["nan", "inf", "-inf"])
 def test_a_non_finite_number_in_any_field_is_rejected(kind, bad):
     data = encode(SAMPLES[kind], tag=TAG)
-    assert decode(data, kind=kind, index=3, tag=TAG) == SAMPLES[kind]
+    assert decode(data, kind=kind, index=3, tag=TAG, width=3) == SAMPLES[kind]
     for field in range(FLOAT_FIELDS[kind]):
         out = bytearray(data)
         struct.pack_into("<d", out, 16 + 8 * field, bad)
         with pytest.raises(DecodeError) as info:
-            decode(bytes(out), kind=kind, index=3, tag=TAG)
+            decode(bytes(out), kind=kind, index=3, tag=TAG, width=3)
         assert info.value.reason == "nonfinite", f"field {field}"
 
 
@@ -123,7 +124,7 @@ def agent(*, ticks: int = 10, realtime: bool = False, faults: ReceiveFaults = Re
     """Robot 2 of 3 with a reference at rest (q^d = 1, c = 1): what it computes is not the point here."""
     sample = ReferenceSample(q_d=1.0, dq_d=0.0, ddq_d=0.0, c=1.0, dc=0.0, ddc=0.0)
     return AgentCore(index=2, robots=3, samples=[(sample, sample)] * (ticks + 1),
-                     gains=Gains(lam=20.0, k_r=100.0, k_eps=1.0, beta=0.5), dt=0.01, realtime=realtime, faults=faults)
+                     law=SyncLaw(lam=20.0, k_r=100.0, k_eps=1.0, beta=0.5), dt=0.01, realtime=realtime, faults=faults)
 
 
 def state(k: int, flags: int = 0) -> StateMsg:
@@ -131,7 +132,7 @@ def state(k: int, flags: int = 0) -> StateMsg:
 
 
 def coupled(j: int, k: int, w: float = 0.0) -> CoupledMsg:
-    return CoupledMsg(index=j, tick=k, w=(w, w), dw=(0.0, 0.0), E=(0.0, 0.0))
+    return CoupledMsg(index=j, tick=k, values=((w, 0.0, 0.0), (w, 0.0, 0.0)))
 
 
 def complete_tick(core: AgentCore, k: int) -> ControlMsg:

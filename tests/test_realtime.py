@@ -72,10 +72,10 @@ def test_realtime_agent_acts_on_the_newest_neighbour_data():
     sc = parse_scenario(realtime_doc())
     ref = controller_references(sc, formation_references(sc, index=np.array([2])))
     samples = unpack_reference(pack_reference(ref, row=0), ticks=sc.swarm.ticks)
-    core = AgentCore(index=2, robots=5, samples=samples, gains=sc.gains(), dt=sc.swarm.dt, realtime=True)
-    old = CoupledMsg(index=1, tick=0, w=(0.1, 0.1), dw=(0.0, 0.0), E=(0.1, 0.1))
+    core = AgentCore(index=2, robots=5, samples=samples, law=sc.control.model, dt=sc.swarm.dt, realtime=True)
+    old = CoupledMsg(index=1, tick=0, values=((0.1, 0.0, 0.1), (0.1, 0.0, 0.1)))
     core.on_coupled(old)
-    core.on_coupled(CoupledMsg(index=3, tick=0, w=(0.2, 0.2), dw=(0.0, 0.0), E=(0.2, 0.2)))
+    core.on_coupled(CoupledMsg(index=3, tick=0, values=((0.2, 0.0, 0.2), (0.2, 0.0, 0.2))))
     state = StateMsg(index=2, tick=2, q=(1.0, 1.0), v=(0.0, 0.0), prev=1, next=3)  # ticks 0 and 1 skipped
     assert core.expects_state(state)
     assert core.on_state(state) is not None

@@ -57,7 +57,7 @@ def survivors_integral_sum(run, scenario, survivors: list[int], since: int) -> f
     plant, formation = run.plant, run.formation
     rows = [i - 1 for i in survivors]
     e = formation.q_d[:-1] - plant.q[:-1]
-    integral = (plant.E - formation.c[:-1] * e) / scenario.gains().beta
+    integral = (plant.E - formation.c[:-1] * e) / scenario.control.model.beta
     return float(np.abs(integral[since:, rows].sum(axis=1)).max())
 
 

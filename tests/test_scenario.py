@@ -17,7 +17,8 @@ def with_(table, **kv):
 def test_paper_scenario_loads_with_the_papers_values(paper_path):
     s = load_scenario(paper_path)
     assert (s.swarm.robots, s.swarm.dt, s.swarm.ticks) == (20, 0.005, 1200)
-    assert (s.control.lam, s.control.k_r, s.control.k_eps, s.control.beta) == (20.0, 100.0, 1.0, 0.5)
+    assert s.control.law == "sync"
+    assert s.control.model.parameters() == {"lambda": 20.0, "k_r": 100.0, "k_eps": 1.0, "beta": 0.5}
     assert s.formation.coupling_scale == 0.1
 
 
@@ -28,7 +29,7 @@ def test_resolved_scenario_round_trips(paper_path):
 
 
 def test_nonsync_gains_drop_the_coupling():
-    g = parse_scenario(with_("control", mode="nonsync")).gains()
+    g = parse_scenario(with_("control", mode="nonsync")).control.model.gains
     assert (g.beta, g.k_eps) == (0.0, 0.0)
 
 

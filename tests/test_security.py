@@ -75,7 +75,7 @@ class Rogue:
     def forge(self, tick: int) -> None:
         self.session.put(self.keys.control(4), encode(ControlMsg(index=4, tick=tick, tau=HUGE, eps=(0.0, 0.0),
                                                                  E=(0.0, 0.0)), tag=self.tag))
-        self.session.put(self.keys.coupled(4), encode(CoupledMsg(index=4, tick=tick, w=HUGE, dw=HUGE, E=HUGE),
+        self.session.put(self.keys.coupled(4), encode(CoupledMsg(index=4, tick=tick, values=((HUGE[0],) * 3, (HUGE[1],) * 3)),
                                                       tag=self.tag))
         self.forged += 1
 
