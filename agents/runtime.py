@@ -6,7 +6,6 @@ subscribing to a new neighbour after a rewire is done by the main thread.
 
 from __future__ import annotations
 
-import json
 import logging
 import queue
 import threading
@@ -14,7 +13,7 @@ import time
 from functools import partial
 
 from agents.core import AgentCore, ReceiveFaults
-from swarmcore.codec import Kind, decode, encode, run_tag
+from swarmcore.codec import Kind, decode, decode_tick, encode, encode_event, run_tag
 from swarmcore.keys import Keys, ring_neighbours
 from swarmcore.laws.base import LawError
 from swarmcore.liveliness import Member, Presence
@@ -172,6 +171,8 @@ class AgentShell:
 
     def on_nudge(self, sample) -> None:
         # the plant waits on a tick: re-send what we sent last (receivers drop duplicates)
+        if self.rejects.decoded(decode_tick, sample.payload.to_bytes(), ticks=self.spec.ticks) is None:
+            return
         with self.lock:
             items = self.resend(control=True)
         self.sender.send(items)
@@ -230,7 +231,7 @@ class AgentShell:
         log.info("agent %d stopping (%s)", index, "run complete" if self.done.is_set() else "stop requested")
         stats = dict(self.core.stats) | {f"rejected_{k}": v for k, v in self.rejects.counts.items()}
         if stats:
-            self.event_pub.put(json.dumps({"kind": "receive-stats", "robot": index, "tick": self.core.tick, **stats}))
+            self.event_pub.put(encode_event({"kind": "receive-stats", "robot": index, "tick": self.core.tick, **stats}))
         return lost_supervisor
 
     def main_loop(self, *, grace_s: float) -> bool:
@@ -278,7 +279,7 @@ class AgentShell:
             with lock:
                 events, core.events = core.events, []
             for event in events:
-                self.event_pub.put(json.dumps(event))
+                self.event_pub.put(encode_event(event))
             self.subscribe_neighbours()
             with lock:
                 items = self.outbox(None, core.try_control())

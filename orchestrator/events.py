@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
-import json
 import logging
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
+
+from swarmcore.codec import encode_event
 
 log = logging.getLogger(__name__)
 
@@ -43,4 +44,4 @@ class EventLog:
         if self.echo and event.get("tick") is not None:  # after tick 0: worth a line of its own
             log.info("event %s", " ".join(f"{k}={v}" for k, v in event.items() if k != "wall_s"))
         if self.publish is not None:
-            self.publish(json.dumps(event))
+            self.publish(encode_event(event))

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import logging
 import os
 import signal
@@ -11,6 +10,7 @@ from collections import defaultdict
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+from swarmcore.codec import Go, encode_go
 from swarmcore.faults import PROCESS_FAULT_KINDS as PROCESS_FAULTS, Fault
 from swarmcore.keys import Keys
 from swarmcore.scenario import Scenario
@@ -114,7 +114,7 @@ class FaultExecutor:
             self.effective.append({"kind": f.kind, "robot": f.robot, "at": f.at, "tick": tick,
                                    "action": action.kind})
             self.record_event("fault", tick=tick, fault=f.kind, action=action.kind, robot=f.robot)
-        self.put(self.keys.go(), json.dumps({"tick": tick, "gone": gone, "ready": ready}))
+        self.put(self.keys.go(), encode_go(Go(tick=tick, gone=tuple(gone), ready=tuple(ready))))
 
     def _flood(self, fault: Fault) -> None:
         """A rogue peer: malformed messages on the robot's keys, ``rate`` per second until the window ends."""

@@ -9,7 +9,6 @@ from __future__ import annotations
 import json
 import logging
 import signal
-import struct
 import sys
 import threading
 import time
@@ -21,7 +20,7 @@ import numpy as np
 from orchestrator.children import Child, ChildGroup
 from orchestrator.deploy.layout import Layout, Place
 from orchestrator.deploy.secure import RunSecrets
-from orchestrator.events import EventLog, speaks_for_itself
+from orchestrator.events import EventLog
 from orchestrator.faults import FaultExecutor
 from orchestrator.progress import ProgressView
 from orchestrator.provenance import provenance
@@ -29,6 +28,7 @@ from orchestrator.results import RunResult, fault_rates, latency_timing, realtim
 from orchestrator.results import survivor_metrics, summary_dict, trajectory_metrics, write_json
 from orchestrator.spec_server import SpecServer, process_specs
 from swarmcore.atomic import write_text_atomic
+from swarmcore.codec import decode_event, decode_progress, decode_tick
 from swarmcore.errors import OutputError, RunError
 from swarmcore.faults import fault_to_dict
 from swarmcore.keys import Keys
@@ -39,7 +39,6 @@ from swarmcore.simulation import Trajectory
 from swarmcore.transport import Transport, open_session
 
 log = logging.getLogger(__name__)
-PROGRESS = struct.Struct("<Id")  # tick, wall time of that tick [s since epoch] (plant/runtime.py sends it)
 
 
 @dataclass
@@ -68,7 +67,9 @@ class Supervisor:
         self.children = ChildGroup(self.out_dir / "logs")
         self.holds: list[int] = []
         self.manual: list[str] = []  # commands of the processes started by hand (host file)
-        self.event_rejects = RejectCounter(log, where="orchestrator (events)")
+        self.rejects = RejectCounter(log, where="orchestrator")  # events, holds, progress
+        self.hold_lock = threading.Lock()
+        self.held: set[int] = set()  # hold ticks acted on (each once)
         self.session = None
         self.executor = FaultExecutor(
             scenario=self.scenario, keys=self.keys, pid_of=self._agent_pid, respawn=self._respawn,
@@ -112,27 +113,35 @@ class Supervisor:
             return
         self.children.spawn(name, [*place.launcher, sys.executable, "-m", *argv])
 
+    def _source(self, sample) -> str:
+        """Who a sample says it is from: its key below the run's root (e.g. ``event/agent/3``, ``hold``)."""
+        return str(sample.key_expr).removeprefix(self.keys.root + "/")
+
     def on_hold(self, sample) -> None:
-        data = sample.payload.to_bytes()
-        if len(data) == 4:
-            self.holds.append(struct.unpack("<I", data)[0])
+        tick = self.rejects.decoded(decode_tick, sample.payload.to_bytes(), what="hold", sender=self._source(sample),
+                                    ticks=self.scenario.swarm.ticks)
+        if tick is None:
+            return
+        with self.hold_lock:
+            if tick not in self.executor.plan or tick in self.held:  # not a tick of the plan, or acted on before
+                self.rejects.count("tick" if tick not in self.executor.plan else "repeated", what="hold",
+                                   sender=self._source(sample))
+                return
+            self.held.add(tick)
+        self.holds.append(tick)
 
     def on_event(self, sample) -> None:
-        try:
-            event = json.loads(sample.payload.to_bytes())
-        except ValueError:
-            return
-        if isinstance(event, dict) and "kind" in event:
-            source = str(sample.key_expr).removeprefix(self.keys.root + "/event/")
-            if not speaks_for_itself(event, source):
-                self.event_rejects.count("robot")
-                return
+        source = self._source(sample).removeprefix("event/")
+        event = self.rejects.decoded(decode_event, sample.payload.to_bytes(), what="event", sender="event/" + source, source=source,
+                                     robots=self.scenario.swarm.robots, ticks=self.scenario.swarm.ticks)
+        if event is not None:
             self.events.record({**event, "source": source})
 
     def on_progress(self, sample) -> None:
-        data = sample.payload.to_bytes()
-        if len(data) == PROGRESS.size:
-            tick, wall = PROGRESS.unpack(data)
+        progress = self.rejects.decoded(decode_progress, sample.payload.to_bytes(), what="progress",
+                                        sender=self._source(sample), ticks=self.scenario.swarm.ticks)
+        if progress is not None:
+            tick, wall = progress.tick, progress.wall
             if not self.tick0_wall:
                 self.tick0_wall.append(wall)
                 self.events.tick = 0
@@ -302,7 +311,8 @@ class Supervisor:
         if fault_ticks:
             timing.update(fault_rates(tick_wall, first=fault_ticks[0], last=last_fault))
         summary = summary_dict(sc, metrics, run_id=self.run_id, events=self.events.items, timing=timing,
-                               rejected_messages=rejected + sum(self.event_rejects.counts.values()), faults=self.executor.effective
+                               rejected_messages=rejected + sum(self.rejects.counts.values()),
+                               rejected_by_kind=dict(self.rejects.by_kind), rejected_by_sender=dict(self.rejects.by_sender), faults=self.executor.effective
                                + [{**fault_to_dict(f), "tick": f.tick(sc.swarm.dt)} for f in sc.faults
                                   if f.kind in ("loss", "delay")],
                                policy={"neighbour": sc.policy.neighbour, "uncontrolled": sc.policy.uncontrolled},

@@ -75,11 +75,11 @@ class BarrierWatch:
             return None if plant.stop.is_set() else f"tick {k}: the orchestrator never released the fault hold"
         await_go(go, presence=plant.presence, ready=plant.ready, timeout=self.deadline_s, stop=plant.stop)
         with plant.lock:
-            for i in go.get("gone", []):
+            for i in go.gone:
                 if i in core.live:
                     plant.emit({"kind": "lost", "robot": i, "tick": k})
                     core.lose(i)
-            for i in go.get("ready", []):
+            for i in go.ready:
                 if i not in core.live and plant.ready.has(("agent", i)) and plant.presence.has(("agent", i)):
                     core.join(i)
                     plant.emit({"kind": "rejoined", "robot": i, "tick": k})
@@ -146,14 +146,14 @@ def _clock(*, plant: PlantShell, progress_period_s: float) -> np.ndarray:
 
 def await_go(go: dict, *, presence: Presence, ready: Presence, timeout: float, stop) -> None:
     """Wait until the robots the orchestrator acted on are gone or ready (bounded)."""
-    gone = {("agent", i) for i in go.get("gone", [])}
+    gone = {("agent", i) for i in go.gone}
     deadline = time.monotonic() + timeout
     while gone and not stop.is_set() and time.monotonic() < deadline:
         with presence.changed:
             if not gone & presence.present:
                 break
             presence.changed.wait(0.05)
-    back = {("agent", i) for i in go.get("ready", [])}
+    back = {("agent", i) for i in go.ready}
     if back:
         ready.wait_for(back, timeout=timeout, stop=stop)
         presence.wait_for(back, timeout=timeout, stop=stop)

@@ -8,9 +8,7 @@ states and waits for the orchestrator's go (which says whom to wait for).
 
 from __future__ import annotations
 
-import json
 import logging
-import struct
 import threading
 import time
 from functools import partial
@@ -22,7 +20,7 @@ from plant.core import PlantCore
 from plant.loops import BarrierWatch, realtime_loop
 from swarmcore.atomic import write_atomic
 from swarmcore.batchcodec import StateBatch, encode_frame
-from swarmcore.codec import Kind, decode, run_tag
+from swarmcore.codec import Go, Kind, decode, decode_go, encode_event, encode_progress, encode_tick, run_tag
 from swarmcore.errors import RunError
 from swarmcore.keys import Keys
 from swarmcore.liveliness import Member, Presence
@@ -32,9 +30,6 @@ from swarmcore.specs import PlantSpec
 from swarmcore.transport import Transport, direct, open_session
 
 log = logging.getLogger(__name__)
-PROGRESS = struct.Struct("<Id")  # tick, wall time of that tick [s since epoch]
-HOLD = struct.Struct("<I")  # tick held
-NUDGE = struct.Struct("<I")  # overdue tick
 TRACE_FILE = "trace.npz"
 RECORDED_WAIT_S = 30.0  # [s] longest wait, at the end, for the recorder to confirm every frame
 
@@ -77,7 +72,7 @@ class PlantShell:
         self.finished = threading.Event()  # the last states are out
         self.recorded = threading.Event()  # the recorder holds every frame: only then may the last ones' session close
         self.holding: list[int] = []  # ticks held for the orchestrator's go, oldest first
-        self.gos: dict[int, dict] = {}  # the orchestrator's go per held tick
+        self.gos: dict[int, Go] = {}  # the orchestrator's go per held tick
         self.go_arrived = threading.Condition()
         self.pending_join: set[int] = set()  # agents back (ready again) that join at the next tick boundary
         self.batch: StateBatch | None = None  # the StateBatch of the current ring: rebuilt when the ring changes
@@ -105,7 +100,7 @@ class PlantShell:
     # ------------------------------------------------------------ puts
 
     def emit(self, event: dict) -> None:
-        self.event_pub.put(json.dumps(event))
+        self.event_pub.put(encode_event(event))
 
     def send(self, items: list) -> None:
         """Put (outside the lock); once the last states are out, the run is finished."""
@@ -114,7 +109,7 @@ class PlantShell:
             self.finished.set()
 
     def put_progress(self, tick: int) -> None:
-        self.progress_pub.put(PROGRESS.pack(tick, time.time()))
+        self.progress_pub.put(encode_progress(tick=tick, wall=time.time()))
 
     # ------------------------------------------------------------ the barrier (lock held)
 
@@ -143,7 +138,7 @@ class PlantShell:
         """At a fault tick, hold (ask the orchestrator for its go); else release the agents (lock held)."""
         if self.core.tick in self.hold_ticks and not self.core.done:
             self.holding.append(self.core.tick)
-            self.courier.put(self.hold_pub, HOLD.pack(self.core.tick))
+            self.courier.put(self.hold_pub, encode_tick(self.core.tick))
             return []
         return self.publish_states()
 
@@ -169,7 +164,7 @@ class PlantShell:
                 return
             items = [(self.state_pubs[i], data) for i, data in self.last_states if i in missing]
         self.send(items)
-        self.nudge_pub.put(NUDGE.pack(tick))
+        self.nudge_pub.put(encode_tick(tick))
         self.emit({"kind": "nudge", "tick": tick, "waiting_for": missing})
 
     # ------------------------------------------------------------ Zenoh callbacks
@@ -193,13 +188,18 @@ class PlantShell:
         self.send(items)
 
     def on_go(self, sample) -> None:
-        try:
-            go = json.loads(sample.payload.to_bytes())
-            with self.go_arrived:
-                self.gos[int(go["tick"])] = go
-                self.go_arrived.notify_all()
-        except (ValueError, KeyError, TypeError):
-            self.rejects.count("go")
+        go = self.rejects.decoded(decode_go, sample.payload.to_bytes(), ticks=self.core.ticks, robots=self.core.robots)
+        if go is None:
+            return
+        if go.tick not in self.hold_ticks:  # well formed, but not a tick this run holds at
+            self.rejects.count("go-tick")
+            return
+        with self.go_arrived:
+            if go.tick in self.gos:
+                self.rejects.count("go-repeated")
+                return
+            self.gos[go.tick] = go
+            self.go_arrived.notify_all()
 
     def on_recorded(self, sample) -> None:
         import zenoh

@@ -9,7 +9,7 @@ import time
 from datetime import timedelta
 
 from swarmcore.batchcodec import decode_frame
-from swarmcore.codec import run_tag
+from swarmcore.codec import decode_event, decode_summary, run_tag
 from swarmcore.keys import Keys
 from swarmcore.liveliness import Presence
 from swarmcore.process import fetch_spec, lower_priority
@@ -70,17 +70,18 @@ def run_recorder(*, run: str, transport: Transport, stop: threading.Event, spec_
                 frames.append(sample.payload.to_bytes())
 
         def on_event(sample) -> None:
-            try:
-                event = json.loads(sample.payload.to_bytes())
-            except ValueError:
-                rejects.count("event")
-                return
-            with lock:
-                events.append(event)
+            event = rejects.decoded(decode_event, sample.payload.to_bytes(), what="event", sender="eventlog",
+                                    robots=scenario.swarm.robots, ticks=scenario.swarm.ticks)
+            if event is not None:
+                with lock:
+                    events.append(event)
 
         def on_summary(sample) -> None:
-            with lock:
-                summary.append(sample.payload.to_bytes().decode("utf-8", "replace"))
+            doc = rejects.decoded(decode_summary, sample.payload.to_bytes(), what="summary", sender="summary",
+                                  robots=scenario.swarm.robots, ticks=scenario.swarm.ticks)
+            if doc is not None:
+                with lock:
+                    summary.append(doc)
 
         subs = [session.declare_subscriber(keys.frame(), direct(on_frame)),
                 session.declare_subscriber(keys.eventlog(), on_event),
@@ -112,12 +113,9 @@ def run_recorder(*, run: str, transport: Transport, stop: threading.Event, spec_
                 break
         drain()
         if summary:
-            writer.write_summary(summary[-1])
-            try:  # events from before the recorder subscribed (launch, early joins) are in the summary
-                for event in json.loads(summary[-1]).get("events", []):
-                    writer.write_event(event)
-            except (ValueError, AttributeError):
-                rejects.count("summary")
+            writer.write_summary(json.dumps(summary[-1]))
+            for event in summary[-1].get("events", []):  # events from before the recorder subscribed
+                writer.write_event(event)  # (launch, early joins) are in the summary
         missing = writer.ticks_missing()
         for handle in [alive, recorded, *subs, watcher]:
             if handle is not None:

@@ -13,6 +13,7 @@ state at once, frames) are in :mod:`swarmcore.batchcodec`.
 
 from __future__ import annotations
 
+import json
 import math
 import struct
 import zlib
@@ -176,3 +177,163 @@ def decode(data: bytes, *, kind: Kind, index: int, tag: int,
     if not all(map(_isfinite, f[7:13])):
         raise DecodeError("nonfinite")
     return _TYPES[kind](index, f[5], f[7:9], f[9:11], f[11:13])
+
+
+# ---------------------------------------------------------------- the control plane
+#
+# Progress, hold and nudge are small structs; go, events and the summary are JSON objects with a
+# size limit and a schema. Every decoder raises DecodeError (reason "size", "json", "schema", "tick",
+# "robot", "nonfinite") and nothing else, whatever the bytes.
+
+PROGRESS = struct.Struct("<Id")  # plant -> orchestrator: tick, wall time of that tick [s since epoch]
+TICK = struct.Struct("<I")  # hold (plant -> orchestrator: held at tick), nudge (plant -> agents: overdue tick)
+MAX_GO_BYTES = 65_536  # a go names at most every robot twice
+MAX_EVENT_BYTES = 4096
+MAX_EVENT_KIND = 64  # characters
+MAX_SUMMARY_BYTES = 64 * 2**20
+
+
+@dataclass(frozen=True, slots=True)
+class Progress:
+    tick: int
+    wall: float  # [s since epoch]
+
+
+@dataclass(frozen=True, slots=True)
+class Go:
+    """Orchestrator -> plant: the held ``tick`` may go on; robots ``gone`` left, ``ready`` are back."""
+
+    tick: int
+    gone: tuple[int, ...] = ()
+    ready: tuple[int, ...] = ()
+
+
+def encode_progress(*, tick: int, wall: float) -> bytes:
+    return PROGRESS.pack(tick, wall)
+
+
+def decode_progress(data: bytes, *, ticks: int) -> Progress:
+    """A progress report of a run of ``ticks`` ticks (tick 0..ticks, a finite wall time)."""
+    if len(data) != PROGRESS.size:
+        raise DecodeError("size", f"{len(data)} bytes, expected {PROGRESS.size}")
+    tick, wall = PROGRESS.unpack(data)
+    if tick > ticks:
+        raise DecodeError("tick", f"{tick} > {ticks}")
+    if not _isfinite(wall):
+        raise DecodeError("nonfinite")
+    return Progress(tick=tick, wall=wall)
+
+
+def encode_tick(tick: int) -> bytes:
+    return TICK.pack(tick)
+
+
+def decode_tick(data: bytes, *, ticks: int) -> int:
+    """A hold or a nudge: one tick in 0..ticks."""
+    if len(data) != TICK.size:
+        raise DecodeError("size", f"{len(data)} bytes, expected {TICK.size}")
+    (tick,) = TICK.unpack(data)
+    if tick > ticks:
+        raise DecodeError("tick", f"{tick} > {ticks}")
+    return tick
+
+
+def _json_object(data: bytes, *, limit: int) -> dict:
+    if len(data) > limit:
+        raise DecodeError("size", f"{len(data)} bytes, at most {limit}")
+    try:
+        doc = json.loads(data, parse_constant=_refuse_constant)
+    except (ValueError, UnicodeDecodeError, RecursionError):
+        raise DecodeError("json") from None
+    if not isinstance(doc, dict):
+        raise DecodeError("schema", "not a JSON object")
+    return doc
+
+
+def _refuse_constant(name: str):
+    raise ValueError(name)
+
+
+def _is_int(x) -> bool:
+    return isinstance(x, int) and not isinstance(x, bool)
+
+
+def _robots(value, *, robots: int, what: str) -> tuple[int, ...]:
+    if not isinstance(value, list) or len(value) > robots:
+        raise DecodeError("schema", f"{what} must be a list of at most {robots} robots")
+    if not all(_is_int(i) and 1 <= i <= robots for i in value):
+        raise DecodeError("robot", f"{what} names a robot outside 1..{robots}")
+    return tuple(value)
+
+
+def encode_go(go: Go) -> bytes:
+    return json.dumps({"tick": go.tick, "gone": list(go.gone), "ready": list(go.ready)}).encode()
+
+
+def decode_go(data: bytes, *, ticks: int, robots: int) -> Go:
+    """A go for a run of ``robots`` robots and ``ticks`` ticks."""
+    doc = _json_object(data, limit=MAX_GO_BYTES)
+    if set(doc) - {"tick", "gone", "ready"}:
+        raise DecodeError("schema", "unknown keys")
+    tick = doc.get("tick")
+    if not _is_int(tick):
+        raise DecodeError("schema", "tick must be an integer")
+    if not 0 <= tick <= ticks:
+        raise DecodeError("tick", f"{tick} outside 0..{ticks}")
+    return Go(tick=tick, gone=_robots(doc.get("gone", []), robots=robots, what="gone"),
+              ready=_robots(doc.get("ready", []), robots=robots, what="ready"))
+
+
+def encode_event(event: dict) -> bytes:
+    """An event's bytes (strict JSON: a non-finite number is an error here, not at the reader)."""
+    return json.dumps(event, allow_nan=False).encode()
+
+
+def decode_event(data: bytes, *, robots: int, ticks: int, source: str | None = None) -> dict:
+    """An event: a JSON object with a short string ``kind``; ``tick`` (if any) in 0..ticks or null,
+    ``robot`` (if any) in 1..robots. From ``source`` ``agent/<i>`` (its key), ``robot`` must be i:
+    a robot speaks for itself only."""
+    doc = _json_object(data, limit=MAX_EVENT_BYTES)
+    _check_event(doc, robots=robots, ticks=ticks, source=source)
+    return doc
+
+
+_SCALARS = (str, int, float, bool, type(None))
+
+
+def _check_event(doc: dict, *, robots: int, ticks: int, source: str | None) -> None:
+    """An event's schema; DecodeError naming what is wrong."""
+    for key, value in doc.items():
+        if len(key) > MAX_EVENT_KIND:
+            raise DecodeError("schema", "a key is too long")
+        if not isinstance(value, _SCALARS) and not (isinstance(value, list)
+                                                     and all(isinstance(x, _SCALARS) for x in value)):
+            raise DecodeError("schema", f"{key[:MAX_EVENT_KIND]} must be a number, string or list of them")
+    wall = doc.get("wall_s")
+    if wall is not None and (not isinstance(wall, (int, float)) or isinstance(wall, bool)):
+        raise DecodeError("schema", "wall_s must be a number")
+    if not isinstance(doc.get("source", ""), str):
+        raise DecodeError("schema", "source must be a string")
+    kind = doc.get("kind")
+    if not isinstance(kind, str) or not 0 < len(kind) <= MAX_EVENT_KIND:
+        raise DecodeError("schema", "kind must be a short string")
+    tick = doc.get("tick")
+    if tick is not None and not (_is_int(tick) and 0 <= tick <= ticks):
+        raise DecodeError("tick", f"{tick!r} outside 0..{ticks}")
+    if "robot" in doc:
+        robot = doc["robot"]
+        if not (_is_int(robot) and 1 <= robot <= robots):
+            raise DecodeError("robot", f"{robot!r} outside 1..{robots}")
+        if source is not None and source.startswith("agent/") and str(robot) != source.removeprefix("agent/"):
+            raise DecodeError("speaker", f"{source} spoke for robot {robot}")
+
+
+def decode_summary(data: bytes, *, robots: int, ticks: int) -> dict:
+    """The run's summary (orchestrator -> recorder): a JSON object whose ``events`` are events."""
+    doc = _json_object(data, limit=MAX_SUMMARY_BYTES)
+    events = doc.get("events", [])
+    if not isinstance(events, list) or not all(isinstance(e, dict) for e in events):
+        raise DecodeError("schema", "events must be a list of objects")
+    for event in events:
+        _check_event(event, robots=robots, ticks=ticks, source=None)
+    return doc
