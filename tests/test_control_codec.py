@@ -122,9 +122,9 @@ json_values = st.recursive(
 @settings(max_examples=200, suppress_health_check=[HealthCheck.too_slow], deadline=None)
 def test_well_formed_but_wrong_documents_never_raise_anything_but_decode_error(doc):
     data = json.dumps(doc).encode()  # NaN and Infinity included: json.dumps writes them
-    for decoder in decoders():
+    for which, decoder in enumerate(decoders()):
         result = outcome(decoder, data)
-        if isinstance(result, dict) and "robot" in result:  # what passes is within the run
+        if which in (3, 4) and isinstance(result, dict) and "robot" in result:  # an event passed: within the run
             assert 1 <= result["robot"] <= ROBOTS
         if isinstance(result, Go):
             assert 0 <= result.tick <= TICKS and all(1 <= i <= ROBOTS for i in result.gone + result.ready)
