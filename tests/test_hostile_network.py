@@ -1,0 +1,135 @@
+"""A hostile peer on an open run's control plane (issue: nothing from the network can crash, stall or
+silently change a run).
+
+A plain Zenoh peer that knows the run id and dials every process's endpoint puts the issue's messages
+(``b"1"`` on the event log, a go past the end, forged holds, an agent speaking for another robot) and
+random bytes on every control-plane key while the run goes on. Every process keeps running, the run
+completes with its recording, its per-robot results equal the reference's, and the rejected messages
+are counted by kind and sender.
+"""
+
+from __future__ import annotations
+
+import json
+import random
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from experiments.reference import run_reference
+from orchestrator import run
+from orchestrator.deploy.layout import free_ports
+from swarmcore.codec import encode_tick
+from swarmcore.keys import Keys
+from swarmcore.scenario import load_scenario
+from tests.conftest import load_strict_json, small_scenario_text
+
+pytestmark = pytest.mark.integration
+ROBOTS = 5
+
+
+def poison(keys: Keys) -> list[tuple[str, bytes]]:
+    """The issue's messages, and well-formed-but-wrong ones, each on the key it attacks."""
+    return [
+        (keys.eventlog(), b"1"),  # crashed the recorder
+        (keys.go(), b'{"tick": 3000, "gone": 5}'),  # crashed the plant
+        (keys.go(), b'{"tick": 116, "gone": [5], "ready": []}'),  # well formed, but no hold at 116
+        (keys.hold(), encode_tick(116)),  # a forged hold: no fault is planned at 116
+        (keys.hold(), encode_tick(3000)),
+        (keys.nudge(), encode_tick(2**32 - 1)),
+        (keys.progress(), b"\x00" * 12),  # wall time 0 is finite: tick 0 again
+        (keys.event("agent/2"), json.dumps({"kind": "lost", "robot": 4, "tick": 5}).encode()),  # for another
+        (keys.event("agent/2"), b'{"kind": "x", "wall_s": [1]}'),
+        (keys.event("plant"), b"[" * 3000),
+        (keys.eventlog(), b'{"kind": "x", "tick": 99999}'),
+        (keys.summary(), b'{"events": [1]}'),
+        (keys.summary(), b"\xff" * 100),
+    ]
+
+
+class Hostile:
+    """A plain peer on every endpoint, putting poison and random bytes on every control-plane key."""
+
+    def __init__(self, *, run_id: str, endpoints: list[str]) -> None:
+        import zenoh
+
+        conf = zenoh.Config()
+        conf.insert_json5("mode", '"peer"')
+        conf.insert_json5("scouting/multicast/enabled", "false")
+        conf.insert_json5("connect/endpoints", json.dumps(endpoints))
+        conf.insert_json5("listen/endpoints", "[]")
+        conf.insert_json5("connect/retry", "{period_init_ms: 50, period_max_ms: 100}")
+        self.keys = Keys(run_id)
+        self.session = zenoh.open(conf)
+        self.sent = 0
+
+    def flood_until(self, done: threading.Event) -> None:
+        rng = random.Random(15)
+        keys = [self.keys.eventlog(), self.keys.go(), self.keys.hold(), self.keys.progress(), self.keys.nudge(),
+                self.keys.summary(), self.keys.event("plant"), *(self.keys.event(f"agent/{i}")
+                                                                  for i in range(1, ROBOTS + 1))]
+        while not done.is_set():
+            for key, payload in poison(self.keys):
+                self.session.put(key, payload)
+            for key in keys:
+                size = rng.choice([0, 1, 3, 4, 5, 11, 13, 64, 5000])
+                if size == 4 or size == 12:
+                    size += 1  # not a valid tick or progress by chance
+                self.session.put(key, bytes(rng.getrandbits(8) for _ in range(size)))
+            self.sent += 1
+            done.wait(0.02)
+
+    def close(self) -> None:
+        self.session.close()
+
+
+def test_a_hostile_peer_on_the_control_plane_changes_nothing(tmp_path: Path):
+    scenario = tmp_path / "s.toml"
+    scenario.write_text(small_scenario_text(robots=ROBOTS, duration=2.0))
+    hub, base = free_ports(2)
+    hosts = tmp_path / "hosts.toml"
+    hosts.write_text(f'[orchestrator]\naddress = "127.0.0.1"\nport = {hub}\n'
+                     f'[[host]]\nname = "here"\naddress = "127.0.0.1"\nplant = true\nrobots = "1-{ROBOTS}"\n'
+                     f"base_port = {base}\n")
+    endpoints = [f"tcp/127.0.0.1:{p}" for p in (hub, base, base + 1, *(base + 1 + i for i in range(1, ROBOTS + 1)))]
+    run_id = "hostile-open"
+    box: dict = {}
+
+    def target():
+        try:
+            box["result"] = run(scenario, out=tmp_path / "run", progress=False, hosts=hosts, run_id=run_id)
+        except BaseException as exc:  # noqa: BLE001  (re-raised below, in the test's thread)
+            box["error"] = exc
+
+    thread = threading.Thread(target=target)
+    thread.start()
+    done = threading.Event()
+    hostile = Hostile(run_id=run_id, endpoints=endpoints)
+    flood = threading.Thread(target=hostile.flood_until, args=(done,))
+    flood.start()
+    try:
+        thread.join(timeout=180)
+    finally:
+        done.set()
+        flood.join()
+        hostile.close()
+        thread.join(timeout=60)
+    assert "error" not in box, box.get("error")
+    result = box["result"]
+    assert hostile.sent > 10
+    ref = run_reference(load_scenario(scenario))
+    assert np.allclose(result.trajectory.q, ref.trajectory.q, rtol=0, atol=1e-9)
+    for a, b in zip(result.summary["per_robot"], ref.summary["per_robot"], strict=True):
+        for key, value in b.items():
+            assert np.allclose(a[key], value, rtol=0, atol=1e-9), (b["index"], key)
+    assert not [e for e in result.events if e["kind"] == "fault"]  # no forged hold was acted on
+    by_kind = result.summary["rejected_by_kind"]
+    assert by_kind.get("event", 0) > 0 and by_kind.get("hold", 0) > 0 and by_kind.get("progress", 0) > 0
+    assert result.summary["rejected_by_sender"].get("event/agent/2", 0) > 0
+    assert result.recording_path is not None
+    load_strict_json(result.summary_path)
+    for log in result.log_dir.iterdir():
+        assert "Traceback" not in log.read_text(errors="replace"), log.name
