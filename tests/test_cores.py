@@ -126,8 +126,7 @@ def test_a_neighbour_lost_mid_tick_closes_the_ring_over_it_at_once():
     core.on_coupled(coupled(1, 1))
     assert core.try_control() is None and core.waiting_on() == {3}
     core.neighbour_lost(3, {1, 2, 4})
-    prev, nxt, flags = core.links
-    assert (prev, nxt) == (1, 4) and flags & NEXT_DECOUPLE and not flags & PREV_DECOUPLE
+    assert core.links == (1, 4, NEXT_DECOUPLE)
     assert core.try_control().tick == 1
     assert any(e["kind"] == "rewired" and e["lost"] == 3 and e["to"] == 4 for e in core.events)
 
@@ -256,3 +255,87 @@ def test_realtime_plant_holds_the_newest_control_while_it_is_young_enough():
     p.on_control_newest(control(2, 3))
     p.lose(2)
     assert p.hold_newest() == 2 and 2 not in p.newest  # a lost robot's last control is not held
+
+
+def test_neighbour_lost_mid_tick_on_the_previous_side_decouples_that_side_only():
+    core = agent(robots=4)
+    step(core, 0)
+    core.on_state(state(1))
+    core.on_coupled(coupled(3, 1))
+    core.neighbour_lost(1, {2, 3, 4})
+    assert core.links == (4, 3, PREV_DECOUPLE)
+    assert core.try_control().tick == 1
+
+
+def test_a_lost_robot_linked_earlier_but_no_longer_a_neighbour_gives_back_its_shares():
+    """2's next: 3, then 4 (3 lost), then 3 again (3 rejoined). When 4 dies, 2 gives back what went via 2-4."""
+    core = agent(robots=5)
+    step(core, 0, w_next=0.2)
+    step(core, 1, nxt=4, w_next=0.3)
+    step(core, 2, w_next=0.1)
+    before = list(core.link_shares[4])
+    assert any(before)
+    core.events.clear()
+    core.neighbour_lost(4, {1, 2, 3, 5})
+    assert core.links == (1, 3, 0) and 4 not in core.link_shares
+    assert core.events == [{"kind": "released", "robot": 2, "lost": 4, "tick": 2,
+                            "absorbed": [round(-x, 12) for x in before]}]
+    assert core.absorb == [-x for x in before]
+    integral = list(core.integral)
+    out = step(core, 3)
+    assert out.tick == 3 and core.absorb == [0.0, 0.0]
+    # the next step adds the give-back once, on top of the integral step
+    assert core.integral[0] == pytest.approx(integral[0] - before[0] + 0.01 * (out.eps[0] - (0.0 - 0.5)))
+
+
+def test_neighbour_messages_outside_the_tick_window_are_refused():
+    core = agent()
+    assert core.on_coupled(coupled(1, 7))  # a fresh process: no window before its first state
+    core.on_state(state(0))
+    assert core.on_coupled(coupled(1, 2)) and not core.on_coupled(coupled(1, 3))
+    late = agent()
+    for k in range(6):
+        step(late, k)
+    assert late.on_coupled(coupled(1, 4)) and not late.on_coupled(coupled(1, 3))  # current 6: from 4 on
+
+
+def test_a_delayed_agent_keeps_older_messages():
+    core = agent(faults=ReceiveFaults.build(loss=None, delay=(0, 50, 3), seed=0, index=2))
+    for k in range(8):
+        core.on_state(state(k))
+        core.on_coupled(coupled(1, k))
+        core.on_coupled(coupled(3, k))
+        assert core.try_control() is not None
+    assert core.on_coupled(coupled(1, 3)) and not core.on_coupled(coupled(1, 2))  # current 8 - 3 - 2 = 3
+
+
+def test_a_realtime_agent_behind_its_neighbours_anchors_the_window_on_its_state():
+    core = agent(realtime=True, ticks=20)
+    step(core, 0)
+    step(core, 1)
+    core.on_state(state(5))
+    assert core.on_coupled(coupled(1, 8)) and not core.on_coupled(coupled(1, 9))  # current = 6
+
+
+def test_at_most_max_held_messages_per_neighbour_are_kept():
+    from agents.core import MAX_HELD
+
+    core = agent()
+    for k in range(MAX_HELD):
+        core.on_coupled(coupled(1, 100 + k))
+    assert len(core.heard[1]) == MAX_HELD
+    core.on_coupled(coupled(1, 100 + MAX_HELD))
+    assert sorted(core.heard[1]) == list(range(101, 101 + MAX_HELD))
+
+
+def test_realtime_integral_steps_over_the_skipped_ticks():
+    core = agent(realtime=True, ticks=20)
+    step(core, 0)
+    step(core, 1)
+    before = core.integral[0]
+    core.on_state(state(4))
+    core.on_coupled(coupled(1, 4))
+    core.on_coupled(coupled(3, 4))
+    out = core.try_control()
+    # own w = 0.5, neighbours 0: eps - eps_prev = 0.5 - (0 - 0.5) = 1.0, over 3 ticks of 0.01 s
+    assert out.tick == 4 and core.integral[0] == pytest.approx(before + 0.03 * 1.0)
