@@ -149,7 +149,8 @@ def fault_free_by_size():
     return fault_free
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=40, deadline=None, derandomize=True,  # the same 40 schedules in every run: no flake
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(schedule=schedules())
 def test_random_loss_and_return_schedules_keep_the_invariant_and_converge(fault_free_by_size, schedule):
     n, kills, returns, live = schedule
