@@ -3,8 +3,14 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
 
 ROOT = Path(__file__).resolve().parents[1]
+
+# No per-example time limit: on a loaded machine hypothesis' default 200 ms deadline fails correct code
+# (test_reference_pack_round_trip did, under a full 2-core load). Speed is measured by benchmarks.
+settings.register_profile("swarm-sync", deadline=None)
+settings.load_profile("swarm-sync")
 
 
 @pytest.fixture

@@ -273,19 +273,19 @@ def test_a_lost_robot_linked_earlier_but_no_longer_a_neighbour_gives_back_its_sh
     step(core, 0, w_next=0.2)
     step(core, 1, nxt=4, w_next=0.3)
     step(core, 2, w_next=0.1)
-    before = list(core.link_shares[4])
+    before = [x for axis in core.link_shares[4] for x in axis]  # the paper's law: one share per axis
     assert any(before)
     core.events.clear()
     core.neighbour_lost(4, {1, 2, 3, 5})
     assert core.links == (1, 3, 0) and 4 not in core.link_shares
     assert core.events == [{"kind": "released", "robot": 2, "lost": 4, "tick": 2,
                             "absorbed": [round(-x, 12) for x in before]}]
-    assert core.absorb == [-x for x in before]
-    integral = list(core.integral)
+    assert [x for axis in core.absorb for x in axis] == [-x for x in before]
+    held = integral(core)
     out = step(core, 3)
-    assert out.tick == 3 and core.absorb == [0.0, 0.0]
+    assert out.tick == 3 and core.absorb is None
     # the next step adds the give-back once, on top of the integral step
-    assert core.integral[0] == pytest.approx(integral[0] - before[0] + 0.01 * (out.eps[0] - (0.0 - 0.5)))
+    assert integral(core)[0] == pytest.approx(held[0] - before[0] + 0.01 * (out.eps[0] - (0.0 - 0.5)))
 
 
 def test_neighbour_messages_outside_the_tick_window_are_refused():
@@ -332,10 +332,10 @@ def test_realtime_integral_steps_over_the_skipped_ticks():
     core = agent(realtime=True, ticks=20)
     step(core, 0)
     step(core, 1)
-    before = core.integral[0]
+    before = integral(core)[0]
     core.on_state(state(4))
     core.on_coupled(coupled(1, 4))
     core.on_coupled(coupled(3, 4))
     out = core.try_control()
     # own w = 0.5, neighbours 0: eps - eps_prev = 0.5 - (0 - 0.5) = 1.0, over 3 ticks of 0.01 s
-    assert out.tick == 4 and core.integral[0] == pytest.approx(before + 0.03 * 1.0)
+    assert out.tick == 4 and integral(core)[0] == pytest.approx(before + 0.03 * 1.0)
