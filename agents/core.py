@@ -21,6 +21,7 @@ lost robots; under ``hold`` a dead side keeps its last values; under
 from __future__ import annotations
 
 import math
+import operator
 import random
 from collections import Counter
 from dataclasses import dataclass
@@ -34,6 +35,7 @@ from swarmcore.trajectory import Samples
 AXES = (0, 1)
 MAX_HELD = 16  # most messages kept per neighbour
 _isfinite = math.isfinite
+_add = operator.add
 
 
 @dataclass(frozen=True, slots=True)
@@ -324,15 +326,13 @@ class AgentCore:
             self.absorb = None
         if law.state_size:  # what went through each link this tick, given back if the robot there is lost
             prev, nxt, _ = self.links
-            none = self.zero[0]
+            none, shares = self.zero[0], self.link_shares
             if nxt != self.index:
-                held = self.link_shares.get(nxt) or self.zero
-                self.link_shares[nxt] = [tuple(h + d for h, d in zip(held[a], o.link_next or none))
-                                         for a, o in zip(AXES, (ox, oy))]
+                held, x, y = shares.get(nxt), ox.link_next or none, oy.link_next or none
+                shares[nxt] = [x, y] if held is None else [tuple(map(_add, held[0], x)), tuple(map(_add, held[1], y))]
             if prev != self.index:
-                held = self.link_shares.get(prev) or self.zero
-                self.link_shares[prev] = [tuple(h + d for h, d in zip(held[a], o.link_prev or none))
-                                          for a, o in zip(AXES, (ox, oy))]
+                held, x, y = shares.get(prev), ox.link_prev or none, oy.link_prev or none
+                shares[prev] = [x, y] if held is None else [tuple(map(_add, held[0], x)), tuple(map(_add, held[1], y))]
         self.last_control_tick = k
         keep = k - max(self.faults.delay_ticks, 1)
         for history in self.heard.values():

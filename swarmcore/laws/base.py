@@ -32,7 +32,7 @@ parameter, none of the built-ins does).
 from __future__ import annotations
 
 from dataclasses import MISSING, dataclass, fields
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar, NamedTuple
 
 from swarmcore.errors import ConfigError
 
@@ -52,9 +52,12 @@ def _positive(x: float) -> str | None:
     return None if x > 0 else "must be > 0"
 
 
-@dataclass(frozen=True, slots=True)
-class LawOutput:
-    """What a law returns for one axis at one tick (floats, or arrays over robots)."""
+class LawOutput(NamedTuple):
+    """What a law returns for one axis at one tick (floats, or arrays over robots).
+
+    Immutable like the frozen dataclasses elsewhere, but a named tuple: every agent builds two per tick,
+    and a frozen dataclass's ``__init__`` (one ``object.__setattr__`` per field) costs several times more.
+    """
 
     tau: Any  # control acceleration [m/s^2]
     state: tuple  # the law's persistent state after this tick, ``state_size`` values
