@@ -10,7 +10,7 @@ from plant.core import PlantCore, braking_acceleration
 from swarmcore.codec import ControlMsg, CoupledMsg, StateMsg
 from swarmcore.control import ReferenceSample
 from swarmcore.laws.sync import SyncLaw
-from swarmcore.ring import FRESH, NEXT_DECOUPLE, PREV_DECOUPLE
+from swarmcore.ring import FRESH, NEXT_DECOUPLE, NEXT_HOLD, PREV_DECOUPLE, PREV_HOLD
 from swarmcore.specs import PlantSpec
 
 LAW = SyncLaw(lam=20.0, k_r=100.0, k_eps=1.0, beta=0.5)
@@ -339,3 +339,36 @@ def test_realtime_integral_steps_over_the_skipped_ticks():
     out = core.try_control()
     # own w = 0.5, neighbours 0: eps - eps_prev = 0.5 - (0 - 0.5) = 1.0, over 3 ticks of 0.01 s
     assert out.tick == 4 and integral(core)[0] == pytest.approx(before + 0.03 * 1.0)
+
+
+def control_with(links_flags: int, *, history: dict[int, float], nxt_w: float = 0.0) -> ControlMsg:
+    """Robot 2's control at tick 1 with these link flags; robot 1's messages of ``history`` {tick: w}."""
+    core = agent()
+    step(core, 0)
+    for k, w in history.items():
+        core.on_coupled(coupled(1, k, w))
+    core.on_state(state(1, flags=links_flags))
+    core.on_coupled(coupled(3, 1, nxt_w))
+    out = core.try_control()
+    assert out is not None and out.tick == 1
+    return out
+
+
+def test_hold_uses_the_lost_sides_last_message_and_decouple_the_agents_own_value():
+    """PREV_HOLD: robot 1's newest message (w = 0.4 of tick 0), even with no tick-1 message; PREV_DECOUPLE:
+    the agent's own w on that side (eps_prev = 0)."""
+    held = control_with(PREV_HOLD, history={0: 0.4})
+    fresh = control_with(0, history={0: 0.1, 1: 0.4})
+    assert held.tau == fresh.tau  # the held w equals a fresh message with the same value
+    decoupled = control_with(PREV_DECOUPLE, history={0: 0.1, 1: 0.9})
+    own = control_with(0, history={1: 0.5})  # a neighbour publishing our own w = 0.5: the same tau
+    assert decoupled.tau == own.tau != fresh.tau
+    assert control_with(PREV_HOLD, history={}).tau == control_with(0, history={1: 0.0}).tau  # tick 0's w = 0
+
+
+def test_next_side_flags_act_on_the_next_side_only():
+    a = control_with(NEXT_DECOUPLE, history={1: 0.2}, nxt_w=0.9)
+    b = control_with(0, history={1: 0.2}, nxt_w=0.5)  # next publishing our own w
+    assert a.tau == b.tau
+    c = control_with(NEXT_HOLD, history={1: 0.2}, nxt_w=0.7)  # NEXT_HOLD: robot 3's newest (tick 1, w = 0.7)
+    assert c.tau == control_with(0, history={1: 0.2}, nxt_w=0.7).tau
