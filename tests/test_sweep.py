@@ -198,3 +198,17 @@ def test_a_diverging_cell_is_a_row_that_says_so(tmp_path):
     result = sweep(scenarios=["paper"], axes=axes, out=tmp_path / "s", jobs=1, progress=False)
     assert [r["status"] for r in result.rows] == ["ok", "diverged"]
     assert result.rows[1]["reason"].startswith("non-finite values: ")
+
+
+@pytest.mark.integration
+def test_compare_policies_is_a_distributed_three_cell_sweep(tmp_path):
+    r = swarm("compare", "kill", "--policies", "--set", "swarm.duration=1.0", "--out", tmp_path / "p", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    rows = pq.read_table(tmp_path / "p" / "results.parquet").to_pylist()
+    assert [row["policy.neighbour"] for row in rows] == ["rewire", "hold", "decouple"]
+    assert all(row["status"] == "ok" and row["robots_alive"] == 6 for row in rows)
+    with (tmp_path / "p" / "policies.csv").open() as f:
+        table = list(csv.DictReader(f))
+    assert [float(t["final_position_error"]) for t in table] == [row["survivors_final_position_error"] for row in rows]
+    for row in rows:
+        assert (tmp_path / "p" / "cells" / row["cell"] / "run" / "recording.rrd").exists()
