@@ -49,6 +49,13 @@ def _scenario(args: argparse.Namespace) -> Scenario:
     return load_scenario_with(args.scenario, overrides)
 
 
+def _add_web(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--viewer-bind", default="127.0.0.1", metavar="ADDR",
+                   help="web viewer: the address to listen on (default 127.0.0.1; 0.0.0.0 for every interface)")
+    p.add_argument("--web-port", type=int, default=None, metavar="PORT",
+                   help="web viewer: its HTTP port (default: a free one)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="swarm", description="Distributed synchronization formation control.")
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
@@ -89,9 +96,20 @@ def build_parser() -> argparse.ArgumentParser:
                         "twice the lease plus 1 s)")
     p.add_argument("--no-progress", action="store_true", help="no progress output")
     p.add_argument("--no-record", action="store_true", help="do not write recording.rrd (no recorder process)")
-    p.add_argument("--viewer", nargs="+", default=["none"], metavar="MODE",
-                   help="also stream live: none (default), spawn, web, or connect URL")
+    p.add_argument("--viewer", default="none", metavar="MODE",
+                   help="also stream live: none (default); spawn (a viewer window); connect (to --viewer-url); "
+                        "web (a web viewer that stays up after the run until Ctrl-C)")
+    p.add_argument("--viewer-url", default=None, metavar="URL",
+                   help="--viewer connect: the viewer's gRPC URL (default rerun+http://127.0.0.1:9876/proxy, "
+                        "where `rerun` listens)")
+    _add_web(p)
     p.set_defaults(handler=_cmd_run)
+
+    p = sub.add_parser("view", help="open finished runs in the Rerun viewer, together (or a web viewer: --web)")
+    p.add_argument("runs", type=Path, nargs="+", metavar="RUN", help="run directories (or recording.rrd files)")
+    p.add_argument("--web", action="store_true", help="serve a web viewer instead, until Ctrl-C")
+    _add_web(p)
+    p.set_defaults(handler=_cmd_view)
 
     p = sub.add_parser("sweep", help="run a grid of scenario keys (and files); results.csv/.parquet, sweep.png")
     p.add_argument("scenarios", type=Path, nargs="+", metavar="SCENARIO",
@@ -146,7 +164,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=None, help="directory for the report (default: FIRST_DIR/report)")
     p.add_argument("--force", action="store_true", help="allow writing into an existing non-empty --out")
     p.add_argument("--screenshot", action="store_true",
-                   help="also render each recording in the Rerun viewer on a private Xvfb display")
+                   help="also render each recording in the Rerun viewer, headless (xvfb-run)")
     p.set_defaults(handler=_cmd_report)
     return parser
 
@@ -210,14 +228,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if args.tick_deadline is not None:
         check_flag("--tick-deadline", args.tick_deadline, TIMEOUT_RANGE)
     check_flag("--startup-timeout", args.startup_timeout, TIMEOUT_RANGE)
-    mode, *rest = args.viewer
-    if (mode == "connect") != bool(rest) or len(rest) > 1:
-        raise ConfigError(f"--viewer {' '.join(args.viewer)}: use none, spawn, web, or connect URL")
     scenario = _scenario(args)
     try:
         result = run(scenario, out=args.out, force=args.force, port=args.port,
                      progress=not args.no_progress, tick_deadline_s=args.tick_deadline,
-                     record=not args.no_record, viewer=mode, viewer_url=rest[0] if rest else None,
+                     record=not args.no_record, viewer=args.viewer, viewer_url=args.viewer_url,
+                     viewer_bind=args.viewer_bind, web_port=args.web_port,
                      hosts=args.hosts, startup_timeout_s=args.startup_timeout, secure=args.secure,
                      run_id=args.run_id, command=invoked_command())
     except RunInterrupted as exc:
@@ -228,8 +244,22 @@ def _cmd_run(args: argparse.Namespace) -> int:
     print(f"run {result.run_id}: {result.scenario.swarm.robots} robots, {result.scenario.swarm.ticks} ticks, "
           f"{t['ticks_per_s']:.0f} ticks/s (RTF {t['real_time_factor']:.2f}), launch to tick 0 "
           f"{t['launch_to_tick0_s']:.2f} s; max final position error {worst:.3e} m")
-    print(f"wrote {result.summary_path}" + (f" and {result.recording_path}" if result.recording_path else ""))
-    return _degraded(result.summary)
+    print(f"wrote {result.summary_path}" + (f" and {result.recording_path}" if result.recording_path else ""),
+          flush=True)
+    degraded = _degraded(result.summary)
+    if result.viewer is not None and result.viewer.mode == "web":
+        print(f"web viewer: {result.viewer.web_url} (serving until Ctrl-C)", flush=True)
+        result.viewer.serve_until_interrupted()
+    return degraded
+
+
+def _cmd_view(args: argparse.Namespace) -> int:
+    from orchestrator.viewer import ViewerOptions, view_recordings
+    from recorder.inspect import recording_path
+
+    recordings = [recording_path(path) for path in args.runs]
+    options = ViewerOptions(mode="web" if args.web else "spawn", bind=args.viewer_bind, web_port=args.web_port)
+    return view_recordings(recordings, options=options)
 
 
 def _degraded(summary: dict) -> int:

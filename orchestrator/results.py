@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from orchestrator.viewer import ViewerProcess
 from swarmcore.atomic import write_text_atomic
 from swarmcore.control import position_error
 from swarmcore.metrics import RobotMetrics, ring_sync_error, robot_metrics
@@ -33,6 +34,7 @@ class RunResult:
     events: list[dict[str, Any]]
     trajectory: Trajectory
     pids: tuple[int, ...] = ()  # every process the run started
+    viewer: ViewerProcess | None = None  # a spawned viewer or web viewer server, still running
 
     @property
     def alive(self) -> list[bool]:

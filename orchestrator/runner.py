@@ -11,6 +11,7 @@ import secrets
 import shlex
 import shutil
 import sys
+import logging
 import threading
 from dataclasses import replace
 from pathlib import Path
@@ -25,6 +26,8 @@ from orchestrator.interrupt import RunInterrupted, StopSignals
 from orchestrator.outdir import default_out_dir, prepare_out_dir
 from orchestrator.results import RunResult
 from orchestrator.supervisor import Supervisor
+from orchestrator.viewer import DEFAULT_URL, VIEWERS, ViewerOptions, ViewerProcess, start_viewer
+from orchestrator.viewer import warn_if_unreachable
 from swarmcore.atomic import write_text_atomic
 from swarmcore.errors import ConfigError, OutputError, RunError
 from swarmcore.laws.preflight import preflight
@@ -32,14 +35,13 @@ from swarmcore.faults import PROCESS_FAULT_KINDS, Fault, Policy
 from swarmcore.keys import Keys, check_run_id
 from swarmcore.scenario import Scenario, load_scenario, scenario_to_toml
 
+log = logging.getLogger(__name__)
 __all__ = ["run", "RunResult", "RunInterrupted", "speaks_for_itself", "VIEWERS"]
-
-VIEWERS = ("none", "spawn", "connect", "web")
 
 
 def run(scenario: Scenario | str | Path, *, out: Path | str | None = None, force: bool = False,
         port: int | None = None, progress: bool = True, record: bool = True, viewer: str = "none",
-        viewer_url: str | None = None, faults: list[Fault] | tuple[Fault, ...] | None = None,
+        viewer_url: str | None = None, viewer_bind: str = "127.0.0.1", web_port: int | None = None, faults: list[Fault] | tuple[Fault, ...] | None = None,
         policy: Policy | None = None, tick_deadline_s: float | None = None, startup_timeout_s: float = 60.0,
         hosts: HostPlan | str | Path | None = None, secure: bool = False, run_id: str | None = None,
         command: str | None = None) -> RunResult:
@@ -52,7 +54,12 @@ def run(scenario: Scenario | str | Path, *, out: Path | str | None = None, force
     port : loopback port the orchestrator listens on (default: a free one).
     progress : show progress on stderr.
     record : write ``out/recording.rrd`` through a recorder process.
-    viewer : also stream live: "none", "spawn" (a native viewer), "connect" (to ``viewer_url``), "web".
+    viewer : also stream live: "none", "spawn" (a native viewer window; without a display a warning,
+        and the run records to its file only), "connect" (to ``viewer_url``, default a viewer started
+        with ``rerun``), "web" (a web viewer on ``viewer_bind``:``web_port``). A spawned viewer or web
+        viewer server outlives the run: ``RunResult.viewer`` (stop a web viewer with ``.stop()``).
+    viewer_url : connect: the viewer's gRPC URL, ``rerun+http://HOST:PORT/proxy``.
+    viewer_bind, web_port : web: the address and HTTP port the web viewer listens on (default a free port).
     faults : the run's faults (``swarmcore.faults.Kill(robot=3, at=1.0)``, ...), replacing the scenario's own
         ``[[faults]]``; ``[]`` runs without faults; default (None): the scenario's.
     policy : lost-neighbour / uncontrolled-robot policy (default: the scenario's).
@@ -72,10 +79,8 @@ def run(scenario: Scenario | str | Path, *, out: Path | str | None = None, force
     RunInterrupted : SIGINT/SIGTERM arrived; every child was stopped.
     RunError : a process died or a deadline passed; the message names it.
     """
-    if viewer not in VIEWERS:
-        raise ConfigError(f"--viewer {viewer!r}: must be one of {', '.join(VIEWERS)}")
-    if viewer == "connect" and not viewer_url:
-        raise ConfigError("--viewer connect needs a URL, e.g. rerun+http://127.0.0.1:9876/proxy")
+    watch = ViewerOptions(mode=viewer, url=viewer_url, bind=viewer_bind, web_port=web_port)
+    watch.check()
     if viewer != "none" and not record:
         raise ConfigError("--viewer needs the recorder: drop --no-record")
     if run_id is not None:
@@ -110,6 +115,14 @@ def run(scenario: Scenario | str | Path, *, out: Path | str | None = None, force
         if made:  # leave no half-made run directory behind
             shutil.rmtree(out_dir, ignore_errors=True)
         raise ConfigError(f"--out {out_dir}: {exc if isinstance(exc, OutputError) else exc.strerror}") from None
+    live: ViewerProcess | None = None
+    if viewer in ("spawn", "web"):
+        live = start_viewer(watch, grpc_port=layout.viewer, web_port=layout.web, log_dir=out_dir / "logs")
+        if live is not None and live.web_url is not None:
+            log.info("web viewer: %s", live.web_url)
+    url = live.grpc_url if live is not None else (watch.url or DEFAULT_URL) if viewer == "connect" else None
+    if viewer == "connect":
+        warn_if_unreachable(url)
     stop = threading.Event()
     signals = StopSignals(stop=stop)
     restore = signals.install()
@@ -120,12 +133,14 @@ def run(scenario: Scenario | str | Path, *, out: Path | str | None = None, force
             layout = layout.secured()
             vault = RunSecrets(out_dir / "secrets", root=Keys(run_id).root, robots=n)
         job = Supervisor(run_id=run_id, vault=vault, scenario=scenario, stability=stability, out_dir=out_dir,
-                   layout=layout, record=record, viewer=viewer, viewer_url=viewer_url, show_progress=progress,
+                   layout=layout, record=record, viewer_url=url, show_progress=progress,
                    tick_deadline_s=tick_deadline_s, startup_timeout_s=startup_timeout_s, stop=stop,
                    command=command or shlex.join([sys.executable, "-m", "orchestrator"]))
-        return job.execute()
-    except RunError:
-        if signals.signum is not None:
+        return replace(job.execute(), viewer=live)
+    except BaseException as exc:
+        if live is not None and live.mode == "web":
+            live.stop()  # nothing to serve for a run that did not finish; the .rrd holds what was recorded
+        if isinstance(exc, RunError) and signals.signum is not None:
             raise RunInterrupted(signals.signum) from None
         raise
     finally:

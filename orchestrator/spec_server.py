@@ -17,7 +17,7 @@ from swarmcore.trajectory import pack_reference
 
 
 def process_specs(*, scenario: Scenario, keys: Keys, layout: Layout, out_dir: Path, record: bool,
-                  viewer: str, viewer_url: str | None, tick_deadline_s: float,
+                  viewer_url: str | None, tick_deadline_s: float,
                   hold_ticks: list[int]) -> dict[str, bytes]:
     """Every process's spec (JSON bytes) under its config key: one per agent, the plant, the recorder."""
     sc = scenario
@@ -44,10 +44,10 @@ def process_specs(*, scenario: Scenario, keys: Keys, layout: Layout, out_dir: Pa
     if record:
         toml = scenario_to_toml(sc)
         specs[keys.config("recorder")] = RecorderSpec(
-            scenario_toml=toml, scenario=scenario_sections(sc, "swarm", "formation", "control", "initial"),
+            scenario_toml=toml, scenario=scenario_sections(sc, "swarm", "formation", "control", "initial", "faults"),
             recording_id=str(uuid.uuid4()), application_id="swarm-sync",
-            path=str(out_dir / "recording.rrd"), viewer=viewer, viewer_url=viewer_url,
-            viewer_port=layout.viewer, web_port=layout.web).to_json()
+            recording_name=f"{out_dir.name} ({sc.name}, {sc.control.mode})",
+            path=str(out_dir / "recording.rrd"), viewer_url=viewer_url).to_json()
     return specs
 
 

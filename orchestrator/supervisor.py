@@ -49,8 +49,7 @@ class Supervisor:
     out_dir: Path
     layout: Layout
     record: bool
-    viewer: str
-    viewer_url: str | None
+    viewer_url: str | None  # the live viewer the recorder streams to, if any
     show_progress: bool
     tick_deadline_s: float
     startup_timeout_s: float
@@ -77,7 +76,7 @@ class Supervisor:
             record_event=self.events.add, current_tick=lambda: self.events.tick, stop=self.stop)
         self.server = SpecServer(keys=self.keys, robots=self.scenario.swarm.robots, specs=process_specs(
             scenario=self.scenario, keys=self.keys, layout=self.layout, out_dir=self.out_dir, record=self.record,
-            viewer=self.viewer, viewer_url=self.viewer_url, tick_deadline_s=self.tick_deadline_s,
+            viewer_url=self.viewer_url, tick_deadline_s=self.tick_deadline_s,
             hold_ticks=self.executor.hold_ticks))
         self.events.echo = self.show_progress
 
@@ -151,7 +150,10 @@ class Supervisor:
     def on_presence(self, member, up) -> None:
         role, i = member
         finishing = self.events.tick is not None and self.events.tick >= self.scenario.swarm.ticks
-        if role != "orchestrator" and not (finishing and not up):
+        # once ticking, the plant reports an agent that goes (lost, or finished after the last tick) with
+        # the exact tick; this process's tick may lag behind by a progress period
+        reported_by_plant = role == "agent" and not up and self.events.tick is not None
+        if role != "orchestrator" and not (finishing and not up) and not reported_by_plant:
             self.events.add("joined" if up else "left", process=role if i is None else f"{role}-{i}")
 
     # ------------------------------------------------------------ the run
@@ -166,9 +168,8 @@ class Supervisor:
         result: RunResult | None = None
         log.info("run %s: %d robots, %d ticks; listening on %s; output in %s", self.run_id, n, K,
                  layout.hub.endpoint, self.out_dir)
-        if self.viewer == "web":
-            log.info("web viewer: http://127.0.0.1:%d/?url=rerun%%2Bhttp://127.0.0.1:%d/proxy",
-                     layout.web, layout.viewer)
+        if self.viewer_url is not None:
+            log.info("streaming live to %s", self.viewer_url)
         if self.vault is not None:
             self._issue_credentials()
         hub = self._secured("orchestrator", layout.hub_transport())

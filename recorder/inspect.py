@@ -47,6 +47,15 @@ class Series:
 
 
 @dataclass(frozen=True, slots=True)
+class View:
+    """One view of the recording's default blueprint."""
+
+    kind: str  # Rerun's class identifier: "2D", "TimeSeries", "Graph", "TextLog", "TextDocument"
+    name: str
+    origin: str
+
+
+@dataclass(frozen=True, slots=True)
 class RobotRow:
     """Table 1 for one robot, and how many ticks each of its series holds."""
 
@@ -81,6 +90,9 @@ class Inspection:
     events: list[Event]
     series: dict[str, list[Series]]  # layout.SERIES name -> one Series per robot (index 0 is robot 1)
     blueprints: int = field(default=0)  # blueprint stores in the file
+    recording_name: str | None = None  # the name the viewer shows (run directory, scenario, mode)
+    views: tuple[View, ...] = ()  # the default blueprint's views
+    timeline: str | None = None  # the timeline the default blueprint selects
 
     @property
     def ticks(self) -> int:
@@ -134,6 +146,9 @@ class Inspection:
             "missing_ticks": self.missing_ticks(),
             "summary_difference": self.summary_difference(),
             "blueprints": self.blueprints,
+            "recording_name": self.recording_name,
+            "timeline": self.timeline,
+            "views": [{"kind": v.kind, "name": v.name, "origin": v.origin} for v in self.views],
             "events": [{"tick": e.tick, "level": e.level, "text": e.text} for e in self.events],
             "table1": [{"robot": r.robot, "max_sync_error": r.max_sync_error,
                         "max_formation_error": r.max_formation_error, "max_position_error": r.max_position_error,
@@ -170,7 +185,8 @@ def inspect_recording(path: Path | str) -> Inspection:
     try:
         reader = RrdReader(path)
         stores, blueprints = reader.recordings(), reader.blueprints()
-        chunks = list(reader.stream()) if stores else []
+        chunks = list(reader.stream(store=stores[0])) if stores else []
+        layout = _Blueprint.read(list(reader.stream(store=blueprints[0]))) if blueprints else _Blueprint()
     except (RuntimeError, ValueError, OSError) as exc:
         raise ConfigError(f"{path}: not a Rerun recording ({_first_line(exc)})") from None
     if not stores:
@@ -192,8 +208,9 @@ def inspect_recording(path: Path | str) -> Inspection:
         dt=_dt(summary, data.text(L.SCENARIO)),
         tick_values=ticks, positions=positions, target_ticks=target_ticks, targets=targets,
         curves=data.strips(L.FORMATION), events=data.events(L.EVENTS),
-        series={name: [data.scalars(L.series_path(name, i + 1)) for i in range(robots)] for name in L.SERIES},
-        blueprints=len(blueprints))
+        series={name: data.scalars(path, robots=robots) for name, path in L.SERIES.items()},
+        blueprints=len(blueprints), recording_name=data.property("RecordingInfo:name"),
+        views=layout.views, timeline=layout.timeline)
 
 
 def _dt(summary: dict[str, Any] | None, scenario_toml: str | None) -> float | None:
@@ -250,9 +267,16 @@ class _Columns:
             out[k, : len(row)] = np.asarray(row, dtype=float).reshape(-1, 2)
         return ticks, out
 
-    def scalars(self, entity: str) -> Series:
+    def scalars(self, entity: str, *, robots: int) -> list[Series]:
+        """One Series per robot from an entity whose rows hold one scalar per robot (robot i at i-1);
+        a tick whose row lacks a robot's value is missing from that robot's series."""
         ticks, rows = self._rows(entity, "Scalars:scalars")
-        return Series(ticks=ticks, values=np.array([r[0] if r else np.nan for r in rows], dtype=float))
+        out = []
+        for i in range(robots):
+            present = np.array([len(r) > i for r in rows], dtype=bool)
+            values = np.array([r[i] for r in rows if len(r) > i], dtype=float)
+            out.append(Series(ticks=ticks[present] if len(ticks) else ticks, values=values))
+        return out
 
     def strips(self, entity: str) -> dict[int, np.ndarray]:
         ticks, rows = self._rows(entity, "LineStrips2D:strips")
@@ -274,6 +298,15 @@ class _Columns:
                     found.append((event.tick, row_id or b"", event))
         return [event for *_, event in sorted(found, key=lambda t: t[:2])]
 
+    def property(self, component: str) -> str | None:
+        """A recording property (``/__properties``), such as ``RecordingInfo:name``."""
+        for batch in self.static.get("/__properties", []) + self.temporal.get("/__properties", []):
+            if component in batch.schema.names:
+                for value in batch.column(component).to_pylist():
+                    if value:
+                        return value[0]
+        return None
+
     def text(self, entity: str) -> str | None:
         for batch in self.static.get("/" + entity, []) + self.temporal.get("/" + entity, []):
             if "TextDocument:text" in batch.schema.names:
@@ -283,10 +316,42 @@ class _Columns:
         return None
 
 
+@dataclass(frozen=True)
+class _Blueprint:
+    """What a blueprint store says: its views and the selected timeline."""
+
+    views: tuple[View, ...] = ()
+    timeline: str | None = None
+
+    @classmethod
+    def read(cls, chunks) -> _Blueprint:
+        views, timeline = [], None
+        for chunk in chunks:
+            batch = chunk.to_record_batch()
+            names = batch.schema.names
+
+            def first(name: str):
+                values = [v for v in batch.column(name).to_pylist() if v] if name in names else []
+                return values[-1][0] if values else None
+
+            if chunk.entity_path.startswith("/view/") and "ViewBlueprint:class_identifier" in names:
+                views.append(View(kind=first("ViewBlueprint:class_identifier"),
+                                  name=first("ViewBlueprint:display_name") or "",
+                                  origin=first("ViewBlueprint:space_origin") or ""))
+            if chunk.entity_path == "/time_panel" and "TimePanelBlueprint:timeline" in names:
+                timeline = first("TimePanelBlueprint:timeline")
+        return cls(views=tuple(views), timeline=timeline)
+
+
 def format_inspection(ins: Inspection) -> str:
     """The human-readable report of ``swarm inspect``."""
     lines = [f"recording {ins.path} (application {ins.application_id}, recording {ins.recording_id}, "
              f"{ins.blueprints} blueprint{'s' if ins.blueprints != 1 else ''})"]
+    if ins.recording_name:
+        lines.append(f"name: {ins.recording_name}")
+    if ins.views:
+        lines.append(f"blueprint: {len(ins.views)} views on the {ins.timeline or 'default'} timeline: "
+                     + ", ".join(v.name for v in ins.views))
     lines += ["", "scenario (meta/scenario):"]
     lines += [f"  {line}" for line in (ins.scenario_toml or "(none recorded)").strip().splitlines()]
     lines += ["", f"robots: {ins.robots}" + (f", law {ins.mode}" if ins.mode else "")]

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from recorder.inspect import TABLE1, Inspection, inspect_recording
+from recorder.layout import world_bounds
 from orchestrator.outdir import prepare_out_dir
 
 DPI = 120
@@ -84,14 +85,14 @@ def write_report(paths: list[Path | str], *, out: Path | str, force: bool = Fals
 
 
 def _screenshots(runs: list[Run], *, out: Path) -> list[Path]:
-    from recorder.screenshot import shrink_png, take_screenshot, virtual_display
+    from recorder.screenshot import shrink_png, take_screenshot
 
     shots = []
-    with virtual_display() as display:
-        for run in runs:
-            shot = take_screenshot(run.inspection.path, out=out / f"{run.label}-viewer.png", display=display,
-                                   application_id=run.inspection.application_id)
-            shots.append(shrink_png(shot, width=SCREENSHOT_WIDTH))
+    for run in runs:
+        ins = run.inspection
+        shot = take_screenshot(ins.path, out=out / f"{run.label}-viewer.png", application_id=ins.application_id,
+                               bounds=world_bounds(np.concatenate([ins.positions, ins.targets])))
+        shots.append(shrink_png(shot, width=SCREENSHOT_WIDTH))
     return shots
 
 

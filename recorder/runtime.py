@@ -21,20 +21,27 @@ log = logging.getLogger(__name__)
 NICENESS = 10  # [nice] once joined; per process group (see swarmcore.process.lower_priority)
 FLUSH_PERIOD_S = 0.5  # [s] how often received frames are written
 DRAIN_TIMEOUT_S = 5.0  # [s] after the summary, how long to wait for frames still in flight
+VIEWER_FLUSH_TIMEOUT_S = 10.0  # [s] at the end, for a live viewer to take the rest (the file does not wait)
 
 
 def sinks_for(spec: RecorderSpec):
+    """The file, and the live viewer if there is one: a viewer that is gone costs the live view only."""
     import rerun as rr
 
     sinks = [rr.FileSink(spec.path)]
-    if spec.viewer == "spawn":
-        rr.spawn(connect=False, port=spec.viewer_port)
-        sinks.append(rr.GrpcSink(f"rerun+http://127.0.0.1:{spec.viewer_port}/proxy"))
-    elif spec.viewer == "connect":
+    if spec.viewer_url is not None:
         sinks.append(rr.GrpcSink(spec.viewer_url))
-    elif spec.viewer == "web":
-        sinks.append(rr.GrpcServerSink(bind_ip="127.0.0.1", port=spec.viewer_port))
     return sinks
+
+
+def close_recording(rec, *, viewer_url: str | None) -> None:
+    """Flush every sink and close them; an unreachable viewer is a warning, the file is complete anyway."""
+    try:
+        rec.flush(timeout_sec=VIEWER_FLUSH_TIMEOUT_S)
+    except RuntimeError as exc:  # raised for the gRPC sink only; the file sink is flushed before it
+        log.warning("recorder: the live viewer at %s did not take the whole run (%s); the file is complete",
+                    viewer_url, str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
+    rec.disconnect()
 
 
 def run_recorder(*, run: str, transport: Transport, stop: threading.Event, spec_timeout_s: float = 30.0) -> int:
@@ -57,12 +64,9 @@ def run_recorder(*, run: str, transport: Transport, stop: threading.Event, spec_
         scenario = spec.model()
         rec = rr.RecordingStream(spec.application_id, recording_id=spec.recording_id,
                                  batcher_config=rr.ChunkBatcherConfig(flush_tick=timedelta(seconds=1.0)))
-        rec.set_sinks(*sinks_for(spec), default_blueprint=default_blueprint())
-        if spec.viewer == "web":
-            rr.serve_web_viewer(web_port=spec.web_port, open_browser=False,
-                                connect_to=f"rerun+http://127.0.0.1:{spec.viewer_port}/proxy")
         writer = RunWriter(rec=rec, scenario=scenario)
-        writer.write_static(spec.scenario_toml)
+        rec.set_sinks(*sinks_for(spec), default_blueprint=default_blueprint(bounds=writer.world_bounds()))
+        writer.write_static(spec.scenario_toml, name=spec.recording_name or None)
         rejects = RejectCounter(log, where="recorder")
 
         def on_frame(sample) -> None:
@@ -120,8 +124,7 @@ def run_recorder(*, run: str, transport: Transport, stop: threading.Event, spec_
         for handle in [alive, recorded, *subs, watcher]:
             if handle is not None:
                 handle.undeclare()
-        rec.flush()
-        rec.disconnect()
+        close_recording(rec, viewer_url=spec.viewer_url)
     rejects.flush()
     if missing:
         log.warning("recorder: %d ticks never arrived (first: %s)", len(missing), missing[:5])

@@ -1,189 +1,82 @@
-"""Screenshots of the real Rerun viewer, headless: a private Xvfb display and ``rerun --screenshot-to``.
+"""Screenshots of the real Rerun viewer, headless: ``xvfb-run rerun RECORDING --screenshot-to PNG``.
 
-Needs Debian's ``xvfb`` and ``mesa-vulkan-drivers`` (software Vulkan); no GPU.
+Rerun's viewer takes the screenshot itself (``--screenshot-to``, as Rerun does for its own examples);
+Debian's ``xvfb-run`` gives it a private virtual display and stops it afterwards. Needs the packages
+``xvfb`` and ``mesa-vulkan-drivers`` (software Vulkan); no GPU.
 """
 
 from __future__ import annotations
 
-import ctypes
-import ctypes.util
-import importlib.util
 import os
-import select
 import shutil
 import signal
 import subprocess
 import tempfile
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 
+from recorder.binary import viewer_binary
 from swarmcore.errors import ConfigError, SwarmError
 
-SCREEN = (1920, 1080)  # [px] the virtual screen, larger than the window so the pointer can be parked off it
-WINDOW = "1280x720"  # [points] the viewer window
-DISPLAY_TIMEOUT_S = 10.0  # [s] for Xvfb to report its display number
+WINDOW = "1280x720"  # [points] the viewer window; the image is twice that in pixels
+#: [px] the virtual screen: its centre, where X puts the pointer, lies outside the (2x) window at the
+#: top left, so no hover tooltip shows in the shot
+SCREEN = "5200x3000x24"
 SHOT_TIMEOUT_S = 120.0  # [s] for one screenshot
-STOP_TIMEOUT_S = 5.0  # [s] for Xvfb to exit after SIGTERM
 INSTALL_HINT = "apt-get install xvfb mesa-vulkan-drivers"
+
+__all__ = ["ScreenshotError", "require_xvfb", "screenshot_blueprint", "shrink_png", "take_screenshot",
+           "viewer_binary"]
 
 
 class ScreenshotError(SwarmError, RuntimeError):
-    """Xvfb or the viewer failed; the message is one line."""
+    """The viewer failed under Xvfb; the message is one line."""
 
 
 def require_xvfb() -> str:
-    """The Xvfb executable; ConfigError with the install command if there is none."""
-    exe = shutil.which("Xvfb")
-    if exe is None:
-        raise ConfigError(f"--screenshot needs Xvfb, which is not installed: {INSTALL_HINT}")
+    """The ``xvfb-run`` executable; ConfigError with the install command if there is none."""
+    exe = shutil.which("xvfb-run")
+    if exe is None or shutil.which("Xvfb") is None:
+        raise ConfigError(f"--screenshot needs Xvfb (xvfb-run), which is not installed: {INSTALL_HINT}")
     return exe
 
 
-@contextmanager
-def virtual_display(*, screen: tuple[int, int] = SCREEN, timeout_s: float = DISPLAY_TIMEOUT_S) -> Iterator[str]:
-    """Run a private Xvfb on a free display number; yields ``":N"`` and stops Xvfb on exit.
-
-    Raises
-    ------
-    ConfigError : Xvfb is not installed.
-    ScreenshotError : Xvfb did not start.
-    """
-    exe = require_xvfb()
-    read_fd, write_fd = os.pipe()
-    try:
-        with tempfile.TemporaryFile() as errors:
-            try:
-                proc = subprocess.Popen(
-                    [exe, "-displayfd", str(write_fd), "-screen", "0", f"{screen[0]}x{screen[1]}x24",
-                     "-nolisten", "tcp"],
-                    pass_fds=(write_fd,), stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=errors,
-                    start_new_session=True)
-            finally:
-                os.close(write_fd)
-            try:
-                number = _read_display(read_fd, timeout_s=timeout_s)
-                if number is None:
-                    errors.seek(0)
-                    tail = errors.read().decode("utf-8", "replace").strip().splitlines()[-1:]
-                    raise ScreenshotError(f"Xvfb did not start within {timeout_s:g} s"
-                                          + (f": {tail[0]}" if tail else ""))
-                yield f":{number}"
-            finally:
-                _stop(proc)
-    finally:
-        os.close(read_fd)
-
-
-def _read_display(fd: int, *, timeout_s: float) -> str | None:
-    """The display number Xvfb writes to ``-displayfd`` once it accepts connections; None on EOF or timeout."""
-    data = b""
-    while not data.endswith(b"\n"):
-        ready, _, _ = select.select([fd], [], [], timeout_s)
-        chunk = os.read(fd, 64) if ready else b""
-        if not chunk:
-            return None
-        data += chunk
-    return data.decode().strip() or None
-
-
-def _stop(proc: subprocess.Popen) -> None:
-    if proc.poll() is None:
-        proc.terminate()
-        try:
-            proc.wait(timeout=STOP_TIMEOUT_S)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-
-
-def park_pointer(display: str, *, x: int, y: int) -> bool:
-    """Move the X pointer to (x, y) so no tooltip shows in the shot; False if libX11 is not available."""
-    name = ctypes.util.find_library("X11")
-    if name is None:
-        return False
-    x11 = ctypes.CDLL(name)
-    x11.XOpenDisplay.argtypes, x11.XOpenDisplay.restype = [ctypes.c_char_p], ctypes.c_void_p
-    x11.XDefaultRootWindow.argtypes, x11.XDefaultRootWindow.restype = [ctypes.c_void_p], ctypes.c_ulong
-    x11.XWarpPointer.argtypes = [ctypes.c_void_p, ctypes.c_ulong, ctypes.c_ulong, *[ctypes.c_int] * 2,
-                                 *[ctypes.c_uint] * 2, *[ctypes.c_int] * 2]
-    x11.XSync.argtypes = [ctypes.c_void_p, ctypes.c_int]
-    x11.XCloseDisplay.argtypes = [ctypes.c_void_p]
-    handle = x11.XOpenDisplay(display.encode())
-    if not handle:
-        return False
-    try:
-        x11.XWarpPointer(handle, 0, x11.XDefaultRootWindow(handle), 0, 0, 0, 0, x, y)
-        x11.XSync(handle, 0)
-    finally:
-        x11.XCloseDisplay(handle)
-    return True
-
-
-def viewer_binary() -> Path:
-    """The ``rerun`` executable that rerun-sdk ships (its ``rerun`` script is a wrapper around it)."""
-    spec = importlib.util.find_spec("rerun_cli")
-    if spec is None or spec.origin is None:
-        raise ConfigError("--screenshot needs the Rerun viewer (rerun-sdk's rerun_cli), which is not installed")
-    return Path(spec.origin).with_name("rerun")
-
-
-def screenshot_blueprint(path: Path, *, application_id: str) -> Path:
+def screenshot_blueprint(path: Path, *, application_id: str, bounds=None) -> Path:
     """The recording's default blueprint, with the time cursor following the end of the data."""
-    import rerun.blueprint as rrb
-
     from recorder.layout import default_blueprint
 
-    base = default_blueprint()
-    rrb.Blueprint(base.root_container, rrb.TimePanel(state="collapsed", play_state="following"),
-                  collapse_panels=base.collapse_panels).save(application_id, path)
+    default_blueprint(bounds=bounds, play_state="following").save(application_id, path)
     return path
 
 
-def optimize_recording(recording: Path, *, out: Path, timeout_s: float = SHOT_TIMEOUT_S) -> Path:
-    """``rerun rrd optimize``: a recorder's many small chunks merged into few large ones.
-
-    The viewer loads a file chunk by chunk and takes its screenshot after a fixed number of
-    frames; with thousands of chunks (the paper run) some entities are not loaded by then.
-    """
-    try:
-        r = subprocess.run([str(viewer_binary()), "rrd", "optimize", str(recording), "-o", str(out)],
-                           stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=timeout_s)
-    except subprocess.TimeoutExpired:
-        raise ScreenshotError(f"rerun rrd optimize took more than {timeout_s:g} s for {recording}") from None
-    if r.returncode != 0 or not out.is_file():
-        tail = r.stderr.strip().splitlines()[-1:]
-        raise ScreenshotError(f"rerun rrd optimize failed on {recording}" + (f": {tail[0]}" if tail else ""))
-    return out
-
-
-def take_screenshot(recording: Path, *, out: Path, display: str, application_id: str = "swarm-sync",
-                    window: str = WINDOW, timeout_s: float = SHOT_TIMEOUT_S) -> Path:
-    """Render ``recording`` in the Rerun viewer on ``display`` and save the window as PNG ``out``.
+def take_screenshot(recordings: list[Path] | Path, *, out: Path, application_id: str = "swarm-sync",
+                    bounds=None, window: str = WINDOW, timeout_s: float = SHOT_TIMEOUT_S) -> Path:
+    """Render ``recordings`` in the Rerun viewer on a private virtual display and save the window as ``out``.
 
     Parameters
     ----------
-    recording : the .rrd file.
+    recordings : one .rrd file, or several opened together (the viewer shows the last one).
     out : the PNG to write (replaced if it exists).
-    display : an X display such as ``":3"``, e.g. from :func:`virtual_display`.
-    application_id : the recording's application id, which the screenshot blueprint must share.
+    application_id : the recordings' application id, which the screenshot blueprint must share.
+    bounds : the world view's (x range, y range) [m] (``recorder.layout.world_bounds``).
     window : the window size in points, "WIDTHxHEIGHT"; the image is twice that in pixels.
     timeout_s : longest wait for the viewer [s].
 
     Raises
     ------
+    ConfigError : Xvfb is not installed.
     ScreenshotError : the viewer failed, timed out or wrote no image.
     """
-    park_pointer(display, x=SCREEN[0] - 1, y=SCREEN[1] - 1)
+    xvfb_run = require_xvfb()
+    recordings = [recordings] if isinstance(recordings, Path) else list(recordings)
     out.unlink(missing_ok=True)
     with tempfile.TemporaryDirectory(prefix="swarm-shot-") as tmp:
         runtime = Path(tmp) / "xdg"
         runtime.mkdir(mode=0o700)
-        blueprint = screenshot_blueprint(Path(tmp) / "shot.rbl", application_id=application_id)
-        compact = optimize_recording(recording, out=Path(tmp) / "recording.rrd", timeout_s=timeout_s)
-        env = {k: v for k, v in os.environ.items() if k != "WAYLAND_DISPLAY"}
-        env.update(DISPLAY=display, XDG_RUNTIME_DIR=str(runtime), RUST_LOG="error")  # no warning toasts in the shot
-        cmd = [str(viewer_binary()), str(compact), str(blueprint), "--screenshot-to", str(out),
+        blueprint = screenshot_blueprint(Path(tmp) / "shot.rbl", application_id=application_id, bounds=bounds)
+        env = {k: v for k, v in os.environ.items() if k not in ("WAYLAND_DISPLAY", "DISPLAY")}
+        env.update(XDG_RUNTIME_DIR=str(runtime), RUST_LOG="error")  # no warning toasts in the shot
+        cmd = [xvfb_run, "--auto-servernum", "--server-args", f"-screen 0 {SCREEN} -nolisten tcp",
+               str(viewer_binary()), *map(str, recordings), str(blueprint), "--screenshot-to", str(out),
                "--window-size", window, "--port", "auto", "--bind", "127.0.0.1", "--hide-welcome-screen"]
         with open(Path(tmp) / "viewer.log", "w+b") as log:
             proc = subprocess.Popen(cmd, env=env, stdin=subprocess.DEVNULL, stdout=log, stderr=log,
@@ -191,13 +84,18 @@ def take_screenshot(recording: Path, *, out: Path, display: str, application_id:
             try:
                 code = proc.wait(timeout=timeout_s)
             except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait()
-                raise ScreenshotError(f"the Rerun viewer took more than {timeout_s:g} s for {recording}") from None
+                os.killpg(proc.pid, signal.SIGTERM)  # xvfb-run stops its Xvfb on SIGTERM
+                try:
+                    proc.wait(timeout=5.0)
+                except subprocess.TimeoutExpired:
+                    os.killpg(proc.pid, signal.SIGKILL)
+                    proc.wait()
+                raise ScreenshotError(f"the Rerun viewer took more than {timeout_s:g} s for {recordings[-1]}") \
+                    from None
             log.seek(0)
             tail = log.read().decode("utf-8", "replace").strip().splitlines()[-1:]
     if code != 0 or not out.is_file() or out.stat().st_size == 0:
-        raise ScreenshotError(f"the Rerun viewer wrote no screenshot of {recording} (status {code})"
+        raise ScreenshotError(f"the Rerun viewer wrote no screenshot of {recordings[-1]} (status {code})"
                               + (f": {tail[0]}" if tail else ""))
     return out
 

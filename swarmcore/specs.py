@@ -120,10 +120,8 @@ class RecorderSpec:
     recording_id: str
     application_id: str
     path: str  # where the .rrd goes
-    viewer: str = "none"  # none | spawn | web | connect
-    viewer_url: str | None = None  # connect: the viewer's gRPC URL
-    viewer_port: int = 9876  # spawn: the viewer's port; web: the gRPC server's port
-    web_port: int = 9090  # web: the web viewer's HTTP port
+    recording_name: str = ""  # shown by the viewer: the run directory, scenario and mode
+    viewer_url: str | None = None  # a live viewer's gRPC URL to stream to as well (the orchestrator started it)
 
     def to_json(self) -> bytes:
         return json.dumps({"version": SPEC_VERSION, **asdict(self)}).encode()

@@ -86,7 +86,7 @@ def test_every_tick_of_every_robot_is_recorded(runs, inspections, mode):
 def test_recording_has_a_blueprint_and_verifies(runs, inspections):
     from rerun.chunk import RrdReader
 
-    from recorder.screenshot import viewer_binary
+    from recorder.binary import viewer_binary
 
     path = runs["sync"].recording_path
     blueprints = RrdReader(path).blueprints()
@@ -94,6 +94,44 @@ def test_recording_has_a_blueprint_and_verifies(runs, inspections):
     r = subprocess.run([str(viewer_binary()), "rrd", "verify", str(path)], capture_output=True, text=True,
                        timeout=120)
     assert r.returncode == 0, r.stderr
+
+
+def test_blueprint_tells_the_story(runs, inspections):
+    """The default blueprint: simulated time; world, log10 errors, control, events, ring, link faults."""
+    ins = inspections["sync"]
+    assert ins.timeline == L.SIM_TIME
+    views = {(v.kind, v.origin) for v in ins.views}
+    assert views == {("2D", "world"), ("TimeSeries", L.LOG_SERIES["position_error"]),
+                     ("TimeSeries", L.LOG_SERIES["sync_error"]), ("TimeSeries", L.LOG_SERIES["formation_error"]),
+                     ("TimeSeries", L.SERIES["control"]), ("TextLog", L.EVENTS), ("TextDocument", L.SCENARIO),
+                     ("Graph", L.RING), ("TimeSeries", "links")}
+    # the recording is named after its run directory, scenario and mode, so runs opened together differ
+    for mode, result in runs.items():
+        assert inspections[mode].recording_name == f"{result.out.name} (small-{mode}, {mode})"
+
+
+def test_clean_run_ends_with_finished_robots_not_lost_ones(runs, inspections):
+    K = runs["sync"].scenario.swarm.ticks
+    finished = [e for e in runs["sync"].events if e["kind"] == "finished"]
+    assert sorted(e["robot"] for e in finished) == list(range(1, ROBOTS + 1))
+    assert all(e["tick"] == K for e in finished)
+    texts = [e.text for e in inspections["sync"].events]
+    assert not [t for t in texts if t.startswith(("lost", "left"))], texts
+    assert not [e for e in inspections["sync"].events if e.level == "WARN"]
+
+
+def test_recording_is_few_large_chunks(runs):
+    """One chunk per entity and batch of frames (not per robot): a run opens without `rrd optimize`."""
+    from rerun.chunk import RrdReader
+
+    path = runs["sync"].recording_path
+    reader = RrdReader(path)
+    chunks = list(reader.stream(store=reader.recordings()[0]))
+    temporal = [c for c in chunks if not c.is_static]
+    entities = {c.entity_path for c in temporal}
+    assert len(entities) <= 16, sorted(entities)
+    # 101 ticks in a few 0.5 s drains: a handful of chunks per entity, never one per tick or per robot
+    assert len(temporal) <= 10 * len(entities), len(temporal)
 
 
 def test_inspect_cli_json_and_text(runs, inspections):
@@ -159,8 +197,7 @@ def test_screenshot_without_xvfb_is_a_clear_error(monkeypatch, tmp_path):
 
     monkeypatch.setattr(screenshot.shutil, "which", lambda name: None)
     with pytest.raises(ConfigError, match="needs Xvfb.*apt-get install xvfb"):
-        with screenshot.virtual_display():
-            pass
+        screenshot.take_screenshot(tmp_path / "none.rrd", out=tmp_path / "none.png")
     r_out = tmp_path / "report"
     with pytest.raises(ConfigError, match="needs Xvfb"):
         write_report([tmp_path], out=r_out, screenshot=True)
@@ -170,14 +207,19 @@ def test_screenshot_without_xvfb_is_a_clear_error(monkeypatch, tmp_path):
 @pytest.mark.skipif(shutil.which("Xvfb") is None,
                     reason="Xvfb is not installed (apt-get install xvfb mesa-vulkan-drivers; .ci/run does this)")
 def test_screenshot_of_the_real_viewer_is_not_blank(runs, tmp_path):
+    """`swarm report --screenshot`: the real viewer under xvfb-run; every robot's colour is drawn in the
+    world view (left) and in the plots (middle), so the views hold data, not just their frames."""
     import matplotlib.image
 
-    from recorder.screenshot import take_screenshot, virtual_display
-
-    with virtual_display() as display:
-        assert display.startswith(":")
-        shot = take_screenshot(runs["sync"].recording_path, out=tmp_path / "shot.png", display=display)
+    out = tmp_path / "report"
+    r = swarm("report", runs["sync"].out, "--out", out, "--screenshot")
+    assert r.returncode == 0, r.stderr
     assert not [pid for pid in children_of(os.getpid()) if "Xvfb" in cmdline(pid) or "rerun" in cmdline(pid)]
-    pixels = matplotlib.image.imread(shot)[..., :3]
-    assert pixels.shape[0] >= 720 and pixels.shape[1] >= 1280
+    pixels = matplotlib.image.imread(out / "sync-viewer.png")[..., :3]
+    assert pixels.shape[0] >= 700 and pixels.shape[1] >= 1250
     assert pixels.std() > 0.05  # a blank or uniform frame has ~0
+    width = pixels.shape[1]
+    world, plots = pixels[:, : int(width * 0.42)], pixels[:, int(width * 0.46): int(width * 0.76)]
+    for robot, color in enumerate(L.robot_colors(ROBOTS), start=1):
+        near = lambda region: int((np.abs(region - np.array(color) / 255).max(axis=-1) < 0.06).sum())  # noqa: E731
+        assert near(world) >= 15 and near(plots) >= 15, (robot, color, near(world), near(plots))
