@@ -102,7 +102,7 @@ def test_shipped_scenarios_load_from_any_directory(tmp_path, monkeypatch):
     (tmp_path / "scenarios").mkdir()
     (tmp_path / "scenarios" / "paper.toml").write_text("[swarm]\nrobots = 5\ndt = 0.01\nduration = 1.0\n")
     assert load_scenario("scenarios/paper.toml").swarm.robots == 5  # a file that exists is the file
-    with pytest.raises(ConfigError, match="no such scenario file; .* disturbance, kill, paper"):
+    with pytest.raises(ConfigError, match="no such scenario file; .* disturbance, faults-demo, kill, paper"):
         scenario_file("papr")
 
 
