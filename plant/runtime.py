@@ -220,6 +220,8 @@ class PlantShell:
                 self.emit({"kind": "lost", "robot": i, "tick": self.core.tick})
                 completes = self.core.lose(i)
                 items = self.advance() if completes and not self.realtime else []
+            elif i in self.core.live:  # its agent is done with the last tick: a normal end, an event of its own
+                self.emit({"kind": "finished", "robot": i, "tick": self.core.tick})
         self.send(items)
 
     def on_ready(self, member: Member, up: bool) -> None:
