@@ -33,12 +33,16 @@ from swarmcore.errors import OutputError, RunError
 from swarmcore.faults import fault_to_dict
 from swarmcore.keys import Keys
 from swarmcore.liveliness import Presence
-from swarmcore.rejects import RejectCounter
+from swarmcore.rejects import RateLimit, RejectCounter
 from swarmcore.scenario import Scenario
 from swarmcore.simulation import Trajectory
 from swarmcore.transport import Transport, open_session
 
 log = logging.getLogger(__name__)
+# A process sends a handful of events in a run (joins, losses, rewires, nudges while stuck); more than this
+# from one sender is a flood, dropped and counted (docs/security.md).
+EVENTS_PER_S = 50.0
+EVENT_BURST = 200
 
 
 @dataclass
@@ -68,6 +72,8 @@ class Supervisor:
         self.manual: list[str] = []  # commands of the processes started by hand (host file)
         self.rejects = RejectCounter(log, where="orchestrator")  # events, holds, progress
         self.hold_lock = threading.Lock()
+        self.event_sources = {"plant", "recorder", *(f"agent/{i}" for i in range(1, self.scenario.swarm.robots + 1))}
+        self.event_rate = RateLimit(rate_per_s=EVENTS_PER_S, burst=EVENT_BURST)  # per sender
         self.held: set[int] = set()  # hold ticks acted on (each once)
         self.session = None
         self.executor = FaultExecutor(
@@ -131,6 +137,12 @@ class Supervisor:
 
     def on_event(self, sample) -> None:
         source = self._source(sample).removeprefix("event/")
+        if source not in self.event_sources:  # one counter for every unknown name (they are unbounded)
+            self.rejects.count("sender", what="event", sender="event/(unknown)")
+            return
+        if not self.event_rate.allow(source):  # a flood: dropped before it is decoded, logged or re-published
+            self.rejects.count("rate", what="event", sender="event/" + source)
+            return
         event = self.rejects.decoded(decode_event, sample.payload.to_bytes(), what="event", sender="event/" + source, source=source,
                                      robots=self.scenario.swarm.robots, ticks=self.scenario.swarm.ticks)
         if event is not None:
@@ -313,7 +325,8 @@ class Supervisor:
             timing.update(fault_rates(tick_wall, first=fault_ticks[0], last=last_fault))
         summary = summary_dict(sc, metrics, run_id=self.run_id, events=self.events.items, timing=timing,
                                rejected_messages=rejected + sum(self.rejects.counts.values()),
-                               rejected_by_kind=dict(self.rejects.by_kind), rejected_by_sender=dict(self.rejects.by_sender), faults=self.executor.effective
+                               rejected_by_kind=dict(self.rejects.by_kind),
+                               rejected_by_reason=dict(self.rejects.counts), rejected_by_sender=dict(self.rejects.by_sender), faults=self.executor.effective
                                + [{**fault_to_dict(f), "tick": f.tick(sc.swarm.dt)} for f in sc.faults
                                   if f.kind in ("loss", "delay")],
                                policy={"neighbour": sc.policy.neighbour, "uncontrolled": sc.policy.uncontrolled},

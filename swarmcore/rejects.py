@@ -40,3 +40,27 @@ class RejectCounter:
     def flush(self) -> None:
         if self.counts:
             self.log.info("%s: rejected messages by reason: %s", self.where, dict(self.counts))
+
+
+class RateLimit:
+    """A token bucket per sender: ``rate_per_s`` messages a second on average, bursts of ``burst``.
+
+    Thread-safe enough for Zenoh callbacks of one subscriber (one callback thread per subscriber).
+    """
+
+    def __init__(self, *, rate_per_s: float, burst: int) -> None:
+        self.rate_per_s, self.burst = rate_per_s, burst
+        self._tokens: dict[str, float] = {}
+        self._stamp: dict[str, float] = {}
+
+    def allow(self, sender: str, *, now: float | None = None) -> bool:
+        """Take one token of ``sender``'s bucket; False (send nothing) if it is empty."""
+        now = time.monotonic() if now is None else now
+        tokens = min(self.burst, self._tokens.get(sender, self.burst)
+                     + (now - self._stamp.get(sender, now)) * self.rate_per_s)
+        self._stamp[sender] = now
+        if tokens < 1.0:
+            self._tokens[sender] = tokens
+            return False
+        self._tokens[sender] = tokens - 1.0
+        return True

@@ -218,3 +218,13 @@ def test_read_only_and_full_output_directories_are_refused_before_the_run(tmp_pa
     a_file.write_text("x")
     refused(capsys, ["run", path, "--out", a_file / "run"], "Not a directory")
     assert not (full / "run").exists() and list(read_only.iterdir()) == []
+
+
+def test_the_event_rate_limit_is_a_token_bucket_per_sender():
+    from swarmcore.rejects import RateLimit
+
+    limit = RateLimit(rate_per_s=50.0, burst=200)
+    assert sum(limit.allow("agent/2", now=0.0) for _ in range(1000)) == 200  # the burst
+    assert sum(limit.allow("agent/2", now=1.0) for _ in range(1000)) == 50  # a second's refill
+    assert limit.allow("agent/3", now=1.0)  # another sender has its own bucket
+    assert sum(limit.allow("agent/2", now=100.0) for _ in range(1000)) == 200  # never more than the burst

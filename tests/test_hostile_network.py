@@ -1,5 +1,5 @@
 """A hostile peer on an open run's control plane (issue: nothing from the network can crash, stall or
-silently change a run).
+silently change a run). A second thread floods the hub with 1 KB events: they are rate-limited per sender.
 
 A plain Zenoh peer that knows the run id and dials every process's endpoint puts the issue's messages
 (``b"1"`` on the event log, a go past the end, forged holds, an agent speaking for another robot) and
@@ -65,6 +65,7 @@ class Hostile:
         self.keys = Keys(run_id)
         self.session = zenoh.open(conf)
         self.sent = 0
+        self.flooded = 0
 
     def flood_until(self, done: threading.Event) -> None:
         rng = random.Random(15)
@@ -81,6 +82,16 @@ class Hostile:
                 self.session.put(key, bytes(rng.getrandbits(8) for _ in range(size)))
             self.sent += 1
             done.wait(0.02)
+
+    def event_flood_until(self, done: threading.Event) -> None:
+        """1 KB events, valid (robot 2 speaking for itself), as fast as this thread can put them."""
+        event = json.dumps({"kind": "x", "robot": 2, "pad": "a" * 1000}).encode()
+        while not done.is_set():
+            for _ in range(100):
+                self.session.put(self.keys.event("agent/2"), event)
+                self.session.put(self.keys.event("intruder"), event)
+            self.flooded += 200
+            done.wait(0.001)
 
     def close(self) -> None:
         self.session.close()
@@ -108,13 +119,16 @@ def test_a_hostile_peer_on_the_control_plane_changes_nothing(tmp_path: Path):
     thread.start()
     done = threading.Event()
     hostile = Hostile(run_id=run_id, endpoints=endpoints)
-    flood = threading.Thread(target=hostile.flood_until, args=(done,))
-    flood.start()
+    floods = [threading.Thread(target=hostile.flood_until, args=(done,)),
+              threading.Thread(target=hostile.event_flood_until, args=(done,))]
+    for flood in floods:
+        flood.start()
     try:
         thread.join(timeout=180)
     finally:
         done.set()
-        flood.join()
+        for flood in floods:
+            flood.join()
         hostile.close()
         thread.join(timeout=60)
     assert "error" not in box, box.get("error")
@@ -129,6 +143,10 @@ def test_a_hostile_peer_on_the_control_plane_changes_nothing(tmp_path: Path):
     by_kind = result.summary["rejected_by_kind"]
     assert by_kind.get("event", 0) > 0 and by_kind.get("hold", 0) > 0 and by_kind.get("progress", 0) > 0
     assert result.summary["rejected_by_sender"].get("event/agent/2", 0) > 0
+    reasons = result.summary["rejected_by_reason"]
+    assert reasons.get("rate", 0) > 0 and reasons.get("sender", 0) > 0, reasons  # the event flood: limited
+    flood_events = [e for e in result.events if e["kind"] == "x"]
+    assert len(flood_events) <= 200 + 50 * 60, len(flood_events)  # the burst, and 50/s for the run at most
     assert result.recording_path is not None
     load_strict_json(result.summary_path)
     for log in result.log_dir.iterdir():
