@@ -31,7 +31,7 @@ from orchestrator.interrupt import RunInterrupted
 from orchestrator.results import write_json
 from swarmcore.errors import ConfigError, RunError, SwarmError
 from swarmcore.metrics import error_series, settling_time, time_integral
-from swarmcore.overrides import load_scenario_with, schema_types, typed_value
+from swarmcore.overrides import aliases_of, load_scenario_with, schema_types, typed_value
 from swarmcore.scenario import Scenario, scenario_to_toml
 from swarmcore.simulation import Trajectory, controller_references, formation_references
 
@@ -85,13 +85,16 @@ def prepare_sweep_dir(out: Path, plan: dict[str, Any]) -> None:
 
 def key_value(scenario: Scenario | None, cell: Cell, key: str) -> Any:
     """The swept key's value as the scenario holds it (typed), or as given if the cell is invalid."""
-    if scenario is not None:
-        node: Any = tomllib.loads(scenario_to_toml(scenario))
-        for part in key.split("."):
-            node = node[int(part) - 1] if isinstance(node, list) else node.get(part) if isinstance(node, dict) else None
-        if node is not None:
-            return node if not isinstance(node, list) else json.dumps(node)
     section, _, last = key.partition(".")
+    if scenario is not None:
+        doc = tomllib.loads(scenario_to_toml(scenario))
+        for path in (key, *(f"{section}.{other}" for other in aliases_of(section, last))):
+            node: Any = doc
+            for part in path.split("."):
+                node = node[int(part) - 1] if isinstance(node, list) else node.get(part) if isinstance(node, dict) \
+                    else None
+            if node is not None:
+                return node if not isinstance(node, list) else json.dumps(node)
     try:
         return typed_value(next(o for o in cell.overrides if o.key == key), schema_types().get((section, last)))
     except ConfigError:

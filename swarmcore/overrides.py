@@ -17,7 +17,7 @@ from typing import Any
 
 from swarmcore.catalog import scenario_file
 from swarmcore.errors import ConfigError
-from swarmcore.scenario import Scenario, SwarmConfig, parse_scenario, scenario_to_toml
+from swarmcore.scenario import KEY_ALIASES, Scenario, SwarmConfig, parse_scenario, scenario_to_toml
 from swarmcore.tomltable import read_toml
 
 EXAMPLE = "e.g. --set control.beta=5"
@@ -96,7 +96,16 @@ def apply_overrides(doc: dict[str, Any], overrides: list[Override] | tuple[Overr
             raise ConfigError(f"{o.flag}: {'.'.join(parents)} is not a table")
         kind = types.get((parents[0], last)) if len(parents) == 1 else None
         node[last] = typed_value(o, kind)
+        if len(parents) == 1:  # the override replaces the file's value under the key's other name too
+            for other in aliases_of(parents[0], last):
+                node.pop(other, None)
     return doc
+
+
+def aliases_of(table: str, key: str) -> list[str]:
+    """The other names of ``table.key`` (``control.mode`` and ``control.law``)."""
+    return [b for (t, a), b in KEY_ALIASES.items() if t == table and a == key] + \
+        [a for (t, a), b in KEY_ALIASES.items() if t == table and b == key]
 
 
 def _item(items: list, part: str, o: Override, where: str) -> Any:

@@ -293,6 +293,10 @@ def _formation(t: _Table, source: str) -> FormationConfig:
                            coupling_scale=coupling_scale, exponent=exponent, switches=tuple(switches))
 
 
+#: (table, key) -> the key of the same table it is another name for (a file gives one of them)
+KEY_ALIASES = {("control", "mode"): "law"}
+
+
 def _control(t: _Table) -> ControlConfig:
     """The law named by ``law`` (or its alias ``mode``), its parameters read and checked by the law."""
     law = t.get("law", str, None)

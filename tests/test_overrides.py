@@ -118,3 +118,8 @@ def test_invoked_command_is_what_the_user_typed():
     assert invoked_command(argv0="/x/.venv/bin/swarm", environ={"SWARM_COMMAND": "bin/swarm"}) == "bin/swarm"
     assert invoked_command(argv0="/usr/local/bin/swarm", environ={}) == "/usr/local/bin/swarm"
     assert invoked_command(argv0="/x/orchestrator/__main__.py", environ={}).endswith(" -m orchestrator")
+
+
+def test_an_override_replaces_the_files_value_under_its_other_name():
+    assert load_scenario_with("paper", sets("control.law=nonsync")).control.law == "nonsync"  # the file says mode
+    assert load_scenario_with("paper", sets("control.mode=nonsync")).control.law == "nonsync"
