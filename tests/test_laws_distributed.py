@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from experiments.reference import run_reference
-from orchestrator import Delay, Freeze, Garbage, Kill, Loss, Restart
+from orchestrator import Delay, Freeze, Garbage, Kill, Restart
 from swarmcore.errors import RunError
 from tests.conftest import ROOT
 from tests.test_laws import PLUGINS
@@ -56,10 +56,12 @@ def test_the_bundled_kill_scenario_equals_its_reference(swarm):
     assert_equal_to_reference(result)
 
 
-def test_a_schedule_of_every_fault_kind_equals_its_reference(swarm):
+def test_a_schedule_of_the_deterministic_fault_kinds_equals_its_reference(swarm):
+    """Kill, restart, freeze, delay and garbage. Not loss: on two drops in a row on one side an agent uses the
+    newest message it holds, and whether the previous tick's (not waited for) has arrived is up to timing
+    (docs/faults.md); observed 1e-8 apart from the reference in 2 of 3 runs."""
     faults = [Kill(robot=2, at=0.3), Restart(robot=5, at=0.5, after=0.3), Freeze(robot=6, at=1.0, duration=0.4),
-              Loss(robot=4, at=0.2, probability=0.3, duration=0.5), Delay(robot=7, at=0.6, ticks=2, duration=0.3),
-              Garbage(robot=1, at=0.4, rate=200.0, duration=0.2)]
+              Delay(robot=7, at=0.6, ticks=2, duration=0.3), Garbage(robot=1, at=0.4, rate=200.0, duration=0.2)]
     result = swarm.run(swarm.scenario(SEVEN).with_faults(faults), record=False)
     assert result.alive == [True, False, True, True, True, True, True]
     assert_equal_to_reference(result)
