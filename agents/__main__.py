@@ -10,6 +10,9 @@ from swarmcore.entry import add_process_args, serve
 
 def add_agent_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--index", type=int, required=True, help="robot index, 1..n")
+    parser.add_argument("--rejoin", action="store_true",
+                        help="join a run in progress (a restarted robot): wait for the plant only, not for the "
+                             "ring neighbours, which may be lost")
     add_process_args(parser)
 
 
@@ -21,7 +24,7 @@ def main_with(args: argparse.Namespace) -> int:
         if args.index < 1:
             raise ConfigError(f"--index {args.index}: must be a robot index >= 1")
         return run_agent(index=args.index, run=args.run, transport=transport, stop=stop,
-                         spec_timeout_s=args.spec_timeout)
+                         spec_timeout_s=args.spec_timeout, rejoin=args.rejoin)
 
     return serve(args, f"agent-{args.index}", body)
 

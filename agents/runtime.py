@@ -29,8 +29,11 @@ ORCHESTRATOR: Member = ("orchestrator", None)
 
 
 def run_agent(*, index: int, run: str, transport: Transport, stop: threading.Event,
-              spec_timeout_s: float = 30.0) -> int:
-    """Serve robot ``index`` until the run ends or ``stop`` is set; returns an exit status."""
+              spec_timeout_s: float = 30.0, rejoin: bool = False) -> int:
+    """Serve robot ``index`` until the run ends or ``stop`` is set; returns an exit status.
+
+    ``rejoin``: the run is in progress (a restart); wait for the plant only before declaring ready.
+    """
     keys = Keys(run)
     presence = Presence(keys)  # its callback once the shell exists
     with open_session(transport) as session:
@@ -38,7 +41,7 @@ def run_agent(*, index: int, run: str, transport: Transport, stop: threading.Eve
         spec = fetch_spec(session, key=keys.config("agent", index), presence=presence,
                           parse=AgentSpec.from_json, timeout_s=spec_timeout_s, stop=stop)
         agent = AgentShell(session=session, spec=spec, index=index, keys=keys, presence=presence, stop=stop)
-        lost_supervisor = agent.serve(spec_timeout_s=spec_timeout_s)
+        lost_supervisor = agent.serve(spec_timeout_s=spec_timeout_s, rejoin=rejoin)
         agent.close(watcher=watcher)
     agent.rejects.flush()
     if agent.law_failure is not None:  # the law broke its contract: the run fails, naming it
@@ -206,8 +209,9 @@ class AgentShell:
         return any(r.ok is not None for r in self.session.liveliness().get(self.keys.alive("orchestrator"),
                                                                            timeout=1.0))
 
-    def serve(self, *, spec_timeout_s: float) -> bool:
-        """Subscribe, wait for the plant and both neighbours, then serve until the run ends.
+    def serve(self, *, spec_timeout_s: float, rejoin: bool = False) -> bool:
+        """Subscribe, wait for the plant and both neighbours (only the plant when ``rejoin``: the
+        neighbours may be lost, and the plant's ring says who to link to), then serve until the run ends.
 
         Returns True if the orchestrator stayed out of sight for the spec's grace (it died, or we
         are cut off for good).
@@ -219,8 +223,8 @@ class AgentShell:
         self.subscribe_neighbours()
         self.alive = session.liveliness().declare_token(keys.alive("agent", index))
         prev, nxt = ring_neighbours(index, self.spec.robots)
-        missing = self.presence.wait_for({("plant", None), ("agent", prev), ("agent", nxt)},
-                                         timeout=spec_timeout_s, stop=stop)
+        needed = {("plant", None)} if rejoin else {("plant", None), ("agent", prev), ("agent", nxt)}
+        missing = self.presence.wait_for(needed, timeout=spec_timeout_s, stop=stop)
         lost_supervisor = False
         if not missing and not stop.is_set():
             self.ready = session.liveliness().declare_token(keys.ready(index))

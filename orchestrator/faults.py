@@ -59,12 +59,6 @@ def receive_windows(scenario: Scenario, robot: int) -> tuple[list | None, list |
     return loss, delay
 
 
-def link_reach(scenario: Scenario) -> int:
-    """How far around the ring each agent must be linked so a rewire always finds a live robot."""
-    process_faults = sum(1 for f in scenario.faults if f.kind in PROCESS_FAULTS)
-    return max(1, min(scenario.swarm.robots - 1, 1 + process_faults))
-
-
 @dataclass
 class FaultExecutor:
     """Carries out the actions of a hold tick and releases the plant."""

@@ -21,7 +21,6 @@ from orchestrator.deploy.hosts import HostPlan, load_hosts
 from orchestrator.deploy.layout import Layout, check_port_free
 from orchestrator.deploy.secure import RunSecrets
 from orchestrator.events import speaks_for_itself
-from orchestrator.faults import link_reach
 from orchestrator.interrupt import RunInterrupted, StopSignals
 from orchestrator.outdir import default_out_dir, prepare_out_dir
 from orchestrator.results import RunResult
@@ -97,8 +96,8 @@ def run(scenario: Scenario | str | Path, *, out: Path | str | None = None, force
     if faults is not None or policy is not None:
         kept = scenario.faults if faults is None else ()
         scenario = replace(scenario, faults=()).with_faults((*kept, *(faults or ())), policy=policy)
-    n, reach = scenario.swarm.robots, link_reach(scenario)
-    layout = Layout.local(n, hub=port, reach=reach) if hosts is None else Layout.from_hosts(hosts, n, reach)
+    n = scenario.swarm.robots
+    layout = Layout.local(n, hub=port) if hosts is None else Layout.from_hosts(hosts, n)
     if hosts is not None:
         _check_manual_faults(scenario, layout)
     check_capacity(scenario, source=source)

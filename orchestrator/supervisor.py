@@ -69,6 +69,7 @@ class Supervisor:
         self.keys = Keys(self.run_id)
         self.children = ChildGroup(self.out_dir / "logs")
         self.holds: list[int] = []
+        self.exits_seen: set[int] = set()  # pids of agents that died undeclared, already reported
         self.manual: list[str] = []  # commands of the processes started by hand (host file)
         self.rejects = RejectCounter(log, where="orchestrator")  # events, holds, progress
         self.hold_lock = threading.Lock()
@@ -91,9 +92,11 @@ class Supervisor:
         return child.pid if child is not None and child.poll() is None else None
 
     def _respawn(self, robot: int) -> None:
+        """Start robot ``robot``'s agent (again: a run in progress is joined with --rejoin)."""
         common = ["--run", self.run_id, "--spec-timeout", str(self.startup_timeout_s)]
+        rejoin = ["--rejoin"] if self.tick0_wall else []
         self._start(f"agent-{robot}", self.layout.agents[robot - 1],
-                    ["agents", "--index", str(robot), *common,
+                    ["agents", "--index", str(robot), *rejoin, *common,
                      *self._secured(f"agent-{robot}", self.layout.agent_transport(robot)).to_args()])
 
     def _secured(self, name: str, transport: Transport) -> Transport:
@@ -273,7 +276,12 @@ class Supervisor:
             for child in self.children.poll():
                 if child is plant and child.returncode == 0:
                     return None
-                if child.pid in self.executor.expected_exits:
+                if child.pid in self.executor.expected_exits or child.pid in self.exits_seen:
+                    continue
+                if child.name.startswith("agent-") and self.tick0_wall:
+                    if child.returncode != 0:  # (0: done with the run, or stopped cleanly: the plant says)
+                        self._agent_exited(child)  # a robot lost in the run: the plant and its neighbours go on
+                    self.exits_seen.add(child.pid)
                     continue
                 if child is plant or child.returncode != 0:
                     return _death_message(child)
@@ -286,6 +294,16 @@ class Supervisor:
                     child.sample_memory()
             self.stop.wait(0.01 if self.executor.plan else 0.05)
         return None
+
+    def _agent_exited(self, child: Child) -> None:
+        """An agent died that no declared fault killed: an event (the plant reports the loss it saw)."""
+        self.exits_seen.add(child.pid)
+        code = child.returncode
+        how = f"signal {signal.Signals(-code).name}" if code is not None and code < 0 else f"status {code}"
+        robot = int(child.name.removeprefix("agent-").split(".")[0])
+        log.warning("%s (pid %d) exited with %s: robot %d is lost; the run goes on", child.name, child.pid, how,
+                    robot)
+        self.events.add("exited", robot=robot, process=child.name, pid=child.pid, how=how, detected_by="orchestrator")
 
     def _spawn_all(self) -> None:
         layout = self.layout

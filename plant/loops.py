@@ -77,7 +77,8 @@ class BarrierWatch:
         with plant.lock:
             for i in go.gone:
                 if i in core.live:
-                    plant.emit({"kind": "lost", "robot": i, "tick": k})
+                    plant.emit({"kind": "lost", "robot": i, "tick": k, "detected_by": "plant",
+                                "how": "declared fault (orchestrator's go)"})
                     core.lose(i)
             for i in go.ready:
                 if i not in core.live and plant.ready.has(("agent", i)) and plant.presence.has(("agent", i)):

@@ -217,7 +217,8 @@ class PlantShell:
         items: list = []
         with self.lock:
             if i in self.core.live and self.core.tick < self.core.ticks:  # after the last tick, agents leave: no loss
-                self.emit({"kind": "lost", "robot": i, "tick": self.core.tick})
+                self.emit({"kind": "lost", "robot": i, "tick": self.core.tick, "detected_by": "plant",
+                           "how": "liveliness token gone"})
                 completes = self.core.lose(i)
                 items = self.advance() if completes and not self.realtime else []
             elif i in self.core.live:  # its agent is done with the last tick: a normal end, an event of its own

@@ -37,8 +37,8 @@ def test_multihost_host_file_places_processes():
     assert [p.host for p in layout.agents] == ["a", "a", "a", "b", "b"]
     assert [p.port for p in layout.agents[3:]] == [8000, 8001]
     assert layout.plant.host == "a" and layout.recorder.host == "a"
-    # a host cut off takes its block of ring neighbours: robot 3 must reach robot 1 directly (and 5 -> 4 ... 3)
-    assert layout.reach == 4
+    # a host cut off takes its block of ring neighbours: every agent pair has a direct link to rewire over
+    assert all(len(layout.agent_transport(i).connect) == 2 + 5 - i for i in range(1, 6))
     assert layout.hub.endpoint == "tcp/127.0.0.1:7447"
 
 

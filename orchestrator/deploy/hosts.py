@@ -96,22 +96,6 @@ class HostPlan:
             raise ConfigError(f"{self.source}: no host runs robot(s) {_ranges(missing)}: "
                               f"every robot 1..{robots} must be on one host")
 
-    def longest_block(self) -> int:
-        """The most ring-consecutive robots on one host (all of them go when that host is cut off)."""
-        n = sum(len(h.robots) for h in self.hosts)
-        best = 0
-        for host in self.hosts:
-            mine = set(host.robots)
-            if len(mine) == n:
-                return n
-            for r in mine:
-                if (r - 2) % n + 1 not in mine:  # r starts a block
-                    length = 0
-                    while (r - 1 + length) % n + 1 in mine:
-                        length += 1
-                    best = max(best, length)
-        return best
-
 
 def load_hosts(path: str | Path) -> HostPlan:
     """Read and validate a host file."""

@@ -60,10 +60,10 @@ class Layout:
     """Who listens where and who connects to whom, for one run.
 
     Every process listens on its own endpoint; agent i connects to the
-    orchestrator, the plant and agents i+1 .. i+reach (so each ring link exists
-    once, and a rewire around lost robots finds a direct link), the plant to the
-    orchestrator, the recorder to the orchestrator and the plant. Gossip is off:
-    these are all the links there are.
+    orchestrator, the plant and every agent after it (i+1 .. n: each agent pair
+    linked once), so a rewire around any set of lost robots, declared or not,
+    finds a direct link; the plant to the orchestrator, the recorder to the
+    orchestrator and the plant. Gossip is off: these are all the links there are.
     """
 
     hub: Place
@@ -72,25 +72,24 @@ class Layout:
     agents: tuple[Place, ...]  # agent i at [i-1]
     viewer: int  # gRPC port for a spawned viewer or the web viewer's data server (recorder's host)
     web: int  # HTTP port of the web viewer
-    reach: int = 1  # agent i links to agents i+1 .. i+reach (faults need robots beyond the neighbours)
     supervisor_grace_s: float = 3.0  # [s] how long a process may lose sight of the orchestrator
     lease_ms: int = LEASE_MS  # [ms] Zenoh lease of every session
 
     @staticmethod
-    def local(robots: int, hub: int | None = None, reach: int = 1) -> Layout:
+    def local(robots: int, hub: int | None = None) -> Layout:
         """Everything on this machine, on free loopback ports."""
         ports = free_ports(robots + 5)
         here = "127.0.0.1"
         return Layout(hub=Place(here, hub or ports[0]), plant=Place(here, ports[1]),
                       recorder=Place(here, ports[2]), viewer=ports[3], web=ports[4],
-                      agents=tuple(Place(here, p) for p in ports[5:]), reach=min(reach, max(robots - 1, 1)))
+                      agents=tuple(Place(here, p) for p in ports[5:]))
 
     @staticmethod
-    def from_hosts(plan, robots: int, reach: int = 1) -> Layout:
+    def from_hosts(plan, robots: int) -> Layout:
         """The processes placed as the host file says; ports counted up from each host's base_port.
 
-        A host cut off takes all its robots along: the reach covers its longest block of ring
-        neighbours, so the robots on either side have a direct link to rewire over.
+        A host cut off takes all its robots along; the robots on either side have a direct link to
+        rewire over, as every agent pair does.
         """
         plan.check_robots(robots)
         next_port = {h.name: h.base_port for h in plan.hosts}
@@ -104,7 +103,6 @@ class Layout:
         recorder = place(plan.recorder_host)
         viewer, web = place(plan.recorder_host).port, place(plan.recorder_host).port
         agents = tuple(place(plan.host_of_robot(i)) for i in range(1, robots + 1))
-        reach = min(max(reach, plan.longest_block() + 1), max(robots - 1, 1))
         hub = Place(plan.address, plan.port, host="orchestrator")
         taken: dict[tuple[str, int], str] = {}
         named = [("orchestrator", hub), ("plant", plant), ("recorder", recorder), ("viewer", Place(recorder.address, viewer)),
@@ -117,7 +115,7 @@ class Layout:
                                   "apart (each host takes one port per process from its base_port)")
             taken[p.address, p.port] = name
         return Layout(hub=hub, plant=plant, recorder=recorder,
-                      agents=agents, viewer=viewer, web=web, reach=reach,
+                      agents=agents, viewer=viewer, web=web,
                       supervisor_grace_s=plan.supervisor_grace_s, lease_ms=plan.lease_ms)
 
     def secured(self) -> Layout:
@@ -137,8 +135,5 @@ class Layout:
         return Transport(lease_ms=self.lease_ms, listen=(self.recorder.endpoint,), connect=connect, gossip=False)
 
     def agent_transport(self, i: int) -> Transport:
-        n = len(self.agents)
-        ahead = [(i - 1 + step) % n + 1 for step in range(1, self.reach + 1)]
-        connect = (self.hub.endpoint, self.plant.endpoint,
-                   *(self.agents[j - 1].endpoint for j in ahead if j != i))
+        connect = (self.hub.endpoint, self.plant.endpoint, *(p.endpoint for p in self.agents[i:]))
         return Transport(lease_ms=self.lease_ms, listen=(self.agents[i - 1].endpoint,), connect=connect, gossip=False)
