@@ -94,6 +94,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tick-deadline", type=float, default=None, metavar="S",
                    help="fail if one tick's controls take longer than this [s] (default 5; with --hosts "
                         "twice the lease plus 1 s)")
+    p.add_argument("--chaos", type=int, default=None, metavar="SEED",
+                   help="inject seeded random undeclared faults on the agents from outside (the scenario's "
+                        "[chaos] table, or its defaults, with this seed; docs/faults.md)")
     p.add_argument("--no-progress", action="store_true", help="no progress output")
     p.add_argument("--no-record", action="store_true", help="do not write recording.rrd (no recorder process)")
     p.add_argument("--viewer", default="none", metavar="MODE",
@@ -229,6 +232,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
         check_flag("--tick-deadline", args.tick_deadline, TIMEOUT_RANGE)
     check_flag("--startup-timeout", args.startup_timeout, TIMEOUT_RANGE)
     scenario = _scenario(args)
+    if args.chaos is not None:
+        scenario = scenario.with_chaos(args.chaos)
     try:
         result = run(scenario, out=args.out, force=args.force, port=args.port,
                      progress=not args.no_progress, tick_deadline_s=args.tick_deadline,

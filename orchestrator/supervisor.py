@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from orchestrator.chaos import ChaosDriver
 from orchestrator.children import Child, ChildGroup
 from orchestrator.deploy.layout import Layout, Place
 from orchestrator.deploy.secure import RunSecrets
@@ -86,6 +87,10 @@ class Supervisor:
             viewer_url=self.viewer_url, tick_deadline_s=self.tick_deadline_s,
             hold_ticks=self.executor.hold_ticks))
         self.events.echo = self.show_progress
+        sc = self.scenario
+        self.chaos = None if sc.chaos is None else ChaosDriver(
+            config=sc.chaos, robots=sc.swarm.robots, dt=sc.swarm.dt, duration=sc.swarm.duration,
+            children=self.children, respawn=self._respawn, record_event=self.events.add)
 
     def _agent_pid(self, robot: int) -> int | None:
         child = self.children.latest(f"agent-{robot}")
@@ -203,6 +208,8 @@ class Supervisor:
                 self.events.add("launch", processes=len(self.children.children))
                 self._announce_manual()
                 failure = self._supervise(view, presence)
+                if self.chaos is not None:
+                    self.chaos.finish()
                 if failure is None and not self.stop.is_set():
                     agents_done = self.children.wait(5.0, only=lambda c: c.name.startswith("agent-"))
                     if not agents_done:
@@ -285,6 +292,8 @@ class Supervisor:
                     continue
                 if child is plant or child.returncode != 0:
                     return _death_message(child)
+            if self.chaos is not None and self.tick0_wall:
+                self.chaos.poll(tick=self.events.tick)
             if self.events.tick is not None and self.events.tick != last_tick:
                 last_tick = self.events.tick
                 view.update(last_tick)
@@ -292,7 +301,7 @@ class Supervisor:
                 sampled = time.monotonic()
                 for child in self.children.running():
                     child.sample_memory()
-            self.stop.wait(0.01 if self.executor.plan else 0.05)
+            self.stop.wait(0.01 if self.executor.plan or self.chaos else 0.05)
         return None
 
     def _agent_exited(self, child: Child) -> None:
@@ -337,7 +346,9 @@ class Supervisor:
             cpu_s={c.name: c.cpu_s for c in processes if c.cpu_s is not None})
         timing.update(clock)
         alive_end = alive[-1] if alive is not None else np.ones(sc.swarm.robots, dtype=bool)
-        fault_ticks = sorted({f["tick"] for f in self.executor.effective})
+        chaos = self.chaos.injected if self.chaos is not None else []
+        fault_ticks = sorted({f["tick"] for f in self.executor.effective}
+                             | {a["tick"] for a in chaos if a["tick"] is not None and a["action"] != "skipped"})
         last_fault = fault_ticks[-1] if fault_ticks else 0
         if fault_ticks:
             timing.update(fault_rates(tick_wall, first=fault_ticks[0], last=last_fault))
@@ -353,6 +364,8 @@ class Supervisor:
                                provenance=provenance(sc))
         for row, up in zip(summary["per_robot"], alive_end):
             row["alive"] = bool(up)
+        if self.chaos is not None:
+            summary["chaos"] = {"seed": sc.chaos.seed, "injected": chaos}
         summary = write_json(out_dir / "summary.json", summary)
         return RunResult(scenario=sc, run_id=self.run_id, out=out_dir, summary=summary, metrics=metrics,
                          events=self.events.items, trajectory=trajectory,

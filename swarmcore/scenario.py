@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from swarmcore.catalog import scenario_file
+from swarmcore.chaos import ChaosConfig, chaos_to_toml, parse_chaos
 from swarmcore.errors import ConfigError
 from swarmcore.faults import (
     BRAKE_RANGE,
@@ -159,6 +160,7 @@ class Scenario:
     disturbances: tuple[Disturbance, ...] = ()
     faults: tuple[Fault, ...] = ()
     policy: Policy = field(default_factory=Policy)
+    chaos: ChaosConfig | None = None  # seeded random outside faults on the agents ([chaos])
     name: str = "scenario"
 
     def with_law(self, law: str) -> Scenario:
@@ -179,6 +181,12 @@ class Scenario:
         if self.swarm.clock == "realtime" and faults:
             raise ConfigError(f'{source}: faults need clock = "lockstep" (a realtime run has no fault holds)')
         return replace(self, faults=faults, policy=policy or self.policy)
+
+    def with_chaos(self, seed: int) -> Scenario:
+        """This scenario with chaos seeded ``seed`` (its own [chaos] table, or the defaults)."""
+        if seed < 0:
+            raise ConfigError(f"--chaos {seed}: must be a seed >= 0")
+        return replace(self, chaos=replace(self.chaos or ChaosConfig(), seed=seed))
 
     def formation_model(self) -> Formation:
         f = self.formation
@@ -211,7 +219,7 @@ def load_scenario(path: str | Path) -> Scenario:
 
 def parse_scenario(raw: dict[str, Any], *, source: str = "scenario", name: str = "scenario") -> Scenario:
     """Validate an already-parsed TOML document."""
-    known = {"swarm", "formation", "control", "initial", "disturbances", "faults", "policy"}
+    known = {"swarm", "formation", "control", "initial", "disturbances", "faults", "policy", "chaos"}
     for key in raw:
         if key not in known:
             raise ConfigError(f"{source}: unknown table [{key}]: allowed tables are " + ", ".join(sorted(known)))
@@ -237,8 +245,9 @@ def parse_scenario(raw: dict[str, Any], *, source: str = "scenario", name: str =
     if policy.brake * swarm.dt > 1.0:
         raise ConfigError(f"{source}: [policy] brake = {policy.brake!r}: must be <= 1/dt = {1 / swarm.dt:g} "
                           "[1/s] (a stronger brake overshoots and diverges in one step)")
+    chaos = parse_chaos(raw.get("chaos"), source=source, duration=swarm.duration)
     return Scenario(swarm=swarm, formation=formation, control=control, initial=initial,
-                    disturbances=disturbances, faults=faults, policy=policy, name=name)
+                    disturbances=disturbances, faults=faults, policy=policy, chaos=chaos, name=name)
 
 
 def _swarm(t: _Table) -> SwarmConfig:
@@ -378,4 +387,6 @@ def scenario_to_toml(scenario: Scenario) -> str:
         for key, value in fault_to_dict(fault).items():
             lines.append(f'{key} = "{value}"' if isinstance(value, str) else f"{key} = {value!r}")
         lines.append("")
+    if scenario.chaos is not None:
+        lines += chaos_to_toml(scenario.chaos)
     return "\n".join(lines)

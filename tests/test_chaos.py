@@ -1,0 +1,58 @@
+"""Chaos mode on real processes: ten seeded runs of random stops, kills and restarts nobody declared.
+
+Each run must end with its summary and a complete recording, every injected fault recorded, and
+the robots alive at the end converged.
+"""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from recorder.inspect import inspect_recording
+
+pytestmark = pytest.mark.integration
+
+SEEDS = range(10)
+CHAOTIC = {"swarm": {"robots": 5, "dt": 0.01, "duration": 12.0, "seed": 1}, "formation": {"angle_offset": 10.0},
+           "initial": {"position_noise": 0.05},
+           # about 2 faults per run in 0.2-2 s, at most 2 robots down at once; stops of 0.2-2.5 s (wall)
+           # are often shorter than the lease (the barrier just waits) and often longer (lost, rejoined)
+           "chaos": {"rate": 1.0, "max_at_once": 2, "start": 0.2, "end": 2.0, "stop_s": [0.2, 2.5],
+                     "restart_after_s": [0.0, 0.5]}}
+CONVERGED_M = 1e-3  # [m] every robot alive at the end (faults over at 2 s; a restart's new process needs ~1 s
+#                     of wall time to join, a few simulated seconds on a fast run)
+
+
+def test_ten_seeded_chaos_runs_end_with_their_data_and_converge(swarm):
+    totals = {"runs": 0, "summaries": 0, "injected": 0, "stop": 0, "kill": 0, "restart": 0}
+    for seed in SEEDS:
+        scenario = swarm.scenario(CHAOTIC).with_chaos(seed)
+        result = swarm.run(scenario, name=f"chaos-{seed}")
+        totals["runs"] += 1
+        summary = json.loads(result.summary_path.read_text())
+        totals["summaries"] += 1
+        injected = [a for a in summary["chaos"]["injected"] if a["action"] in ("stop", "kill", "restart")]
+        totals["injected"] += len(injected)
+        for action in injected:
+            totals[action["action"]] += 1
+        events = [e for e in summary["events"] if e["kind"] == "chaos"]
+        assert [(e["action"], e["robot"]) for e in events] == [
+            (a["action"], a["robot"]) for a in summary["chaos"]["injected"] if a["action"] != "skipped"], seed
+        killed, dead = set(), set()
+        for action in injected:
+            if action["action"] == "kill":
+                killed.add(action["robot"])
+                dead.add(action["robot"])
+            elif action["action"] == "restart":
+                dead.discard(action["robot"])
+        assert {e["robot"] for e in result.events_of("exited")} == killed, seed
+        assert [i for i, up in enumerate(result.alive, start=1) if not up] == sorted(dead), seed
+        report = inspect_recording(result.out / "recording.rrd")
+        assert report.ticks == scenario.swarm.ticks + 1 and report.missing_ticks() == {}, seed
+        alive_errors = [row["final_position_error"] for row in summary["per_robot"] if row["alive"]]
+        assert alive_errors and max(alive_errors) < CONVERGED_M, (seed, alive_errors)
+    print(f"chaos: {totals}")
+    assert totals["summaries"] == len(SEEDS)
+    assert totals["stop"] > 0 and totals["kill"] > 0 and totals["restart"] > 0  # every kind was exercised
