@@ -144,7 +144,7 @@ def test_inspect_cli_json_and_text(runs, inspections):
         [m["max_position_error"] for m in runs["nonsync"].summary["per_robot"]]
     r = swarm("inspect", runs["nonsync"].out)  # a run directory works too
     assert r.returncode == 0, r.stderr
-    assert "equal to summary.json" in r.stdout and "| 5 |" in r.stdout and 'mode = "nonsync"' in r.stdout
+    assert "equal to summary.json" in r.stdout and "| 5 |" in r.stdout and 'law = "nonsync"' in r.stdout
 
 
 @pytest.mark.parametrize("name,content,needle", [
