@@ -224,3 +224,64 @@ def test_an_agent_event_speaks_for_its_own_robot(event, source, kept):
     from orchestrator.events import speaks_for_itself
 
     assert speaks_for_itself(event, source) is kept
+
+
+def test_a_connection_flood_costs_a_secure_run_nothing(tmp_path):
+    """Raw TCP connections (plain bytes, then closed) and TLS handshakes without a certificate, opened
+    again and again against every listener of a --secure run: it completes, equal to the reference,
+    with every frame recorded."""
+    import socket
+    import ssl
+
+    run_id = "flood-secure"
+    scenario, hosts, ports = setup_run(tmp_path, run_id)
+    scenario.write_text(small_scenario_text(robots=ROBOTS, duration=2.0))
+    box: dict = {}
+
+    def target():
+        try:
+            box["result"] = run(scenario, out=tmp_path / "run", progress=False, hosts=hosts, secure=True,
+                                run_id=run_id)
+        except BaseException as exc:  # noqa: BLE001  (re-raised below, in the test's thread)
+            box["error"] = exc
+
+    thread = threading.Thread(target=target)
+    thread.start()
+    done = threading.Event()
+    attempts = {"tcp": 0, "tls": 0}
+
+    def flood():
+        context = ssl.create_default_context()
+        context.check_hostname, context.verify_mode = False, ssl.CERT_NONE
+        while not done.is_set():
+            for port in ports.values():
+                try:
+                    with socket.create_connection(("127.0.0.1", port), timeout=0.2) as s:
+                        s.sendall(b"\x00" * 64)  # not TLS at all
+                    attempts["tcp"] += 1
+                    with socket.create_connection(("127.0.0.1", port), timeout=0.2) as s, \
+                            context.wrap_socket(s) as t:
+                        t.sendall(b"hello")
+                except OSError:
+                    pass
+                attempts["tls"] += 1
+
+    flooders = [threading.Thread(target=flood) for _ in range(2)]
+    for f in flooders:
+        f.start()
+    try:
+        thread.join(timeout=180)
+    finally:
+        done.set()
+        for f in flooders:
+            f.join()
+        thread.join(timeout=60)
+    if "error" in box:
+        raise box["error"]
+    result = box["result"]
+    assert attempts["tcp"] > 20 and attempts["tls"] > 20, attempts
+    ref = run_reference(load_scenario(scenario))
+    assert np.allclose(result.trajectory.q, ref.trajectory.q, rtol=0, atol=1e-9)
+    assert result.recording_path is not None
+    recorder_log = (result.log_dir / "recorder.log").read_text(errors="replace")
+    assert "ticks never arrived" not in recorder_log, recorder_log[-2000:]
