@@ -372,3 +372,60 @@ def test_next_side_flags_act_on_the_next_side_only():
     assert a.tau == b.tau
     c = control_with(NEXT_HOLD, history={1: 0.2}, nxt_w=0.7)  # NEXT_HOLD: robot 3's newest (tick 1, w = 0.7)
     assert c.tau == control_with(0, history={1: 0.2}, nxt_w=0.7).tau
+
+
+def test_realtime_plant_holds_each_robots_own_newest_control_by_its_age():
+    p = plant(K=10, clock="realtime", max_control_age=2)
+    p.step()
+    p.on_control_newest(control(1, 1, tau=(5.0, 6.0)))
+    p.on_control_newest(control(3, 1, tau=(-1.0, 2.0)))
+    p.step()
+    p.step()  # tick 3: both controls are 2 ticks old, still held
+    assert p.hold_newest() == 1 and p.received == {1, 3}
+    assert p.tau[3].tolist() == [[5.0, 6.0], [0.0, 0.0], [-1.0, 2.0]]
+    assert p.eps[3, :, 0].tolist() == pytest.approx([0.1, 0.0, 0.3])
+    assert p.E[3, :, 0].tolist() == pytest.approx([0.2, 0.0, 0.6])
+    p.step()
+    assert p.hold_newest() == 3  # 3 ticks old
+
+
+def test_a_frame_is_bool_masks_and_the_arrays_of_its_tick():
+    p = plant(K=2)
+    p.states()
+    for i in (1, 2, 3):
+        p.on_control(control(i, 0))
+    p.step()
+    p.on_control(control(2, 1))
+    f = p.frame()
+    assert f.controlled.dtype == bool and f.alive.dtype == bool
+    assert f.controlled.tolist() == [False, True, False]
+    # ZOH with tau = 1 m/s^2 for 0.1 s from v = 1 m/s: v = 1.1, q = q0 + 0.1 + 0.005
+    assert np.allclose(f.v, [[1.1, 0.0]] * 3) and f.q[1].tolist() == pytest.approx([1.105, 0.0])
+    assert f.eps[1].tolist() == pytest.approx([0.2, 0.0]) and f.E[1].tolist() == pytest.approx([0.4, 0.0])
+    p.lose(1)
+    p.lose(3)
+    p.step()
+    last = p.frame()
+    assert last.tau.shape == last.eps.shape == last.E.shape == (3, 2)
+    assert last.controlled.dtype == bool and last.alive.dtype == bool
+
+
+def test_alive_and_controlled_are_bool_rows_per_tick_and_states_carry_the_flags():
+    p = plant(n=3, K=4)
+    assert p.alive.shape == p.controlled.shape == (5, 3)
+    assert p.alive.dtype == bool and p.controlled.dtype == bool
+    p.ring()
+    for i in (1, 2, 3):
+        p.on_control(control(i, 0))
+    p.step()
+    p.lose(3)
+    p.ring()
+    assert p.alive[:3].tolist() == [[True, True, True], [True, True, False], [False, False, False]]
+    p.on_control(control(1, 1))
+    p.on_control(control(2, 1))
+    p.step()
+    p.join(3)
+    by_index = {m.index: m for m in p.states()}
+    assert by_index[3].flags == FRESH and by_index[1].flags == by_index[2].flags == 0
+    assert by_index[3].tick == 2 and p.alive[2].all()
+    assert p.controlled[:2].tolist() == [[True, True, True], [True, True, False]]
