@@ -9,6 +9,8 @@ from agents.core import NEXT, PREV, AgentCore, ReceiveFaults, Window
 from plant.core import PlantCore, braking_acceleration
 from swarmcore.codec import ControlMsg, CoupledMsg, StateMsg
 from swarmcore.control import ReferenceSample
+from swarmcore.laws.base import LawError, LawOutput
+from swarmcore.laws.consensus import ConsensusLaw
 from swarmcore.laws.sync import SyncLaw
 from swarmcore.ring import FRESH, NEXT_DECOUPLE, NEXT_HOLD, PREV_DECOUPLE, PREV_HOLD
 from swarmcore.specs import PlantSpec
@@ -429,3 +431,49 @@ def test_alive_and_controlled_are_bool_rows_per_tick_and_states_carry_the_flags(
     assert by_index[3].flags == FRESH and by_index[1].flags == by_index[2].flags == 0
     assert by_index[3].tick == 2 and p.alive[2].all()
     assert p.controlled[:2].tolist() == [[True, True, True], [True, True, False]]
+
+
+class EchoLaw(ConsensusLaw):
+    """A plugin law whose tau is its robot's position on that axis plus 10 times its velocity."""
+
+    name = "echo"
+
+    def control(self, *, ref, q, v, local, prev, next, state, dt):
+        return LawOutput(tau=q + 10.0 * v, state=(), sync_error=0.0, coupled_error=0.0)
+
+
+class FailingLaw(ConsensusLaw):
+    name = "failing"
+
+    def control(self, *, ref, q, v, local, prev, next, state, dt):
+        raise ZeroDivisionError("boom")
+
+
+def test_the_law_gets_each_axis_own_position_and_velocity():
+    core = AgentCore(index=2, robots=4, samples=[(REST, REST)] * 3, law=EchoLaw(), dt=0.01)
+    core.on_state(StateMsg(index=2, tick=0, q=(0.5, -2.0), v=(0.25, 3.0), prev=1, next=3, flags=0))
+    core.on_coupled(CoupledMsg(index=1, tick=0, values=((0.0, 0.0), (0.0, 0.0))))
+    core.on_coupled(CoupledMsg(index=3, tick=0, values=((0.0, 0.0), (0.0, 0.0))))
+    assert core.try_control().tau == (3.0, 28.0)
+
+
+def test_a_law_that_raises_fails_the_run_naming_the_exception():
+    core = AgentCore(index=2, robots=4, samples=[(REST, REST)] * 3, law=FailingLaw(), dt=0.01)
+    core.on_state(StateMsg(index=2, tick=1, q=(0.5, 0.5), v=(0.0, 0.0), prev=1, next=3, flags=FRESH))
+    core.on_coupled(CoupledMsg(index=1, tick=1, values=((0.0, 0.0), (0.0, 0.0))))
+    core.on_coupled(CoupledMsg(index=3, tick=1, values=((0.0, 0.0), (0.0, 0.0))))
+    with pytest.raises(LawError) as info:
+        core.try_control()
+    assert str(info.value) == 'law "failing" raised ZeroDivisionError for robot 2 at tick 1: boom'
+
+
+def test_a_link_moved_off_a_lost_robot_is_a_rewire_even_onto_a_nearer_one():
+    core = agent(index=2, robots=4)
+    step(core, 0)
+    core.neighbour_lost(3, {1, 2, 4})  # after its control: the plant's next ring closes over 3
+    step(core, 1, nxt=4)
+    assert core.events[-1]["kind"] == "rewired" and core.events[-1]["lost"] == 3
+    core.neighbour_lost(4, {1, 2})
+    step(core, 2, nxt=3)  # robot 3 is back while 4 is gone: 3 is nearer than 4, yet the link left a lost robot
+    assert {k: core.events[-1][k] for k in ("kind", "lost", "to", "tick")} == {
+        "kind": "rewired", "lost": 4, "to": 3, "tick": 2}
