@@ -22,10 +22,9 @@ from __future__ import annotations
 
 import math
 import operator
-import random
 from collections import Counter
-from dataclasses import dataclass
 
+from agents.receive import ReceiveFaults
 from swarmcore.codec import ControlMsg, CoupledMsg, StateMsg
 from swarmcore.keys import ring_neighbours
 from swarmcore.laws.base import NEXT, PREV, Law, LawError, LawOutput
@@ -36,45 +35,6 @@ AXES = (0, 1)
 MAX_HELD = 16  # most messages kept per neighbour
 _isfinite = math.isfinite
 _add = operator.add
-
-
-@dataclass(frozen=True, slots=True)
-class Window:
-    """A fault window in ticks [start, end) on the agent's receive path."""
-
-    start: int
-    end: int
-
-    def __contains__(self, k: int) -> bool:
-        return self.start <= k < self.end
-
-
-@dataclass(frozen=True, slots=True)
-class ReceiveFaults:
-    """Seeded loss and fixed delay of incoming neighbour messages."""
-
-    loss: Window | None = None
-    loss_mask: tuple[tuple[bool, bool], ...] = ()  # [tick - start][side]: that message is dropped
-    delay: Window | None = None
-    delay_ticks: int = 0
-
-    @staticmethod
-    def build(*, loss: tuple[int, int, float] | None, delay: tuple[int, int, int] | None, seed: int,
-              index: int) -> ReceiveFaults:
-        mask = ()
-        if loss is not None:
-            start, end, p = loss
-            rng = random.Random(f"loss/{seed}/{index}")  # a str seed: the same draws in every process and run
-            mask = tuple((rng.random() < p, rng.random() < p) for _ in range(end - start))
-        return ReceiveFaults(loss=Window(loss[0], loss[1]) if loss else None, loss_mask=mask,
-                             delay=Window(delay[0], delay[1]) if delay else None,
-                             delay_ticks=delay[2] if delay else 0)
-
-    def dropped(self, k: int, side: int) -> bool:
-        return self.loss is not None and k in self.loss and self.loss_mask[k - self.loss.start][side]
-
-    def lag(self, k: int) -> int:
-        return self.delay_ticks if self.delay is not None and k in self.delay else 0
 
 
 class AgentCore:
@@ -260,26 +220,11 @@ class AgentCore:
                 return None
             msg = history[newest]
             return msg.values, newest == k
-        lag = self.faults.lag(k)
-        if lag:
-            older = [t for t in history if t <= k - lag]
-            if not older:
-                older = [t for t in history if t <= k]
-            if not older:
-                return None
-            self.stats["late"] += 1
-            msg = history[max(older)]
-            return msg.values, False
-        if self.faults.dropped(k, side):
-            older = [t for t in history if t < k]
-            if older:
-                self.stats["dropped"] += 1
-                msg = history[max(older)]
-                return msg.values, False
-        msg = history.get(k)
-        if msg is None:
+        found = self.faults.lookup(history, k=k, side=side, stats=self.stats)  # the receive path's faults
+        if found is None:
             return None
-        return msg.values, True
+        msg, fresh = found
+        return msg.values, fresh
 
     def waiting_on(self) -> set[int]:
         """Neighbours whose message for the current tick is still missing (empty when not waiting)."""

@@ -12,7 +12,8 @@ import threading
 import time
 from functools import partial
 
-from agents.core import AgentCore, ReceiveFaults
+from agents.core import AgentCore
+from agents.receive import ReceiveFaults
 from swarmcore.codec import Kind, decode, decode_tick, encode, encode_event, run_tag
 from swarmcore.keys import Keys, ring_neighbours
 from swarmcore.laws.base import LawError

@@ -11,7 +11,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from swarmcore.codec import Go, encode_go
-from swarmcore.faults import PROCESS_FAULT_KINDS as PROCESS_FAULTS, Fault
+from swarmcore.faults import Act, Fault, ProcessFault
 from swarmcore.keys import Keys
 from swarmcore.scenario import Scenario
 
@@ -22,41 +22,27 @@ log = logging.getLogger(__name__)
 class Action:
     """One thing to do at a hold tick."""
 
-    kind: str  # kill | stop | cont | respawn | garbage
+    kind: Act
     fault: Fault
 
 
 def schedule(scenario: Scenario) -> dict[int, list[Action]]:
     """The orchestrator's actions per tick (the plant holds at every one of these ticks)."""
-    dt = scenario.swarm.dt
     plan: dict[int, list[Action]] = defaultdict(list)
     for f in scenario.faults:
-        k = f.tick(dt)
-        if f.kind == "kill":
-            plan[k].append(Action("kill", f))
-        elif f.kind == "freeze":
-            plan[k].append(Action("stop", f))
-            plan[round(f.end() / dt)].append(Action("cont", f))
-        elif f.kind == "restart":
-            plan[k].append(Action("kill", f))
-            plan[round(f.end() / dt)].append(Action("respawn", f))
-        elif f.kind == "garbage":
-            plan[k].append(Action("garbage", f))
+        for tick, act in f.actions(scenario.swarm.dt):
+            plan[tick].append(Action(act, f))
     return dict(plan)
 
 
 def receive_windows(scenario: Scenario, robot: int) -> tuple[list | None, list | None]:
     """(loss, delay) windows of one robot's receive path, in ticks, for its agent spec."""
-    dt = scenario.swarm.dt
-    loss = delay = None
+    windows: dict[str, list] = {}
     for f in scenario.faults:
-        if f.robot != robot:
-            continue
-        if f.kind == "loss":
-            loss = [f.tick(dt), round(f.end() / dt), f.probability]
-        elif f.kind == "delay":
-            delay = [f.tick(dt), round(f.end() / dt), f.ticks]
-    return loss, delay
+        window = f.receive_window(scenario.swarm.dt) if f.robot == robot else None
+        if window is not None:
+            windows[window[0]] = window[1]
+    return windows.get("loss"), windows.get("delay")
 
 
 @dataclass
@@ -89,25 +75,25 @@ class FaultExecutor:
         for action in self.plan.get(tick, []):
             f = action.fault
             pid = self.pid_of(f.robot)
-            if action.kind in ("kill", "stop") and pid is not None:
-                if action.kind == "kill":
-                    self.expected_exits.add(pid)
-                os.kill(pid, signal.SIGKILL if action.kind == "kill" else signal.SIGSTOP)
-                if action.kind == "kill":
-                    gone.append(f.robot)
-            elif action.kind == "cont" and pid is not None:
+            if action.kind is Act.KILL and pid is not None:
+                self.expected_exits.add(pid)
+                os.kill(pid, signal.SIGKILL)
+                gone.append(f.robot)
+            elif action.kind is Act.STOP and pid is not None:
+                os.kill(pid, signal.SIGSTOP)
+            elif action.kind is Act.CONT and pid is not None:
                 os.kill(pid, signal.SIGCONT)
                 ready.append(f.robot)
-            elif action.kind == "respawn":
+            elif action.kind is Act.RESPAWN:
                 self.respawn(f.robot)
                 ready.append(f.robot)
-            elif action.kind == "garbage":
+            elif action.kind is Act.FLOOD:
                 t = threading.Thread(target=self._flood, args=(f,), name=f"garbage-{f.robot}", daemon=True)
                 self.threads.append(t)
                 t.start()
             self.effective.append({"kind": f.kind, "robot": f.robot, "at": f.at, "tick": tick,
-                                   "action": action.kind})
-            self.record_event("fault", tick=tick, fault=f.kind, action=action.kind, robot=f.robot)
+                                   "action": action.kind.value})
+            self.record_event("fault", tick=tick, fault=f.kind, action=action.kind.value, robot=f.robot)
         self.put(self.keys.go(), encode_go(Go(tick=tick, gone=tuple(gone), ready=tuple(ready))))
 
     def _flood(self, fault: Fault) -> None:
@@ -115,7 +101,7 @@ class FaultExecutor:
         import random
 
         rng = random.Random(fault.robot)
-        end_tick = round(fault.end() / self.scenario.swarm.dt)
+        end_tick = fault.end_tick(self.scenario.swarm.dt)
         keys = [self.keys.state(fault.robot), self.keys.coupled(fault.robot), self.keys.control(fault.robot)]
         period = 1.0 / fault.rate
         sent = 0

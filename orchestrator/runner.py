@@ -30,7 +30,7 @@ from orchestrator.viewer import warn_if_unreachable
 from swarmcore.atomic import write_text_atomic
 from swarmcore.errors import ConfigError, OutputError, RunError
 from swarmcore.laws.preflight import preflight
-from swarmcore.faults import PROCESS_FAULT_KINDS, Fault, Policy
+from swarmcore.faults import Fault, Policy, ProcessFault
 from swarmcore.keys import Keys, check_run_id
 from swarmcore.scenario import Scenario, load_scenario, scenario_to_toml
 
@@ -150,7 +150,7 @@ def _check_manual_faults(scenario: Scenario, layout: Layout) -> None:
     """Process faults need the process: refuse them on robots started by hand (one line, before anything)."""
     for fault in scenario.faults:
         robot = getattr(fault, "robot", None)
-        if fault.kind in PROCESS_FAULT_KINDS and robot is not None \
+        if isinstance(fault, ProcessFault) and robot is not None \
                 and layout.agents[robot - 1].launcher is None:
             raise ConfigError(f"[[faults]] {fault.kind} robot {robot}: that robot runs on host "
                               f"{layout.agents[robot - 1].host!r}, started by hand; the orchestrator cannot "

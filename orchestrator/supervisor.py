@@ -188,6 +188,8 @@ class Supervisor:
         result: RunResult | None = None
         log.info("run %s: %d robots, %d ticks; listening on %s; output in %s", self.run_id, n, K,
                  layout.hub.endpoint, self.out_dir)
+        if sc.faults:
+            log.info("faults: %s", "; ".join(f.describe() for f in sc.faults))
         if self.viewer_url is not None:
             log.info("streaming live to %s", self.viewer_url)
         if self.vault is not None:
@@ -357,7 +359,7 @@ class Supervisor:
                                rejected_by_kind=dict(self.rejects.by_kind),
                                rejected_by_reason=dict(self.rejects.counts), rejected_by_sender=dict(self.rejects.by_sender), faults=self.executor.effective
                                + [{**fault_to_dict(f), "tick": f.tick(sc.swarm.dt)} for f in sc.faults
-                                  if f.kind in ("loss", "delay")],
+                                  if f.receive_window(sc.swarm.dt) is not None],
                                policy={"neighbour": sc.policy.neighbour, "uncontrolled": sc.policy.uncontrolled},
                                stability=self.stability,
                                survivors=survivor_metrics(sc, trajectory, alive_end, since_tick=last_fault),

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, fields as dataclass_fields
+from enum import Enum
 from typing import Any, ClassVar
 
 from swarmcore.errors import ConfigError
@@ -29,46 +30,140 @@ BRAKE_RANGE = Range(low=0.0, high=10_000.0, low_open=True, unit="1/s")
 UNCONTROLLED_POLICIES = ("stop", "coast")
 
 
+class Act(str, Enum):
+    """What the orchestrator does at a hold tick (its value names it in summary.json and events)."""
+
+    KILL = "kill"  # SIGKILL the robot's agent
+    STOP = "stop"  # SIGSTOP it
+    CONT = "cont"  # SIGCONT it
+    RESPAWN = "respawn"  # start a new agent for the robot
+    FLOOD = "garbage"  # a rogue peer floods the robot's keys until the fault ends
+
+
 @dataclass(frozen=True, slots=True, kw_only=True)
 class Fault:
+    """A fault on robot ``robot`` from simulated time ``at`` [s]; each kind says when and where it acts.
+
+    A subclass sets ``kind`` (its name in ``[[faults]]``), adds its parameters as fields, and
+    overrides what differs: :meth:`actions` (the orchestrator's, by tick), :meth:`receive_window`
+    (a fault its agent applies to what it receives), :meth:`validate` and :meth:`describe`.
+    """
+
     kind: ClassVar[str] = ""
     robot: int
     at: float  # [s] simulated time
 
     def tick(self, dt: float) -> int:
+        """The tick the fault takes effect at: round(at / dt)."""
         return round(self.at / dt)
 
     def end(self) -> float:
         """Simulated time at which the fault's effect ends [s] (``at`` for instantaneous faults)."""
         return self.at
 
+    def end_tick(self, dt: float) -> int:
+        return round(self.end() / dt)
+
+    @classmethod
+    def param_types(cls) -> dict[str, type]:
+        """The kind's own parameters and their types, in file order (``duration`` last)."""
+        names = [f for f in dataclass_fields(cls) if f.name not in ("robot", "at")]
+        names.sort(key=lambda f: f.name == "duration")
+        return {f.name: int if f.type in ("int", int) else float for f in names}
+
     def params(self) -> dict[str, Any]:
-        return {}
+        return {name: getattr(self, name) for name in self.param_types()}
+
+    def actions(self, dt: float) -> tuple[tuple[int, Act], ...]:
+        """What the orchestrator does, at which ticks (the plant holds there); none by default."""
+        return ()
+
+    def receive_window(self, dt: float) -> tuple[str, list] | None:
+        """A fault robot ``robot``'s agent applies to what it receives: (its agent spec field, window)."""
+        return None
+
+    def describe(self) -> str:
+        """One line for people: what happens to which robot, when."""
+        extra = ", ".join(f"{k} = {v:g}" for k, v in self.params().items())
+        return f"{self.kind} robot {self.robot} at {self.at:g} s" + (f" ({extra})" if extra else "")
+
+    def validate(self, *, robots: int, duration: float, dt: float, where: str) -> None:
+        """Raise a one-line ConfigError if this fault cannot run in a scenario of ``robots`` robots,
+        ``duration`` [s] and step ``dt`` [s]; ``where`` starts the message."""
+        if not isinstance(self.robot, int) or isinstance(self.robot, bool) or not 1 <= self.robot <= robots:
+            raise ConfigError(f"{where} robot = {self.robot!r}: must be a robot index 1..{robots}")
+        if not (isinstance(self.at, (int, float)) and math.isfinite(self.at) and 0 < self.at < duration):
+            raise ConfigError(f"{where} at = {self.at!r}: must be a time in (0, {duration!r}) s")
+        for name, value in self.params().items():
+            allowed = self.refuse_param(name, value)
+            if allowed is not None:
+                raise ConfigError(f"{where} {name} = {value!r}: {allowed}")
+        last = round(duration / dt)  # K: the final state; a fault needs a tick after it to take effect
+        if self.tick(dt) >= last:
+            raise ConfigError(f"{where} at = {self.at!r}: that is tick {self.tick(dt)}, at or after the last tick "
+                              f"{last}; a fault must take effect before it (at < {(last - 0.5) * dt:g} s)")
+
+    def refuse_param(self, name: str, value: Any) -> str | None:
+        """Why ``value`` is not allowed for parameter ``name`` (None: it is): its range in
+        ``FAULT_RANGES``, or for a parameter without one, a finite number > 0."""
+        if name in FAULT_RANGES:
+            return _param_problem(name, value)
+        ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) and value > 0
+        return None if ok else "must be > 0"
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
-class Kill(Fault):
+class ProcessFault(Fault):
+    """A fault on the robot's agent process: the orchestrator signals it (so it must have started it)."""
+
+    held: ClassVar[str] = "dead"  # what the fault holds the robot, while it lasts
+
+    def held_until(self, dt: float) -> float:
+        """The last tick the robot is held (stopped or dead); the next process fault may start after it."""
+        return self.end_tick(dt)
+
+    def validate(self, *, robots: int, duration: float, dt: float, where: str) -> None:
+        Fault.validate(self, robots=robots, duration=duration, dt=dt, where=where)
+        if self.held_until(dt) == math.inf:  # a kill: no end to check
+            return
+        last = round(duration / dt)
+        if self.end_tick(dt) >= last:
+            raise ConfigError(f"{where} ends at {self.end():g} s (tick {self.end_tick(dt)}): must end before the "
+                              f"last tick {last} ({duration:g} s)")
+        if self.end_tick(dt) - self.tick(dt) < 1:
+            raise ConfigError(f"{where}: lasts less than one tick of dt = {dt!r}")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Kill(ProcessFault):
     """SIGKILL the robot's agent; it never comes back."""
 
     kind: ClassVar[str] = "kill"
 
+    def held_until(self, dt: float) -> float:
+        return math.inf
+
+    def actions(self, dt: float) -> tuple[tuple[int, Act], ...]:
+        return ((self.tick(dt), Act.KILL),)
+
 
 @dataclass(frozen=True, slots=True, kw_only=True)
-class Freeze(Fault):
+class Freeze(ProcessFault):
     """SIGSTOP the agent, SIGCONT it ``duration`` [s] of simulated time later."""
 
     kind: ClassVar[str] = "freeze"
+    held: ClassVar[str] = "stopped"
     duration: float
 
     def end(self) -> float:
         return self.at + self.duration
 
-    def params(self) -> dict[str, Any]:
-        return {"duration": self.duration}
+    def actions(self, dt: float) -> tuple[tuple[int, Act], ...]:
+        return ((self.tick(dt), Act.STOP), (self.end_tick(dt), Act.CONT))
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
-class Restart(Fault):
+class Restart(ProcessFault):
     """SIGKILL the agent, start a new agent for the same index ``after`` [s] later."""
 
     kind: ClassVar[str] = "restart"
@@ -77,53 +172,51 @@ class Restart(Fault):
     def end(self) -> float:
         return self.at + self.after
 
-    def params(self) -> dict[str, Any]:
-        return {"after": self.after}
+    def actions(self, dt: float) -> tuple[tuple[int, Act], ...]:
+        return ((self.tick(dt), Act.KILL), (self.end_tick(dt), Act.RESPAWN))
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
-class Loss(Fault):
+class WindowedFault(Fault):
+    """A fault acting over the window [at, at + duration) of simulated time."""
+
+    duration: float  # [s]
+
+    def end(self) -> float:
+        return self.at + self.duration
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Loss(WindowedFault):
     """The robot's incoming neighbour messages are dropped with ``probability`` (seeded)."""
 
     kind: ClassVar[str] = "loss"
     probability: float
-    duration: float
 
-    def end(self) -> float:
-        return self.at + self.duration
-
-    def params(self) -> dict[str, Any]:
-        return {"probability": self.probability, "duration": self.duration}
+    def receive_window(self, dt: float) -> tuple[str, list]:
+        return "loss", [self.tick(dt), self.end_tick(dt), self.probability]
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
-class Delay(Fault):
+class Delay(WindowedFault):
     """The robot's incoming neighbour messages arrive ``ticks`` ticks late."""
 
     kind: ClassVar[str] = "delay"
     ticks: int
-    duration: float
 
-    def end(self) -> float:
-        return self.at + self.duration
-
-    def params(self) -> dict[str, Any]:
-        return {"ticks": self.ticks, "duration": self.duration}
+    def receive_window(self, dt: float) -> tuple[str, list]:
+        return "delay", [self.tick(dt), self.end_tick(dt), self.ticks]
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
-class Garbage(Fault):
+class Garbage(WindowedFault):
     """A rogue peer floods the robot's keys with malformed messages at ``rate`` [1/s]."""
 
     kind: ClassVar[str] = "garbage"
     rate: float
-    duration: float
 
-    def end(self) -> float:
-        return self.at + self.duration
-
-    def params(self) -> dict[str, Any]:
-        return {"rate": self.rate, "duration": self.duration}
+    def actions(self, dt: float) -> tuple[tuple[int, Act], ...]:
+        return ((self.tick(dt), Act.FLOOD),)
 
 
 KINDS: dict[str, type[Fault]] = {k.kind: k for k in (Kill, Freeze, Restart, Loss, Delay, Garbage)}
@@ -148,36 +241,17 @@ def fault_to_dict(fault: Fault) -> dict[str, Any]:
     return {"kind": fault.kind, "robot": fault.robot, "at": fault.at, **fault.params()}
 
 
-PROCESS_FAULT_KINDS = ("kill", "freeze", "restart")  # faults acting on the agent's process
-
-
 def validate_faults(faults: tuple[Fault, ...], *, robots: int, duration: float, dt: float, source: str) -> None:
     """One-line ConfigError for a fault that cannot run in this scenario.
 
-    Refused: a robot outside 1..n, a time outside the run, a fault taking effect (or ending) at or
-    after the last tick K (nothing is left to act on there), and process faults (kill, freeze,
-    restart) on one robot that overlap: a freeze or restart of a robot already killed, or one that
-    starts while another freeze or restart of that robot still holds it stopped or dead.
+    Each fault checks itself (:meth:`Fault.validate`): a robot outside 1..n, a time outside the run,
+    a parameter out of range, a fault taking effect (or a freeze or restart ending) at or after the
+    last tick K (nothing is left to act on there). Then process faults (kill, freeze, restart) on one
+    robot must not overlap: a freeze or restart of a robot already killed, or one that starts while
+    another freeze or restart of that robot still holds it stopped or dead, is refused.
     """
-    last = round(duration / dt)  # K: the final state; a fault needs a tick after it to take effect
     for k, f in enumerate(faults, start=1):
-        where = f"{source}: [[faults]] #{k} ({f.kind})"
-        if not isinstance(f.robot, int) or isinstance(f.robot, bool) or not 1 <= f.robot <= robots:
-            raise ConfigError(f"{where} robot = {f.robot!r}: must be a robot index 1..{robots}")
-        if not (isinstance(f.at, (int, float)) and math.isfinite(f.at) and 0 < f.at < duration):
-            raise ConfigError(f"{where} at = {f.at!r}: must be a time in (0, {duration!r}) s")
-        for name, value in f.params().items():
-            allowed = _param_problem(name, value)
-            if allowed is not None:
-                raise ConfigError(f"{where} {name} = {value!r}: {allowed}")
-        if f.tick(dt) >= last:
-            raise ConfigError(f"{where} at = {f.at!r}: that is tick {f.tick(dt)}, at or after the last tick {last}; "
-                              f"a fault must take effect before it (at < {(last - 0.5) * dt:g} s)")
-        if f.kind in ("freeze", "restart") and round(f.end() / dt) >= last:
-            raise ConfigError(f"{where} ends at {f.end():g} s (tick {round(f.end() / dt)}): must end before the "
-                              f"last tick {last} ({duration:g} s)")
-        if f.kind in ("freeze", "restart") and round(f.end() / dt) - f.tick(dt) < 1:
-            raise ConfigError(f"{where}: lasts less than one tick of dt = {dt!r}")
+        f.validate(robots=robots, duration=duration, dt=dt, where=f"{source}: [[faults]] #{k} ({f.kind})")
     _refuse_overlaps(faults, dt=dt, source=source)
 
 
@@ -187,22 +261,20 @@ def _refuse_overlaps(faults: tuple[Fault, ...], *, dt: float, source: str) -> No
     A kill holds the robot dead for good; a freeze holds it stopped and a restart dead from its
     tick up to and including the tick it ends (SIGCONT, respawn), when the next may start.
     """
-    windows: dict[int, list[tuple[int, int, int, Fault]]] = {}
+    windows: dict[int, list[tuple[int, float, int, ProcessFault]]] = {}
     for k, f in enumerate(faults, start=1):
-        if f.kind in PROCESS_FAULT_KINDS:
-            end = math.inf if f.kind == "kill" else round(f.end() / dt)
-            windows.setdefault(f.robot, []).append((f.tick(dt), end, k, f))
+        if isinstance(f, ProcessFault):
+            windows.setdefault(f.robot, []).append((f.tick(dt), f.held_until(dt), k, f))
     for robot, items in windows.items():
         items.sort(key=lambda w: (w[0], w[2]))
         for (start0, end0, k0, f0), (start1, _, k1, f1) in zip(items, items[1:]):
             if start1 > end0:
                 continue
             where = f"{source}: [[faults]] #{k1} ({f1.kind}) robot {robot} at {f1.at:g} s"
-            if f0.kind == "kill":
-                raise ConfigError(f"{where}: robot {robot} is dead for good from {f0.at:g} s (#{k0} kill); "
+            if end0 == math.inf:
+                raise ConfigError(f"{where}: robot {robot} is dead for good from {f0.at:g} s (#{k0} {f0.kind}); "
                                   "a process fault needs a live agent (use restart to bring it back)")
-            state = "stopped" if f0.kind == "freeze" else "dead"
-            raise ConfigError(f"{where}: overlaps #{k0} ({f0.kind}), which holds robot {robot} {state} from "
+            raise ConfigError(f"{where}: overlaps #{k0} ({f0.kind}), which holds robot {robot} {f0.held} from "
                               f"{f0.at:g} to {f0.end():g} s; process faults on one robot must not overlap")
 
 
@@ -230,8 +302,7 @@ def parse_faults(raw: Any, *, source: str) -> tuple[Fault, ...]:
         if kind not in KINDS:
             raise ConfigError(f"{where} kind = {kind!r}: must be one of " + ", ".join(KINDS))
         cls = KINDS[kind]
-        names = [f.name for f in dataclass_fields(cls) if f.name not in ("robot", "at")]
-        fields = {"robot": int, "at": float, **{n: (int if n == "ticks" else float) for n in names}}
+        fields = {"robot": int, "at": float, **cls.param_types()}
         unknown = sorted(set(item) - set(fields) - {"kind"})
         if unknown:
             raise ConfigError(f"{where} ({kind}) unknown key {unknown[0]!r}: allowed keys are kind, "

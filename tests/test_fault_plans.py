@@ -5,12 +5,15 @@ from __future__ import annotations
 
 import os
 import threading
+from dataclasses import dataclass
+from typing import ClassVar
 
 import pytest
 
+from orchestrator.faults import schedule
 from orchestrator.outdir import default_out_dir
 from swarmcore.errors import ConfigError
-from swarmcore.faults import Freeze, Kill, Restart
+from swarmcore.faults import Act, Freeze, Kill, Restart, WindowedFault
 from swarmcore.scenario import parse_scenario
 
 # 4 robots, dt = 0.005 s, duration 0.2 s: ticks 0..40, the last tick is 40
@@ -80,3 +83,24 @@ def test_default_run_directories_never_collide(tmp_path, monkeypatch):
         t.join()
     assert len(set(made)) == 8 and all(p.is_dir() and not any(p.iterdir()) for p in made)
     assert sorted(os.listdir(tmp_path / "runs")) == sorted(p.name for p in made)
+
+
+def test_a_new_fault_kind_is_its_class_alone():
+    """A kind defined only by its class is scheduled, validated and described like the built-in ones."""
+    @dataclass(frozen=True, slots=True, kw_only=True)
+    class Nap(WindowedFault):
+        """SIGSTOP at ``at``, SIGCONT when the window ends."""
+
+        kind: ClassVar[str] = "nap"
+        depth: float
+
+        def actions(self, dt):
+            return ((self.tick(dt), Act.STOP), (self.end_tick(dt), Act.CONT))
+
+    nap = Nap(robot=2, at=0.05, depth=3.0, duration=0.02)
+    assert Nap.param_types() == {"depth": float, "duration": float}
+    assert nap.describe() == "nap robot 2 at 0.05 s (depth = 3, duration = 0.02)"
+    plan = schedule(SCENARIO.with_faults((nap,)))
+    assert {k: [a.kind for a in acts] for k, acts in plan.items()} == {10: [Act.STOP], 14: [Act.CONT]}
+    with pytest.raises(ConfigError, match=r"#1 \(nap\) depth = -1.0: must be > 0"):
+        SCENARIO.with_faults((Nap(robot=2, at=0.05, depth=-1.0, duration=0.02),))

@@ -13,7 +13,8 @@ import zlib
 import numpy as np
 import pytest
 
-from agents.core import NEXT, PREV, AgentCore, ReceiveFaults
+from agents.core import NEXT, PREV, AgentCore
+from agents.receive import ReceiveFaults
 from orchestrator.faults import receive_windows, schedule
 from swarmcore.batchcodec import Frame, decode_frame, encode_frame
 from swarmcore.codec import ControlMsg, CoupledMsg, DecodeError, Kind, StateMsg, decode, encode, run_tag
