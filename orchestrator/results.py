@@ -64,7 +64,7 @@ class RunResult:
 
 
 def trajectory_metrics(scenario: Scenario, trajectory: Trajectory) -> list[RobotMetrics]:
-    """Metrics of NOTES.md step 5 for a trajectory of this scenario."""
+    """Metrics (docs/paper.md, "The discrete-time scheme", step 5) for a trajectory of this scenario."""
     formation = formation_references(scenario)
     return robot_metrics(q=trajectory.q, v=trajectory.v,
                          controller=controller_references(scenario, formation), formation=formation)

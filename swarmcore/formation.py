@@ -14,7 +14,7 @@ velocity/acceleration and dc/dt, d2c/dt2 are analytic.
 
 References
 ----------
-Paper, Sec. II eq. (2)-(4) and Sec. IV eq. (20); NOTES.md for the corrected
+Paper, Sec. II eq. (2)-(4) and Sec. IV eq. (20); docs/paper.md for the corrected
 phi_i and the corrected sign in eq. (20).
 """
 
@@ -132,7 +132,7 @@ def ellipse_parameter(*, a: Jet, b: Jet, cos_alpha: np.ndarray, sin_alpha: np.nd
     """Eccentric anomaly phi_i of eq. (2), corrected: ``atan2(a sin alpha, b cos alpha)``.
 
     With this phi the point ``[a cos phi, b sin phi]`` keeps the polar angle alpha
-    (NOTES.md: the printed arctan(b sin / a cos) does not).
+    (docs/paper.md, correction 3: the printed arctan(b sin / a cos) does not).
     """
     return jet.atan2(a * sin_alpha, b * cos_alpha)
 

@@ -1,4 +1,4 @@
-"""Per-robot error metrics of a trajectory (NOTES.md step 5)."""
+"""Per-robot error metrics of a trajectory (docs/paper.md, "The discrete-time scheme", step 5)."""
 
 from __future__ import annotations
 

@@ -51,7 +51,7 @@ def independent_discrete_run(*, formation: pm.Ellipse, gains: pm.Gains, q0, v0, 
 
 
 def independent_metrics(*, formation: pm.Ellipse, q: np.ndarray, dt: float, coupled: bool) -> dict[str, np.ndarray]:
-    """NOTES step 5 from a trajectory: max over k = 0..K of |e_i|, |eps_i| (controller's and formation's c), final |e_i|."""
+    """docs/paper.md step 5 from a trajectory: max over k = 0..K of |e_i|, |eps_i| (controller's and formation's c), final |e_i|."""
     refs = [pm.ellipse_reference(formation, k * dt) for k in range(len(q))]
     e = np.array([r[0] for r in refs]) - q
     c = np.array([r[3] for r in refs])
@@ -102,7 +102,7 @@ def test_formation_at_rest_follows_the_linear_closed_form(seed):
     n, K, dt = 7, scenario.swarm.ticks, scenario.swarm.dt
     rest = pm.Ellipse(robots=n, a0=3.0, af=3.0, b0=1.5, bf=1.5, offset_deg=10.0)
     qd, _, _, c, _, _ = pm.ellipse_reference(rest, 0.0)
-    noise = 0.2 * np.random.default_rng(seed).standard_normal((n, 2))  # NOTES step 0: G[i-1], shape (n, 2)
+    noise = 0.2 * np.random.default_rng(seed).standard_normal((n, 2))  # docs/paper.md step 0: G[i-1], shape (n, 2)
     traj = simulate(scenario)
     assert np.allclose(traj.q[0], qd + noise, rtol=0, atol=1e-13)
     for axis in (0, 1):
