@@ -11,7 +11,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from swarmcore.codec import Go, encode_go
-from swarmcore.faults import Act, Fault, ProcessFault
+from swarmcore.faults import Act, Fault
 from swarmcore.keys import Keys
 from swarmcore.scenario import Scenario
 
