@@ -119,8 +119,17 @@ class ChildGroup:
             time.sleep(0.01)  # polling reaped processes, not synchronizing with them
         return True
 
-    def stop_all(self, grace_s: float = 1.5) -> None:
-        """SIGTERM every child, then SIGKILL whatever is left after ``grace_s``."""
+    def stop_all(self, grace_s: float = 1.5, *, first: tuple[str, ...] = ()) -> None:
+        """SIGTERM every child, then SIGKILL whatever is left after ``grace_s``.
+
+        The children named in ``first`` get their SIGTERM first, and up to ``grace_s`` to exit, before
+        the others get theirs (the plant: it must not step robots whose agents are stopping).
+        """
+        leading = self.running(only=lambda c: c.name in first)
+        for c in leading:
+            c.signal(signal.SIGTERM)
+        if leading:
+            self.wait(grace_s, only=lambda c: c.name in first)
         for c in self.running():
             c.signal(signal.SIGTERM)
         if not self.wait(grace_s):

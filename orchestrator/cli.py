@@ -22,6 +22,15 @@ from swarmcore.scenario import RANGES
 from swarmcore.tomltable import Range, check_flag
 
 log = logging.getLogger("swarm")
+RUN_EXIT_STATUS = """\
+summary.json is written however the run ends; its "status" and the exit status:
+  0    completed    every tick ran
+  3    degraded     every tick ran, with warnings (summary.json "warnings"): a robot lost to no
+                    declared fault, ticks missing from the recording, a realtime figure past its bound
+  1    failed       the run stopped early (a process died, a deadline passed); the summary holds
+                    the ticks that ran
+  130  interrupted  SIGINT or SIGTERM
+  2    bad input    nothing started (a one-line error names what is wrong)"""
 
 
 def _add_out(p: argparse.ArgumentParser, what: str) -> None:
@@ -79,7 +88,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_out(p, "table1.md and table1.csv")
     p.set_defaults(handler=_cmd_compare)
 
-    p = sub.add_parser("run", help="run a scenario distributed: a plant and one process per robot")
+    p = sub.add_parser("run", help="run a scenario distributed: a plant and one process per robot",
+                       formatter_class=argparse.RawDescriptionHelpFormatter, epilog=RUN_EXIT_STATUS)
     _add_scenario(p)
     _add_out(p, "the run")
     p.add_argument("--port", type=int, default=None, help="loopback port to listen on (default: a free one)")
@@ -224,7 +234,9 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from orchestrator.runner import RunInterrupted, run
+    from orchestrator.ending import EXIT_STATUS, INTERRUPTED
+    from orchestrator.interrupt import RunInterrupted
+    from orchestrator.runner import run
 
     if args.port is not None and not 1 <= args.port <= 65535:
         raise ConfigError(f"--port {args.port}: must be 1..65535")
@@ -242,8 +254,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
                      hosts=args.hosts, startup_timeout_s=args.startup_timeout, secure=args.secure,
                      run_id=args.run_id, command=invoked_command())
     except RunInterrupted as exc:
-        print(f"swarm: {exc}", file=sys.stderr)
-        return 128 + exc.signum
+        print(f"swarm: {exc}; wrote {exc.result.summary_path}" if exc.result else f"swarm: {exc}", file=sys.stderr)
+        return EXIT_STATUS[INTERRUPTED]
     t = result.summary["timing"]
     worst = max(m.final_position_error for m in result.metrics)
     print(f"run {result.run_id}: {result.scenario.swarm.robots} robots, {result.scenario.swarm.ticks} ticks, "
@@ -251,7 +263,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
           f"{t['launch_to_tick0_s']:.2f} s; max final position error {worst:.3e} m")
     print(f"wrote {result.summary_path}" + (f" and {result.recording_path}" if result.recording_path else ""),
           flush=True)
-    degraded = _degraded(result.summary)
+    degraded = _degraded(result.summary) or EXIT_STATUS[result.summary["status"]]  # degraded: warnings logged
     if result.viewer is not None and result.viewer.mode == "web":
         print(f"web viewer: {result.viewer.web_url} (serving until Ctrl-C)", flush=True)
         result.viewer.serve_until_interrupted()

@@ -6,16 +6,19 @@ import signal
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 from swarmcore.errors import RunError
 
 
 class RunInterrupted(RunError):
-    """The run was stopped by SIGINT or SIGTERM; ``signum`` says which."""
+    """The run was stopped by SIGINT or SIGTERM; ``signum`` says which, ``result`` (if any) what it
+    produced: summary.json with status ``interrupted``."""
 
-    def __init__(self, signum: int) -> None:
+    def __init__(self, signum: int, *, result: Any = None) -> None:
         super().__init__(f"interrupted by {signal.Signals(signum).name}; children stopped")
         self.signum = signum
+        self.result = result
 
 
 @dataclass

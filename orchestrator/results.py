@@ -5,8 +5,9 @@ from __future__ import annotations
 import json
 import logging
 import math
+import zipfile
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -15,6 +16,7 @@ import numpy as np
 from orchestrator.viewer import ViewerProcess
 from swarmcore.atomic import write_text_atomic
 from swarmcore.control import position_error
+from swarmcore.formation import Reference
 from swarmcore.metrics import RobotMetrics, ring_sync_error, robot_metrics
 from swarmcore.scenario import Scenario
 from swarmcore.simulation import Trajectory, controller_references, formation_references
@@ -63,11 +65,47 @@ class RunResult:
         return path if path.exists() else None
 
 
+def first_samples(reference: Reference, count: int) -> Reference:
+    """The reference at the first ``count`` sample times (a run that ended early: the ticks that ran)."""
+    return Reference(**{f.name: getattr(reference, f.name)[:count] for f in fields(Reference)})
+
+
 def trajectory_metrics(scenario: Scenario, trajectory: Trajectory) -> list[RobotMetrics]:
-    """Metrics (docs/paper.md, "The discrete-time scheme", step 5) for a trajectory of this scenario."""
-    formation = formation_references(scenario)
+    """Metrics (docs/paper.md, "The discrete-time scheme", step 5) of a trajectory of this scenario, over
+    the ticks it holds (all K for a finished run, fewer for one that ended early)."""
+    formation = first_samples(formation_references(scenario), len(trajectory.q))
     return robot_metrics(q=trajectory.q, v=trajectory.v,
                          controller=controller_references(scenario, formation), formation=formation)
+
+
+def load_trace(path: Path) -> dict[str, np.ndarray] | None:
+    """The plant's trace.npz as arrays (its last write, or its last checkpoint if it was killed);
+    None if there is none, or none that can be read."""
+    try:
+        with np.load(path) as trace:
+            return {name: trace[name] for name in trace.files}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile):
+        return None
+
+
+def wall_timing(tick_wall: np.ndarray, *, launch: float, dt: float) -> dict[str, Any]:
+    """Wall-clock figures from the time each tick's states went out [s since the epoch]; ticks that
+    never went out (NaN) are left out, and a run that never reached tick 0 gets None."""
+    sent = tick_wall[np.isfinite(tick_wall)]
+    if len(sent) == 0:
+        return {"launch_to_tick0_s": None, "wall_s": 0.0, "ticks_per_s": None, "real_time_factor": None,
+                "tick_ms_p50": None, "tick_ms_p99": None}
+    wall_s = float(sent[-1] - sent[0])
+    ticks_per_s = (len(sent) - 1) / wall_s if wall_s > 0 else float("inf")
+    steps = np.diff(sent)
+    return {
+        "launch_to_tick0_s": round(float(sent[0] - launch), 4),
+        "wall_s": round(wall_s, 4),
+        "ticks_per_s": round(ticks_per_s, 1),
+        "real_time_factor": round(ticks_per_s * dt, 3),
+        "tick_ms_p50": _ms_percentile(steps, 50),
+        "tick_ms_p99": _ms_percentile(steps, 99),
+    }
 
 
 def summary_dict(scenario: Scenario, metrics: list[RobotMetrics], **extra: Any) -> dict[str, Any]:
@@ -131,9 +169,10 @@ def survivor_metrics(scenario: Scenario, trajectory: Trajectory, alive: np.ndarr
 
     ``max_formation_error`` is the largest over ticks ``since_tick``..K (e.g. from the last fault on).
     """
-    formation = formation_references(scenario)
+    formation = first_samples(formation_references(scenario), len(trajectory.q))
     survivors = [i for i in range(scenario.swarm.robots) if alive[i]]
-    if not survivors:
+    since_tick = min(since_tick, len(trajectory.q) - 1)
+    if not survivors or len(trajectory.q) == 0:
         return {"robots": [], "final_position_error": None, "final_formation_error": None,
                 "max_formation_error": None}
     e = position_error(q_d=formation.q_d[since_tick:, survivors], q=trajectory.q[since_tick:, survivors])
@@ -152,23 +191,16 @@ def run_timing(*, tick_wall: np.ndarray, launch_wall: float, ticks: int, dt: flo
 
     Parameters
     ----------
-    tick_wall : wall time of every tick 0..K [s since epoch].
+    tick_wall : wall time of every tick 0..K that ran [s since epoch] (NaN: its states never went out).
     launch_wall : wall time the run was launched [s since epoch].
     ticks : the scenario's K.
     dt : the scenario's step [s].
     plant_peak_rss_kb, agent_peak_rss_kb : peak resident memory of the plant and of each agent by name [KiB].
     cpu_s : CPU time of each reaped process by name [s].
     """
-    wall_s = float(tick_wall[-1] - tick_wall[0])
-    ticks_per_s = ticks / wall_s if wall_s > 0 else float("inf")
     agent_rss = {name: round((kb or 0) / 1024, 1) for name, kb in agent_peak_rss_kb.items()}
     return {
-        "launch_to_tick0_s": round(float(tick_wall[0] - launch_wall), 4),
-        "wall_s": round(wall_s, 4),
-        "ticks_per_s": round(ticks_per_s, 1),
-        "real_time_factor": round(ticks_per_s * dt, 3),
-        "tick_ms_p50": round(float(np.median(np.diff(tick_wall))) * 1e3, 4),
-        "tick_ms_p99": round(float(np.percentile(np.diff(tick_wall), 99)) * 1e3, 4),
+        **wall_timing(tick_wall, launch=launch_wall, dt=dt),
         "plant_peak_rss_mb": round((plant_peak_rss_kb or 0) / 1024, 1),
         "agent_peak_rss_mb_max": max(agent_rss.values(), default=0.0),
         "agent_peak_rss_mb": agent_rss,

@@ -20,6 +20,7 @@ from orchestrator.capacity import check_capacity, check_output_space, output_byt
 from orchestrator.deploy.hosts import HostPlan, load_hosts
 from orchestrator.deploy.layout import Layout, check_port_free
 from orchestrator.deploy.secure import RunSecrets
+from orchestrator.ending import RealtimeBounds
 from orchestrator.events import speaks_for_itself
 from orchestrator.interrupt import RunInterrupted, StopSignals
 from orchestrator.outdir import default_out_dir, prepare_out_dir
@@ -43,7 +44,7 @@ def run(scenario: Scenario | str | Path, *, out: Path | str | None = None, force
         viewer_url: str | None = None, viewer_bind: str = "127.0.0.1", web_port: int | None = None, faults: list[Fault] | tuple[Fault, ...] | None = None,
         policy: Policy | None = None, tick_deadline_s: float | None = None, startup_timeout_s: float = 60.0,
         hosts: HostPlan | str | Path | None = None, secure: bool = False, run_id: str | None = None,
-        command: str | None = None) -> RunResult:
+        command: str | None = None, realtime_bounds: RealtimeBounds = RealtimeBounds()) -> RunResult:
     """Run a scenario distributed: one plant process and one process per robot.
 
     Parameters
@@ -71,12 +72,19 @@ def run(scenario: Scenario | str | Path, *, out: Path | str | None = None, force
     run_id : the run's id, in every key (default: random); 1-64 letters, digits, '-' or '_'.
     command : how this machine's user starts swarm, for the printed commands of processes started by hand
         (default: this Python with ``-m orchestrator``; the command line passes what the user typed).
+    realtime_bounds : on the realtime clock, the figures past which the run ends ``degraded``.
+
+    Returns
+    -------
+    RunResult : a run that reached its last tick; ``summary["status"]`` is ``completed`` or
+        ``degraded`` (then ``summary["warnings"]`` says why).
 
     Raises
     ------
     ConfigError : bad scenario, option or output directory (nothing is started).
-    RunInterrupted : SIGINT/SIGTERM arrived; every child was stopped.
-    RunError : a process died or a deadline passed; the message names it.
+    RunInterrupted : SIGINT/SIGTERM arrived; every child was stopped; summary.json says ``interrupted``.
+    RunFailed : a process died or a deadline passed; the message names it; summary.json says ``failed``
+        and holds the ticks that ran (``.result``).
     """
     watch = ViewerOptions(mode=viewer, url=viewer_url, bind=viewer_bind, web_port=web_port)
     watch.check()
@@ -134,7 +142,8 @@ def run(scenario: Scenario | str | Path, *, out: Path | str | None = None, force
         job = Supervisor(run_id=run_id, vault=vault, scenario=scenario, stability=stability, out_dir=out_dir,
                    layout=layout, record=record, viewer_url=url, show_progress=progress,
                    tick_deadline_s=tick_deadline_s, startup_timeout_s=startup_timeout_s, stop=stop,
-                   command=command or shlex.join([sys.executable, "-m", "orchestrator"]))
+                   command=command or shlex.join([sys.executable, "-m", "orchestrator"]), signals=signals,
+                   realtime_bounds=realtime_bounds)
         return replace(job.execute(), viewer=live)
     except BaseException as exc:
         if live is not None and live.mode == "web":

@@ -14,6 +14,7 @@ import threading
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -21,11 +22,14 @@ from orchestrator.chaos import ChaosDriver
 from orchestrator.children import Child, ChildGroup
 from orchestrator.deploy.layout import Layout, Place
 from orchestrator.deploy.secure import RunSecrets
+from orchestrator.ending import (DEGRADED, RealtimeBounds, RunFailed, lost_robots_warning, ranges, realtime_warnings,
+                                 recording_warning, run_ending)
 from orchestrator.events import EventLog
+from orchestrator.interrupt import RunInterrupted, StopSignals
 from orchestrator.faults import FaultExecutor
 from orchestrator.progress import ProgressView
 from orchestrator.provenance import provenance
-from orchestrator.results import RunResult, fault_rates, latency_timing, realtime_timing, run_timing
+from orchestrator.results import RunResult, fault_rates, latency_timing, load_trace, realtime_timing, run_timing
 from orchestrator.results import survivor_metrics, summary_dict, trajectory_metrics, write_json
 from orchestrator.spec_server import SpecServer, process_specs
 from swarmcore.atomic import write_text_atomic
@@ -62,6 +66,10 @@ class Supervisor:
     run_id: str
     vault: RunSecrets | None = None  # credentials of a --secure run
     stability: dict | None = None  # the law's preflight record (swarmcore.laws.preflight), for summary.json
+    signals: StopSignals | None = None  # which signal stopped the run, if one did
+    realtime_bounds: RealtimeBounds = RealtimeBounds()
+    recorder_restarts: int = 10  # how often a lost recorder is started again (it continues the recording)
+    recorder_finish_s: float = 300.0  # [s] longest wait for the recorder to close the recording after the summary
     command: str = "swarm"  # how the user starts swarm, for the commands printed for processes started by hand
     events: EventLog = field(default_factory=EventLog)
     tick0_wall: list[float] = field(default_factory=list)
@@ -78,6 +86,8 @@ class Supervisor:
         self.event_rate = RateLimit(rate_per_s=EVENTS_PER_S, burst=EVENT_BURST)  # per sender
         self.held: set[int] = set()  # hold ticks acted on (each once)
         self.session = None
+        self.recording_report: dict[str, Any] | None = None  # the recorder's last word: the ticks it lacks
+        self.recorders_lost: set[int] = set()  # pids of recorders that died during the run
         self.executor = FaultExecutor(
             scenario=self.scenario, keys=self.keys, pid_of=self._agent_pid, respawn=self._respawn,
             put=lambda key, payload: self.session.put(key, payload),
@@ -143,6 +153,37 @@ class Supervisor:
             self.held.add(tick)
         self.holds.append(tick)
 
+    def on_recording(self, sample) -> None:
+        try:
+            report = json.loads(sample.payload.to_bytes())
+            if isinstance(report, dict) and all(isinstance(k, int) for k in report.get("missing", None)):
+                self.recording_report = report
+                return
+        except (ValueError, TypeError):
+            pass
+        self.rejects.count("recording", what="recording", sender="recorder")
+
+    def _recorder_lost(self, child: Child) -> None:
+        """The recorder died before the end: the run goes on; start it again (it continues the same
+        recording and asks the plant for the frames it missed)."""
+        self.recorders_lost.add(child.pid)
+        restarts = len(self.recorders_lost)
+        self.events.add("recorder-lost", process=child.name, status=child.returncode)
+        place = self.layout.recorder
+        if restarts > self.recorder_restarts or place.launcher is None:
+            log.warning("%s exited with status %s; not started again (%s)", child.name, child.returncode,
+                        "started by hand" if place.launcher is None else f"{self.recorder_restarts} restarts used")
+            return
+        log.warning("%s exited with status %s; starting it again (restart %d of at most %d)", child.name,
+                    child.returncode, restarts, self.recorder_restarts)
+        self._start_recorder()
+        self.events.add("recorder-restarted", process=self.children.latest("recorder").name)
+
+    def _start_recorder(self) -> None:
+        common = ["--run", self.run_id, "--spec-timeout", str(self.startup_timeout_s)]
+        self._start("recorder", self.layout.recorder,
+                    ["recorder", *common, *self._secured("recorder", self.layout.recorder_transport()).to_args()])
+
     def on_event(self, sample) -> None:
         source = self._source(sample).removeprefix("event/")
         if source not in self.event_sources:  # one counter for every unknown name (they are unbounded)
@@ -185,6 +226,7 @@ class Supervisor:
         presence = Presence(keys, self.on_presence)
         launch = time.time()
         failure: str | None = None
+        recording: str | None = None  # what went wrong with the recording, found after the summary
         result: RunResult | None = None
         log.info("run %s: %d robots, %d ticks; listening on %s; output in %s", self.run_id, n, K,
                  layout.hub.endpoint, self.out_dir)
@@ -202,6 +244,7 @@ class Supervisor:
                        session.declare_subscriber(keys.progress(), self.on_progress),
                        session.declare_subscriber(keys.hold(), self.on_hold),
                        session.declare_subscriber(keys.all_events(), self.on_event),
+                       session.declare_subscriber(keys.recording(), self.on_recording),
                        presence.subscribe(session), event_pub]
             self.events.publish = event_pub.put
             handles.append(session.liveliness().declare_token(keys.alive("orchestrator")))
@@ -219,31 +262,70 @@ class Supervisor:
                                     [c.name for c in self.children.running()])
                     self.events.add("stop")
                     try:
-                        result = self._finish(launch)
+                        result = self._finish(launch, failure=None)
                     except OutputError as exc:  # e.g. the disk filled up: a failed run naming it
                         failure = str(exc)
                     if self.record and result is not None:
-                        session.put(keys.summary(), json.dumps(result.summary))
-                        if not self.children.wait(30.0, only=lambda c: c.name == "recorder"):
-                            failure = "recorder did not finish writing recording.rrd within 30 s"
-                        elif self.children.children["recorder"].returncode != 0:
-                            failure = _death_message(self.children.children["recorder"])
+                        recording = self._close_recording(session, result)
             finally:
                 self.events.publish = None
                 for child in self.children.all():
                     child.signal(signal.SIGCONT)  # a frozen agent must be able to hear SIGTERM
-                self.children.stop_all()
+                self.children.stop_all(first=("plant",))  # no steps after the agents go: the trace ends clean
                 view.close()
                 for h in handles:
                     h.undeclare()
-        if failure is not None and not self.stop.is_set():
-            self._mark("FAILED", failure)
-            (self.out_dir / "summary.json").unlink(missing_ok=True)
-            raise RunError(failure)
-        if result is None:
-            self._mark("INTERRUPTED", "stopped by a signal before the end")
-            raise RunError("run stopped before the end")
+        signum = self.signals.signum if self.signals is not None and self.stop.is_set() else None
+        if result is None or signum is not None or failure is not None:
+            # the children are stopped: the plant's trace is its last write (or checkpoint)
+            if signum is None and failure is None:
+                failure = "the run stopped before its last tick"
+            self.events.add("stop")
+            try:
+                result = self._finish(launch, failure=failure, signum=signum)
+            except OutputError as exc:  # no summary.json: the marker, whole or not at all
+                self._mark("INTERRUPTED" if signum is not None else "FAILED", f"{failure or 'interrupted'}; {exc}")
+                raise (RunInterrupted(signum) if signum is not None else RunError(f"{failure}; {exc}")) from None
+            if signum is not None:
+                raise RunInterrupted(signum, result=result)
+            raise RunFailed(f"{failure} (summary: {result.summary_path})", result=result)
+        if self.record:
+            result = self._amend(result, warning=recording)
         return result
+
+    def _close_recording(self, session, result: RunResult) -> str | None:
+        """Send the summary to the recorder, wait for it to close the recording; what it lacks, if anything."""
+        session.put(self.keys.summary(), json.dumps(result.summary))
+        recorder = self.children.latest("recorder")
+        if recorder is None:  # started by hand: its report is all there is
+            return None
+        if not self.children.wait(self.recorder_finish_s, only=lambda c: c is recorder):
+            return f"the recorder did not close recording.rrd within {self.recorder_finish_s:g} s; it may lack ticks"
+        report = self.recording_report
+        if report is None and recorder.returncode == 0:  # it exits 0 only with every tick (the report got lost)
+            return None
+        if report is None:
+            return f"recording.rrd may lack ticks: {_death_message(recorder)}, without a report"
+        if report["missing"]:
+            return recording_warning(report["missing"], ticks=self.scenario.swarm.ticks)
+        return None
+
+    def _amend(self, result: RunResult, *, warning: str | None) -> RunResult:
+        """After the recorder closed the recording: what it lacks into summary.json (with a warning,
+        which makes the run degraded)."""
+        summary = dict(result.summary)
+        report = self.recording_report or {}
+        summary["recording"] = {"missing_ticks": ranges(report["missing"]) if "missing" in report else None,
+                                "recorder_restarts": len(self.recorders_lost)}
+        if warning is not None:
+            ending = run_ending(signum=None, failure=None, warnings=[*summary.get("warnings", []), warning])
+            summary.update(ending.to_dict())
+            log.warning("run %s degraded: %s", self.run_id, warning)
+        try:
+            summary = write_json(self.out_dir / "summary.json", summary)
+        except OutputError as exc:
+            log.error("%s; summary.json keeps the summary written before the recording closed", exc)
+        return replace(result, summary=summary)
 
     def _mark(self, name: str, reason: str) -> None:
         """The run directory's ``FAILED``/``INTERRUPTED`` marker, whole or not at all (a full disk: logged)."""
@@ -285,7 +367,11 @@ class Supervisor:
             for child in self.children.poll():
                 if child is plant and child.returncode == 0:
                     return None
-                if child.pid in self.executor.expected_exits or child.pid in self.exits_seen:
+                if child.pid in self.executor.expected_exits or child.pid in self.exits_seen \
+                        or child.pid in self.recorders_lost:
+                    continue
+                if child.name.split(".")[0] == "recorder":
+                    self._recorder_lost(child)
                     continue
                 if child.name.startswith("agent-") and self.tick0_wall:
                     if child.returncode != 0:  # (0: done with the run, or stopped cleanly: the plant says)
@@ -320,50 +406,64 @@ class Supervisor:
         layout = self.layout
         common = ["--run", self.run_id, "--spec-timeout", str(self.startup_timeout_s)]
         if self.record:
-            self._start("recorder", layout.recorder,
-                        ["recorder", *common, *self._secured("recorder", layout.recorder_transport()).to_args()])
+            self._start_recorder()
         self._start("plant", layout.plant, ["plant", "--out", str(self.out_dir), *common,
                                             *self._secured("plant", layout.plant_transport()).to_args()])
         for i in range(1, self.scenario.swarm.robots + 1):
             self._respawn(i)
 
-    def _finish(self, launch: float) -> RunResult:
+    def _finish(self, launch: float, *, failure: str | None, signum: int | None = None) -> RunResult:
+        """summary.json from the plant's trace (its last write, or its last checkpoint if it was killed),
+        over the ticks that ran, led by the run's status and reason."""
         sc, out_dir, children = self.scenario, self.out_dir, self.children
-        with np.load(out_dir / "trace.npz") as trace:
-            q, v, tau, tick_wall = trace["q"], trace["v"], trace["tau"], trace["tick_wall"]
-            alive = trace["alive"] if "alive" in trace else None
-            rejected = int(trace["rejected"])
-            clock = (realtime_timing(trace, dt=sc.swarm.dt) if "lateness" in trace
-                     else {"clock": "lockstep", **latency_timing(trace)})
-        K = sc.swarm.ticks
-        if q.shape[0] != K + 1:
-            raise RunError(f"plant trace holds {q.shape[0] - 1} of {K} ticks")
+        n, K, dt = sc.swarm.robots, sc.swarm.ticks, sc.swarm.dt
+        trace = load_trace(out_dir / "trace.npz")
+        if trace is None:
+            trace = {"q": np.zeros((0, n, 2)), "v": np.zeros((0, n, 2)), "tau": np.zeros((0, n, 2)),
+                     "tick_wall": np.zeros(0), "rejected": np.array(0)}
+        q, v, tau, tick_wall = trace["q"], trace["v"], trace["tau"], trace["tick_wall"]
+        ticks_run = max(len(q) - 1, 0)
+        if failure is None and signum is None and ticks_run < K:
+            failure = f"the plant's trace holds {ticks_run} of {K} ticks"
         trajectory = Trajectory(q=q, v=v, tau=tau)
-        metrics = trajectory_metrics(sc, trajectory)
+        metrics = trajectory_metrics(sc, trajectory) if len(q) else []
         processes = children.children.values()
+        plant = children.children.get("plant")
         timing = run_timing(
-            tick_wall=tick_wall, launch_wall=launch, ticks=K, dt=sc.swarm.dt,
-            plant_peak_rss_kb=children.children["plant"].peak_rss_kb,
+            tick_wall=tick_wall, launch_wall=launch, ticks=ticks_run, dt=dt,
+            plant_peak_rss_kb=plant.peak_rss_kb if plant is not None else None,
             agent_peak_rss_kb={c.name: c.peak_rss_kb for c in processes if c.name.startswith("agent-")},
             cpu_s={c.name: c.cpu_s for c in processes if c.cpu_s is not None})
-        timing.update(clock)
-        alive_end = alive[-1] if alive is not None else np.ones(sc.swarm.robots, dtype=bool)
+        if "lateness" in trace and "controlled" in trace and ticks_run:
+            timing.update(realtime_timing({**trace, "lateness": trace["lateness"][:ticks_run]}, dt=dt))
+        else:
+            timing.update({"clock": sc.swarm.clock, **latency_timing(trace)})
+        alive_end = _alive_at_end(trace, robots=n)
         chaos = self.chaos.injected if self.chaos is not None else []
         fault_ticks = sorted({f["tick"] for f in self.executor.effective}
                              | {a["tick"] for a in chaos if a["tick"] is not None and a["action"] != "skipped"})
         last_fault = fault_ticks[-1] if fault_ticks else 0
-        if fault_ticks:
+        if fault_ticks and ticks_run:
             timing.update(fault_rates(tick_wall, first=fault_ticks[0], last=last_fault))
-        summary = summary_dict(sc, metrics, run_id=self.run_id, events=self.events.items, timing=timing,
-                               rejected_messages=rejected + sum(self.rejects.counts.values()),
-                               rejected_by_kind=dict(self.rejects.by_kind),
-                               rejected_by_reason=dict(self.rejects.counts), rejected_by_sender=dict(self.rejects.by_sender), faults=self.executor.effective
-                               + [{**fault_to_dict(f), "tick": f.tick(sc.swarm.dt)} for f in sc.faults
-                                  if f.receive_window(sc.swarm.dt) is not None],
+        survivors = survivor_metrics(sc, trajectory, alive_end, since_tick=last_fault)
+        warnings = [w for w in (lost_robots_warning(alive_end=alive_end, killed=self._killed()),) if w]
+        if sc.swarm.clock == "realtime" and ticks_run:
+            warnings += realtime_warnings(timing=timing, survivors=survivors, robots=n, ticks=ticks_run,
+                                          bounds=self.realtime_bounds)
+        ending = run_ending(signum=signum, failure=failure, warnings=warnings)
+        if ending.status == DEGRADED:
+            for warning in ending.warnings:
+                log.warning("run %s degraded: %s", self.run_id, warning)
+        summary = summary_dict(sc, metrics, status=ending.status, reason=ending.reason, warnings=list(ending.warnings),
+                               ticks_run=ticks_run, run_id=self.run_id, events=self.events.items, timing=timing,
+                               rejected_messages=int(trace["rejected"]) + sum(self.rejects.counts.values()),
+                               rejected_by_kind=dict(self.rejects.by_kind), rejected_by_reason=dict(self.rejects.counts),
+                               rejected_by_sender=dict(self.rejects.by_sender),
+                               faults=self.executor.effective
+                               + [{**fault_to_dict(f), "tick": f.tick(dt)} for f in sc.faults
+                                  if f.receive_window(dt) is not None],
                                policy={"neighbour": sc.policy.neighbour, "uncontrolled": sc.policy.uncontrolled},
-                               stability=self.stability,
-                               survivors=survivor_metrics(sc, trajectory, alive_end, since_tick=last_fault),
-                               provenance=provenance(sc))
+                               stability=self.stability, survivors=survivors, provenance=provenance(sc))
         for row, up in zip(summary["per_robot"], alive_end):
             row["alive"] = bool(up)
         if self.chaos is not None:
@@ -372,6 +472,25 @@ class Supervisor:
         return RunResult(scenario=sc, run_id=self.run_id, out=out_dir, summary=summary, metrics=metrics,
                          events=self.events.items, trajectory=trajectory,
                          pids=tuple(c.pid for c in children.all()))
+
+    def _killed(self) -> set[int]:
+        """Robots a declared fault (or chaos) killed and did not bring back."""
+        dead: set[int] = set()
+        chaos = self.chaos.injected if self.chaos is not None else []
+        for f in [*self.executor.effective, *chaos]:
+            if f["action"] == "kill":
+                dead.add(f["robot"])
+            elif f["action"] in ("respawn", "restart"):
+                dead.discard(f["robot"])
+        return dead
+
+
+def _alive_at_end(trace: dict[str, np.ndarray], *, robots: int) -> np.ndarray:
+    """Who had a live agent at the last tick whose states went out (all, for an old trace)."""
+    if "alive" not in trace or len(trace["alive"]) == 0:
+        return np.ones(robots, dtype=bool)
+    sent = np.flatnonzero(np.isfinite(trace["tick_wall"][: len(trace["alive"])]))
+    return trace["alive"][sent[-1]] if len(sent) else np.ones(robots, dtype=bool)
 
 
 def _where(place: Place) -> str:

@@ -36,6 +36,7 @@ class PlantCore:
         self.E = np.zeros((K, n, 2))
         self.controlled = np.zeros((K + 1, n), dtype=bool)
         self.alive = np.zeros((K + 1, n), dtype=bool)
+        self.frame_alive = np.zeros((K + 1, n), dtype=bool)  # each tick's frame's alive (a re-sent frame's too)
         self.q[0], self.v[0] = np.asarray(spec.q0, dtype=float), np.asarray(spec.v0, dtype=float)
         self.disturbances = tuple(Disturbance(robot=d["robot"], start=d["start"], duration=d["duration"],
                                               force=tuple(d["force"])) for d in spec.disturbances)
@@ -159,7 +160,20 @@ class PlantCore:
             tau = eps = E = np.zeros((n, 2))
         alive = np.zeros(n, dtype=bool)
         alive[[i - 1 for i in self.live]] = True
+        self.frame_alive[k] = alive
         return Frame(tick=k, controlled=controlled, alive=alive, q=self.q[k], v=self.v[k], tau=tau, eps=eps, E=E)
+
+    def past_frame(self, k: int) -> Frame:
+        """The frame of tick k < the current tick, again: the same values its first sending carried
+        (the step after a frame only brakes uncontrolled robots, before the frame is encoded)."""
+        if not (0 <= k < self.tick or k == self.tick == self.ticks):
+            raise ValueError(f"tick {k}: only the frames of ticks 0..{self.tick - 1} are complete")
+        if k < self.ticks:
+            return Frame(tick=k, controlled=self.controlled[k].copy(), alive=self.frame_alive[k].copy(),
+                         q=self.q[k], v=self.v[k], tau=self.tau[k], eps=self.eps[k], E=self.E[k])
+        zeros = np.zeros((self.robots, 2))
+        return Frame(tick=k, controlled=np.zeros(self.robots, dtype=bool), alive=self.frame_alive[k].copy(),
+                     q=self.q[k], v=self.v[k], tau=zeros, eps=zeros, E=zeros)
 
     def step(self) -> None:
         """Advance every robot by one ZOH step to tick k+1."""

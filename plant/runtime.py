@@ -31,7 +31,8 @@ from swarmcore.transport import Transport, direct, open_session
 
 log = logging.getLogger(__name__)
 TRACE_FILE = "trace.npz"
-RECORDED_WAIT_S = 30.0  # [s] longest wait, at the end, for the recorder to confirm every frame
+RECORDER_ABSENT_S = 30.0  # [s] at the end, how long the recorder may be away (restarting) before the plant closes
+RESEND_MAX_FRAMES = 500  # frames re-sent per query
 
 
 def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Path,
@@ -43,7 +44,8 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
         watchers = [presence.subscribe(session), ready.subscribe(session)]
         spec = fetch_spec(session, key=keys.config("plant"), presence=presence, parse=PlantSpec.from_json,
                           timeout_s=spec_timeout_s, stop=stop)
-        plant = PlantShell(session=session, spec=spec, keys=keys, presence=presence, ready=ready, stop=stop)
+        plant = PlantShell(session=session, spec=spec, keys=keys, presence=presence, ready=ready, stop=stop,
+                           checkpoint_path=out / TRACE_FILE)
         failure = plant.serve(spec_timeout_s=spec_timeout_s, progress_period_s=progress_period_s)
         plant.close(watchers=watchers)
     plant.write_trace(out / TRACE_FILE)
@@ -60,7 +62,7 @@ class PlantShell:
     """
 
     def __init__(self, *, session, spec: PlantSpec, keys: Keys, presence: Presence, ready: Presence,
-                 stop: threading.Event) -> None:
+                 stop: threading.Event, checkpoint_path: Path | None = None) -> None:
         import zenoh
 
         self.session, self.spec, self.keys, self.tag = session, spec, keys, run_tag(keys.run)
@@ -82,6 +84,7 @@ class PlantShell:
         self.lateness: np.ndarray | None = None  # realtime: each step's lateness behind its deadline [s]
         self.rejects = RejectCounter(log, where="plant")
         self.sender = Sender()
+        self.checkpoint_path = checkpoint_path  # where the trace so far goes while the plant runs (None: nowhere)
         # states go out from Zenoh's own thread (the control callback): never wait for queue room
         # there (see Courier); a state that cannot be queued is dropped, and re-sent by the nudge
         block, drop = zenoh.CongestionControl.BLOCK, zenoh.CongestionControl.DROP
@@ -201,6 +204,22 @@ class PlantShell:
             self.gos[go.tick] = go
             self.go_arrived.notify_all()
 
+    def on_resend(self, query) -> None:
+        """Frames again for a recorder that missed them (restarted, say): ``from=a;to=b``, at most
+        RESEND_MAX_FRAMES per query, only ticks already complete."""
+        try:
+            span = dict(part.split("=", 1) for part in str(query.parameters).split(";") if "=" in part)
+            first, last = int(span["from"]), int(span["to"])
+        except (KeyError, ValueError):
+            query.reply_err("resend: parameters must be from=<tick>;to=<tick>")
+            return
+        core = self.core
+        with self.lock:
+            last = min(last, core.tick if core.done else core.tick - 1, first + RESEND_MAX_FRAMES - 1)
+            payloads = [encode_frame(core.past_frame(k), tag=self.tag) for k in range(max(first, 0), last + 1)]
+        for data in payloads:
+            query.reply(self.keys.resend(), data)
+
     def on_recorded(self, sample) -> None:
         import zenoh
 
@@ -241,6 +260,8 @@ class PlantShell:
         self.listeners.append(session.declare_subscriber(keys.go(), self.on_go))
         self.listeners.append(session.liveliness().declare_subscriber(keys.recorded(), self.on_recorded,
                                                                       history=True))
+        if self.spec.record:
+            self.listeners.append(session.declare_queryable(keys.resend(), self.on_resend))
         self.alive = session.liveliness().declare_token(keys.alive("plant"))
         missing = self.ready.wait_for({("agent", i) for i in range(1, core.robots + 1)},
                                       timeout=spec_timeout_s, stop=stop)
@@ -255,13 +276,19 @@ class PlantShell:
             items = self.hold_or_publish()
         self.send(items)
         failure = None
-        if self.realtime:
-            self.lateness = realtime_loop(plant=self, progress_period_s=progress_period_s)
-        else:
-            failure = BarrierWatch(plant=self, progress_period_s=progress_period_s).watch()
+        checkpoint = TraceCheckpoint(write=self.write_checkpoint)
+        if self.checkpoint_path is not None:
+            checkpoint.start()
+        try:
+            if self.realtime:
+                self.lateness = realtime_loop(plant=self, progress_period_s=progress_period_s)
+            else:
+                failure = BarrierWatch(plant=self, progress_period_s=progress_period_s).watch()
+        finally:
+            checkpoint.close()
         self.put_progress(core.tick)
         if self.spec.record and core.done:
-            wait_recorded(self.recorded, presence=self.presence, stop=stop, timeout_s=RECORDED_WAIT_S)
+            wait_recorded(self.recorded, presence=self.presence, stop=stop, absent_s=RECORDER_ABSENT_S)
         return failure
 
     def close(self, *, watchers: list) -> None:
@@ -269,6 +296,12 @@ class PlantShell:
                       publishers=[self.progress_pub, self.hold_pub, self.nudge_pub, self.event_pub,
                                   *self.state_pubs.values(), self.frame_pub],
                       lock=self.lock, sender=self.sender)
+
+    def write_checkpoint(self) -> None:
+        """The trace so far (from the checkpoint thread): rows below the current tick are final, and so
+        are q, v at it (the step wrote them before moving the tick on)."""
+        write_trace(self.checkpoint_path, core=self.core, tick_wall=self.tick_wall, rejects=dict(self.rejects.counts),
+                    extra={"latency": np.asarray(self.latencies[:])}, upto=self.core.tick, final=False)
 
     def write_trace(self, path: Path) -> None:
         extra = {"latency": np.asarray(self.latencies)}
@@ -280,26 +313,68 @@ class PlantShell:
         self.rejects.flush()
 
 
-def wait_recorded(recorded: threading.Event, *, presence: Presence, stop: threading.Event, timeout_s: float) -> None:
+def wait_recorded(recorded: threading.Event, *, presence: Presence, stop: threading.Event, absent_s: float) -> None:
     """Wait until the recorder holds every frame (the last ones may still be queued in Zenoh, and a
-    session closed on them drops them), while it is there, at most ``timeout_s``."""
-    deadline = time.monotonic() + timeout_s
+    session closed on them drops them; a restarted recorder asks for the frames it missed).
+
+    No bound while the recorder is there, however slow (a starved host); one of ``absent_s`` while
+    it is away, which a restart takes less than."""
+    away_since: float | None = None
     while not recorded.wait(0.1):  # the event is the synchronization; the timeout re-checks the bounds
-        why = ("stop requested" if stop.is_set() else "the recorder is gone" if not presence.has(("recorder", None))
-               else f"no word within {timeout_s:g} s" if time.monotonic() > deadline else None)
+        if presence.has(("recorder", None)):
+            away_since = None
+        elif away_since is None:
+            away_since = time.monotonic()
+        why = ("stop requested" if stop.is_set() else f"the recorder has been away for {absent_s:g} s"
+               if away_since is not None and time.monotonic() - away_since > absent_s else None)
         if why:
             log.warning("plant: closing before the recorder confirmed every frame (%s); it reports any it lacks", why)
             return
 
 
+class TraceCheckpoint:
+    """The trace so far, written now and then from a thread of its own while the plant runs: if the
+    plant is killed, the orchestrator still has every state up to the last checkpoint (``final`` is
+    0 in it). The plant's own last write replaces it.
+
+    A write every ``period_s``, and never more than ``share`` of the wall time: after a write that
+    took w seconds the next waits at least w / share.
+    """
+
+    def __init__(self, *, write, period_s: float = 1.0, share: float = 0.05) -> None:
+        self.write, self.period_s, self.share = write, period_s, share
+        self.closing = threading.Event()
+        self.thread = threading.Thread(target=self._run, name="plant-checkpoint", daemon=True)
+
+    def start(self) -> None:
+        self.thread.start()
+
+    def close(self) -> None:
+        """No more checkpoints (returns once a write under way is done)."""
+        self.closing.set()
+        if self.thread.is_alive():
+            self.thread.join()
+
+    def _run(self) -> None:
+        wait = self.period_s
+        while not self.closing.wait(wait):  # a period, not a synchronization
+            started = time.monotonic()
+            try:
+                self.write()  # rows below the current tick are final, and so are q, v at it
+            except OSError as exc:
+                log.warning("plant: cannot write a trace checkpoint (%s); trying again later", exc)
+            wait = max(self.period_s, (time.monotonic() - started) / self.share)
+
+
 def write_trace(path: Path, *, core: PlantCore, tick_wall: np.ndarray, rejects: dict[str, int],
-                extra: dict[str, np.ndarray] | None = None) -> None:
-    """The time axis t_k = k dt [s], states up to the last completed tick, controls, liveness and per-tick
-    wall times (atomic write), the agents' coupled errors E_i (eq. 7);
+                extra: dict[str, np.ndarray] | None = None, upto: int | None = None, final: bool = True) -> None:
+    """The time axis t_k = k dt [s], states up to the last completed tick (or ``upto``), controls,
+    liveness and per-tick wall times (atomic write), the agents' coupled errors E_i (eq. 7);
     the control latencies (state of tick k out -> control for k in) and, on the realtime clock,
-    each step's lateness [s]."""
-    k = core.tick
+    each step's lateness [s]. ``final`` is 1 in the plant's last write, 0 in a checkpoint."""
+    k = core.tick if upto is None else upto
     arrays = dict(t=np.arange(k + 1) * core.dt, q=core.q[: k + 1], v=core.v[: k + 1], tau=core.tau[:k], E=core.E[:k],
                   tick_wall=tick_wall[: k + 1], alive=core.alive[: k + 1], controlled=core.controlled[: k + 1],
-                  ticks=np.array(core.ticks), rejected=np.array(sum(rejects.values())), **(extra or {}))
+                  ticks=np.array(core.ticks), rejected=np.array(sum(rejects.values())), final=np.array(int(final)),
+                  **(extra or {}))
     write_atomic(path, lambda f: np.savez(f, **arrays))  # a full disk: OutputError, no temporary file left

@@ -8,6 +8,8 @@ import threading
 import time
 from datetime import timedelta
 
+import numpy as np
+
 from swarmcore.batchcodec import decode_frame
 from swarmcore.codec import decode_event, decode_summary, run_tag
 from swarmcore.keys import Keys
@@ -20,8 +22,21 @@ from swarmcore.transport import Transport, direct, open_session
 log = logging.getLogger(__name__)
 NICENESS = 10  # [nice] once joined; per process group (see swarmcore.process.lower_priority)
 FLUSH_PERIOD_S = 0.5  # [s] how often received frames are written
-DRAIN_TIMEOUT_S = 5.0  # [s] after the summary, how long to wait for frames still in flight
 VIEWER_FLUSH_TIMEOUT_S = 10.0  # [s] at the end, for a live viewer to take the rest (the file does not wait)
+DRAIN_TIMEOUT_S = 5.0  # [s] after the summary, with the plant gone, how long to wait for frames still in flight
+RESEND_CHUNK = 500  # frames asked of the plant per query (its limit)
+RESEND_TIMEOUT_S = 60.0  # [s] one re-send query; a starved plant may be slow, and a gap is asked again
+
+
+def spans(ticks: list[int], *, limit: int) -> list[tuple[int, int]]:
+    """Sorted ticks as (first, last) runs of consecutive ticks, none longer than ``limit``."""
+    out: list[tuple[int, int]] = []
+    for k in sorted(ticks):
+        if out and k == out[-1][1] + 1 and k - out[-1][0] < limit:
+            out[-1] = (out[-1][0], k)
+        else:
+            out.append((k, k))
+    return out
 
 
 def sinks_for(spec: RecorderSpec):
@@ -47,6 +62,7 @@ def close_recording(rec, *, viewer_url: str | None) -> None:
 def run_recorder(*, run: str, transport: Transport, stop: threading.Event, spec_timeout_s: float = 30.0) -> int:
     """Record the run until its summary arrives (or ``stop``); returns 0 if no tick is missing."""
     import rerun as rr
+    import zenoh
 
     from recorder.layout import default_blueprint
     from recorder.writer import RunWriter
@@ -104,16 +120,36 @@ def run_recorder(*, run: str, transport: Transport, stop: threading.Event, spec_
             for event in new_events:
                 writer.write_event(event)
 
-        done_at: float | None = None
+        def ask_again(ticks: list[int]) -> None:
+            """Frames the plant sent while this recorder was not there (a restart), or lost: ask for them."""
+            for first, last in spans(ticks, limit=RESEND_CHUNK):
+                log.info("recorder: asking the plant again for ticks %d-%d", first, last)
+                for reply in session.get(f"{keys.resend()}?from={first};to={last}", timeout=RESEND_TIMEOUT_S,
+                                         consolidation=zenoh.ConsolidationMode.NONE):
+                    if reply.ok is not None:
+                        on_frame(reply.ok)
+                    if stop.is_set():
+                        return
+                drain()
+
+        frame_at = time.monotonic()  # when a new tick last came in
         recorded = None  # token: every frame is in, the plant may close (its last frames were in flight)
         while not stop.is_set():
             stop.wait(FLUSH_PERIOD_S)
+            before = int(writer.seen.sum())
             drain()
-            if recorded is None and not writer.ticks_missing():
+            if int(writer.seen.sum()) > before:
+                frame_at = time.monotonic()
+            missing = writer.ticks_missing()
+            plant_here = presence.has(("plant", None))
+            newest = int(np.flatnonzero(writer.seen)[-1]) if writer.seen.any() else -1
+            gaps = [k for k in missing if k < newest or summary]  # in-order delivery: below the newest, lost
+            if gaps and plant_here:
+                ask_again(gaps)
+                missing = writer.ticks_missing()
+            if recorded is None and not missing:
                 recorded = session.liveliness().declare_token(keys.recorded())
-            if summary and done_at is None:
-                done_at = time.monotonic()
-            if done_at is not None and (not writer.ticks_missing() or time.monotonic() - done_at > DRAIN_TIMEOUT_S):
+            if summary and (not missing or (not plant_here and time.monotonic() - frame_at > DRAIN_TIMEOUT_S)):
                 break
         drain()
         if summary:
@@ -121,6 +157,8 @@ def run_recorder(*, run: str, transport: Transport, stop: threading.Event, spec_
             for event in summary[-1].get("events", []):  # events from before the recorder subscribed
                 writer.write_event(event)  # (launch, early joins) are in the summary
         missing = writer.ticks_missing()
+        session.put(keys.recording(), json.dumps({"missing": missing, "ticks": scenario.swarm.ticks,
+                                                  "path": spec.path}))
         for handle in [alive, recorded, *subs, watcher]:
             if handle is not None:
                 handle.undeclare()

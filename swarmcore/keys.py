@@ -94,6 +94,14 @@ class Keys:
     def recorded(self) -> str:
         return f"{self.root}/recorded"
 
+    def resend(self) -> str:
+        """The plant's queryable: frames again, ``from=a;to=b`` (a recorder that missed them)."""
+        return f"{self.root}/resend"
+
+    def recording(self) -> str:
+        """The recorder's last word: which ticks its recording lacks (JSON)."""
+        return f"{self.root}/recording"
+
     def eventlog(self) -> str:
         return f"{self.root}/eventlog"
 

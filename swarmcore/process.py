@@ -104,7 +104,13 @@ def fetch_spec(session, *, key: str, presence: Presence, parse: Callable[[bytes]
             if reply.ok is not None:
                 return parse(reply.ok.payload.to_bytes())
             if reply.err is not None:
-                raise ConfigError(reply.err.payload.to_bytes().decode("utf-8", "replace"))
+                message = reply.err.payload.to_bytes().decode("utf-8", "replace")
+                if message.strip().lower() == "timeout":
+                    # Zenoh's own error for a query unanswered in time (a starved host, a slow
+                    # orchestrator): not the orchestrator's answer; ask again until the deadline
+                    log.info("spec query for %s timed out; asking again (%.0f s left)", key, left)
+                    continue
+                raise ConfigError(message)
     raise RunError(f"no spec at {key} within {timeout_s:g} s: is the orchestrator of this run reachable?")
 
 

@@ -103,16 +103,16 @@ def all_stopped(kids, timeout_s: float, what: str) -> None:
         raise AssertionError(f"{exc}: still running {[cmdline(k) for k in kids if is_running(k)]}") from None
 
 
-@pytest.mark.parametrize("signum,status", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
-def test_signal_to_orchestrator_stops_every_child(tmp_path, signum, status):
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_signal_to_orchestrator_stops_every_child(tmp_path, signum):
     with long_run(tmp_path, robots=4) as (proc, kids):
         assert len(kids) == 6  # plant, recorder, 4 agents
         proc.send_signal(signum)
         out, err = wait_exit(proc, timeout=60)
-        assert proc.returncode == status, err
+        assert proc.returncode == 130, err
         all_stopped(kids, 20.0, "children to stop")
         assert "interrupted" in err and "Traceback" not in err
-        assert not (tmp_path / "run" / "summary.json").exists()
+        assert json.loads((tmp_path / "run" / "summary.json").read_text())["status"] == "interrupted"
 
 
 def test_child_crash_is_reported_and_cleaned_up(tmp_path):
@@ -123,7 +123,7 @@ def test_child_crash_is_reported_and_cleaned_up(tmp_path):
         assert proc.returncode == 1
         assert "agent-3" in err and "-9" in err and len(err.strip().splitlines()) <= 2
         all_stopped(kids, 20.0, "children to stop")
-        assert (tmp_path / "run" / "FAILED").exists() and not (tmp_path / "run" / "summary.json").exists()
+        assert json.loads((tmp_path / "run" / "summary.json").read_text())["status"] == "failed"
 
 
 def test_orchestrator_killed_takes_children_with_it(tmp_path):

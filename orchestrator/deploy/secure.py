@@ -40,8 +40,8 @@ def access_policy(*, root: str, robots: int) -> dict:
     Each identity may subscribe and query anywhere under ``root``; what it may *send* is:
 
     - orchestrator: everything (it serves the specs and releases the fault holds);
-    - plant: the states, progress, frames, holds, nudges and its own events and token;
-    - recorder: its own events and token;
+    - plant: the states, progress, frames (also re-sent, as replies), holds, nudges and its own events and token;
+    - recorder: its own events, its report (which ticks it lacks) and token;
     - robot-i: robot i's coupled and control messages, its events and its tokens.
     """
     r = root
@@ -52,10 +52,11 @@ def access_policy(*, root: str, robots: int) -> dict:
         "plant": (["ingress"], ("put", "delete"), [f"{r}/robot/*/state", f"{r}/progress", f"{r}/frame",
                                                    f"{r}/event/plant", f"{r}/hold", f"{r}/nudge"]),
         "plant-tokens": (["ingress"], ("liveliness_token", "reply"), [f"{r}/alive/plant"]),
-        "recorder": (["ingress"], ("put", "delete"), [f"{r}/event/recorder"]),
+        "plant-resend": (["ingress"], ("declare_queryable", "reply"), [f"{r}/resend"]),
+        "recorder": (["ingress"], ("put", "delete"), [f"{r}/event/recorder", f"{r}/recording"]),
         "recorder-tokens": (["ingress"], ("liveliness_token", "reply"), [f"{r}/alive/recorder", f"{r}/recorded"]),
     }
-    grants = {"orchestrator": ["orchestrator"], "plant": ["plant", "plant-tokens"],
+    grants = {"orchestrator": ["orchestrator"], "plant": ["plant", "plant-tokens", "plant-resend"],
               "recorder": ["recorder", "recorder-tokens"]}
     for i in range(1, robots + 1):
         rules[f"robot-{i}"] = (["ingress"], ("put", "delete"),

@@ -1,0 +1,132 @@
+"""Every way a run ends writes summary.json: its status and reason, the per-robot metrics over the
+ticks that ran, and the exit status that goes with it. The states up to the last tick are checked
+against the in-process reference of the same scenario (lock-step runs equal it bit for bit)."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import signal
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from orchestrator.ending import EXIT_STATUS
+from swarmcore.scenario import load_scenario
+from swarmcore.simulation import simulate
+from tests.conftest import ROOT, small_scenario_text
+from tests.procs import children_of, cmdline, is_running, kill_all, wait_until
+
+pytestmark = pytest.mark.integration
+
+
+@contextlib.contextmanager
+def long_run(tmp_path, *, robots: int = 4, extra: tuple[str, ...] = ()):
+    """A run far longer than the test through the CLI; yields (process, children) once the plant has
+    checkpointed its trace (about a second after tick 0). Nothing of the run survives the test."""
+    scenario = tmp_path / "long.toml"
+    scenario.write_text(small_scenario_text(robots=robots, duration=60.0))
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "run", str(scenario), "--out", str(out),
+                             "--no-progress", *extra], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    try:
+        wait_until(lambda: (out / "trace.npz").exists(), 60, "the plant's first trace checkpoint")
+        yield proc, children_of(proc.pid)
+    finally:
+        kill_all(children_of(proc.pid))
+        proc.kill()
+        proc.communicate()
+
+
+def finish(proc, timeout=60):
+    try:
+        return proc.communicate(timeout=timeout)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+
+
+def child(kids, needle: str) -> int:
+    return next(k for k in kids if needle in cmdline(k))
+
+
+def summary_of(tmp_path, proc, err) -> dict:
+    path = tmp_path / "run" / "summary.json"
+    assert path.exists(), err
+    summary = json.loads(path.read_text())
+    assert proc.returncode == EXIT_STATUS[summary["status"]], (proc.returncode, summary["status"], err)
+    assert "Traceback" not in err
+    return summary
+
+
+def assert_trace_is_the_reference(tmp_path, summary) -> None:
+    """The summary covers ticks 0..ticks_run, and its final positions are the reference's at that tick."""
+    k = summary["ticks_run"]
+    assert 0 < k < summary["ticks"]
+    reference = simulate(load_scenario(tmp_path / "long.toml"))
+    final = np.array([row["final_position"] for row in summary["per_robot"]])
+    assert np.allclose(final, reference.q[k], rtol=0, atol=1e-9)
+    with np.load(tmp_path / "run" / "trace.npz") as trace:
+        assert len(trace["q"]) == k + 1 and np.allclose(trace["q"], reference.q[: k + 1], rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_to_the_orchestrator_ends_interrupted_with_a_summary(tmp_path, signum):
+    with long_run(tmp_path) as (proc, kids):
+        proc.send_signal(signum)
+        out, err = finish(proc)
+        summary = summary_of(tmp_path, proc, err)
+        assert proc.returncode == 130 and summary["status"] == "interrupted"
+        assert summary["reason"] == f"interrupted by {signal.Signals(signum).name}"
+        assert_trace_is_the_reference(tmp_path, summary)
+        wait_until(lambda: not [k for k in kids if is_running(k)], 3, "every child to stop")
+
+
+def test_the_plant_killed_ends_failed_with_the_ticks_it_checkpointed(tmp_path):
+    with long_run(tmp_path) as (proc, kids):
+        os.kill(child(kids, " plant "), signal.SIGKILL)
+        out, err = finish(proc)
+        summary = summary_of(tmp_path, proc, err)
+        assert summary["status"] == "failed" and summary["reason"].startswith("plant (pid")
+        assert "-9" in summary["reason"] and "plant" in err and len(err.strip().splitlines()) <= 2
+        assert_trace_is_the_reference(tmp_path, summary)
+
+
+def test_every_robot_lost_ends_failed_with_a_summary(tmp_path):
+    with long_run(tmp_path, extra=("--tick-deadline", "1")) as (proc, kids):
+        for i in (1, 2, 3, 4):
+            os.kill(child(kids, f"--index {i} "), signal.SIGKILL)
+        out, err = finish(proc)
+        summary = summary_of(tmp_path, proc, err)
+        assert summary["status"] == "failed" and 0 < summary["ticks_run"] < summary["ticks"]
+        assert len(summary["per_robot"]) == 4
+
+
+def test_a_robot_lost_for_good_ends_with_a_summary_naming_it(tmp_path):
+    with long_run(tmp_path) as (proc, kids):
+        os.kill(child(kids, "--index 3 "), signal.SIGKILL)
+        out, err = finish(proc)
+        summary = summary_of(tmp_path, proc, err)
+        # failed while an undeclared loss stops the run, degraded once the swarm survives it
+        assert summary["status"] in ("failed", "degraded") and 0 < summary["ticks_run"]
+        assert "agent-3" in summary["reason"] or "robot 3 " in summary["reason"], summary["reason"]
+
+
+def test_a_realtime_run_past_a_bound_ends_degraded_naming_figure_and_bound(tmp_path):
+    from orchestrator import run
+    from orchestrator.ending import RealtimeBounds
+
+    path = tmp_path / "rt.toml"
+    path.write_text(small_scenario_text(robots=4, duration=0.5).replace("seed = 3", 'seed = 3\nclock = "realtime"'))
+    # no run holds the formation to 1e-12 m: the bound is passed whatever the host's load
+    result = run(path, out=tmp_path / "run", progress=False, record=False,
+                 realtime_bounds=RealtimeBounds(final_formation_error_m=1e-12))
+    summary = json.loads(result.summary_path.read_text())
+    assert summary["status"] == "degraded" and summary["ticks_run"] == summary["ticks"]
+    error = summary["survivors"]["final_formation_error"]
+    assert f"final_formation_error {error:.3g} m > bound 1e-12 m" in summary["warnings"]
+    assert summary["reason"].startswith(summary["warnings"][0])

@@ -1,0 +1,71 @@
+"""Losing the recorder, or starving the machine, never stops the experiment: the run goes on, a
+restarted recorder continues the same recording with the frames it missed sent again, and the
+recording holds every tick (checked against the summary by the recording's own reader)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import threading
+
+import pytest
+
+from tests.procs import children_of, cmdline, wait_until
+from tests.test_faults import assert_recording_complete
+
+pytestmark = pytest.mark.integration
+
+
+def kill_the_recorder_when(ready, *, out, times: int = 1) -> threading.Thread:
+    """A thread that SIGKILLs this run's recorder ``times`` times, each once ``ready(out)`` holds."""
+
+    def recorders() -> list[int]:
+        return [p for p in children_of(os.getpid()) if " recorder " in cmdline(p)]
+
+    def work() -> None:
+        killed: set[int] = set()
+        for _ in range(times):
+            wait_until(lambda: ready(out) and [p for p in recorders() if p not in killed], 60, "a recorder to kill")
+            victim = next(p for p in recorders() if p not in killed)
+            os.kill(victim, signal.SIGKILL)
+            killed.add(victim)
+
+    thread = threading.Thread(target=work, daemon=True)
+    thread.start()
+    return thread
+
+
+def checkpointed(out) -> bool:
+    return (out / "trace.npz").exists()
+
+
+def test_a_killed_recorder_is_restarted_and_the_recording_is_complete(swarm):
+    scenario = swarm.scenario({"swarm": {"robots": 4, "dt": 0.005, "duration": 12.0, "seed": 3},
+                               "formation": {"angle_offset": 9.0}, "initial": {"position_noise": 0.05}})
+    out = swarm.directory / "run-1"
+    killer = kill_the_recorder_when(checkpointed, out=out, times=2)
+    result = swarm.run(scenario)
+    killer.join(timeout=5)
+    assert not killer.is_alive()
+    assert result.summary["status"] == "completed", result.summary["warnings"]
+    kinds = [e["kind"] for e in result.events]
+    assert kinds.count("recorder-lost") == 2 and kinds.count("recorder-restarted") == 2
+    assert_recording_complete(result)
+
+
+def test_a_starved_machine_slows_the_run_but_every_frame_is_recorded(swarm):
+    scenario = swarm.scenario({"swarm": {"robots": 5, "dt": 0.005, "duration": 2.0, "seed": 3},
+                               "formation": {"angle_offset": 9.0}, "initial": {"position_noise": 0.05}})
+    quiet = swarm.run(scenario, name="quiet")
+    load = subprocess.Popen(["stress-ng", "--pipe", "16", "--cpu", "4", "--timeout", "300s", "--quiet"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        loaded = swarm.run(scenario, name="loaded")
+    finally:
+        os.killpg(load.pid, signal.SIGTERM)
+        load.wait(timeout=30)
+    assert loaded.summary["status"] == "completed", loaded.summary["warnings"]
+    assert loaded.summary["timing"]["ticks_per_s"] < quiet.summary["timing"]["ticks_per_s"]
+    assert_recording_complete(loaded)
+    assert loaded.summary["per_robot"] == quiet.summary["per_robot"]  # lock-step: the same run, only slower
