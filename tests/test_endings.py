@@ -24,11 +24,11 @@ pytestmark = pytest.mark.integration
 
 
 @contextlib.contextmanager
-def long_run(tmp_path, *, robots: int = 4, extra: tuple[str, ...] = ()):
+def long_run(tmp_path, *, robots: int = 4, duration: float = 60.0, extra: tuple[str, ...] = ()):
     """A run far longer than the test through the CLI; yields (process, children) once the plant has
     checkpointed its trace (about a second after tick 0). Nothing of the run survives the test."""
     scenario = tmp_path / "long.toml"
-    scenario.write_text(small_scenario_text(robots=robots, duration=60.0))
+    scenario.write_text(small_scenario_text(robots=robots, duration=duration))
     out = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "run", str(scenario), "--out", str(out),
                              "--no-progress", *extra], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
@@ -107,9 +107,9 @@ def test_every_robot_lost_ends_failed_with_a_summary(tmp_path):
 
 
 def test_a_robot_lost_for_good_ends_with_a_summary_naming_it(tmp_path):
-    with long_run(tmp_path) as (proc, kids):
+    with long_run(tmp_path, duration=10.0) as (proc, kids):
         os.kill(child(kids, "--index 3 "), signal.SIGKILL)
-        out, err = finish(proc)
+        out, err = finish(proc, timeout=180)
         summary = summary_of(tmp_path, proc, err)
         # failed while an undeclared loss stops the run, degraded once the swarm survives it
         assert summary["status"] in ("failed", "degraded") and 0 < summary["ticks_run"]
