@@ -32,6 +32,7 @@ from swarmcore.transport import Transport, direct, open_session
 log = logging.getLogger(__name__)
 TRACE_FILE = "trace.npz"
 RECORDER_ABSENT_S = 30.0  # [s] at the end, how long the recorder may be away (restarting) before the plant closes
+RECORDED_WAIT_S = 300.0  # [s] at the end, longest wait for the recorder's confirmation (it then reports what it lacks)
 RESEND_MAX_FRAMES = 500  # frames re-sent per query
 
 
@@ -288,7 +289,8 @@ class PlantShell:
             checkpoint.close()
         self.put_progress(core.tick)
         if self.spec.record and core.done:
-            wait_recorded(self.recorded, presence=self.presence, stop=stop, absent_s=RECORDER_ABSENT_S)
+            wait_recorded(self.recorded, presence=self.presence, stop=stop, absent_s=RECORDER_ABSENT_S,
+                          timeout_s=RECORDED_WAIT_S)
         return failure
 
     def close(self, *, watchers: list) -> None:
@@ -313,20 +315,23 @@ class PlantShell:
         self.rejects.flush()
 
 
-def wait_recorded(recorded: threading.Event, *, presence: Presence, stop: threading.Event, absent_s: float) -> None:
+def wait_recorded(recorded: threading.Event, *, presence: Presence, stop: threading.Event, absent_s: float,
+                  timeout_s: float) -> None:
     """Wait until the recorder holds every frame (the last ones may still be queued in Zenoh, and a
     session closed on them drops them; a restarted recorder asks for the frames it missed).
 
-    No bound while the recorder is there, however slow (a starved host); one of ``absent_s`` while
-    it is away, which a restart takes less than."""
+    At most ``timeout_s`` (long: a starved recorder is slow), and ``absent_s`` while it is away
+    (a restart takes less). The recorder reports whatever it still lacks then."""
     away_since: float | None = None
+    deadline = time.monotonic() + timeout_s
     while not recorded.wait(0.1):  # the event is the synchronization; the timeout re-checks the bounds
         if presence.has(("recorder", None)):
             away_since = None
         elif away_since is None:
             away_since = time.monotonic()
         why = ("stop requested" if stop.is_set() else f"the recorder has been away for {absent_s:g} s"
-               if away_since is not None and time.monotonic() - away_since > absent_s else None)
+               if away_since is not None and time.monotonic() - away_since > absent_s
+               else f"no word within {timeout_s:g} s" if time.monotonic() > deadline else None)
         if why:
             log.warning("plant: closing before the recorder confirmed every frame (%s); it reports any it lacks", why)
             return

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import logging
+import struct
 import threading
 import time
 from datetime import timedelta
@@ -20,6 +21,7 @@ from swarmcore.specs import RecorderSpec
 from swarmcore.transport import Transport, direct, open_session
 
 log = logging.getLogger(__name__)
+PROGRESS = struct.Struct("<Id")  # tick, wall time: the plant's progress (plant/runtime.py sends it)
 NICENESS = 10  # [nice] once joined; per process group (see swarmcore.process.lower_priority)
 FLUSH_PERIOD_S = 0.5  # [s] how often received frames are written
 VIEWER_FLUSH_TIMEOUT_S = 10.0  # [s] at the end, for a live viewer to take the rest (the file does not wait)
@@ -103,7 +105,15 @@ def run_recorder(*, run: str, transport: Transport, stop: threading.Event, spec_
                 with lock:
                     summary.append(doc)
 
+        sent: list[int] = [-1]  # the plant's progress: ticks below it are complete, their frames sent
+
+        def on_progress(sample) -> None:
+            data = sample.payload.to_bytes()
+            if len(data) == PROGRESS.size:
+                sent[0] = max(sent[0], PROGRESS.unpack(data)[0])
+
         subs = [session.declare_subscriber(keys.frame(), direct(on_frame)),
+                session.declare_subscriber(keys.progress(), on_progress),
                 session.declare_subscriber(keys.eventlog(), on_event),
                 session.declare_subscriber(keys.summary(), on_summary)]
         alive = session.liveliness().declare_token(keys.alive("recorder"))
@@ -143,7 +153,10 @@ def run_recorder(*, run: str, transport: Transport, stop: threading.Event, spec_
             missing = writer.ticks_missing()
             plant_here = presence.has(("plant", None))
             newest = int(np.flatnonzero(writer.seen)[-1]) if writer.seen.any() else -1
-            gaps = [k for k in missing if k < newest or summary]  # in-order delivery: below the newest, lost
+            # in-order delivery: a tick below the newest frame is lost; one the plant's progress passed
+            # long ago (a second of progress reports) should be in by now
+            complete = max(newest, sent[0] - 1 if time.monotonic() - frame_at > 2.0 else -1)
+            gaps = [k for k in missing if k < complete or (summary and sent[0] >= 0)]
             if gaps and plant_here:
                 ask_again(gaps)
                 missing = writer.ticks_missing()
