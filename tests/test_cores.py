@@ -478,3 +478,33 @@ def test_a_link_moved_off_a_lost_robot_is_a_rewire_even_onto_a_nearer_one():
     step(core, 2, nxt=3)  # robot 3 is back while 4 is gone: 3 is nearer than 4, yet the link left a lost robot
     assert {k: core.events[-1][k] for k in ("kind", "lost", "to", "tick")} == {
         "kind": "rewired", "lost": 4, "to": 3, "tick": 2}
+
+
+class BadOutputLaw(ConsensusLaw):
+    """A plugin law with a broken control: by the sign of q, a non-finite tau, no LawOutput, a state not a tuple."""
+
+    name = "bad"
+
+    def control(self, *, ref, q, v, local, prev, next, state, dt):
+        if q < -1.0:
+            return LawOutput(tau=float("nan"), state=(), sync_error=0.0, coupled_error=0.0)
+        if q < 0.0:
+            return None
+        if q > 1.0:
+            return LawOutput(tau=0.0, state=5, sync_error=0.0, coupled_error=0.0)
+        return LawOutput(tau=0.0, state=(), sync_error=0.0, coupled_error=0.0)
+
+
+@pytest.mark.parametrize("qy, message", [
+    (-2.0, 'law "bad" returned a non-finite control [0.0, nan] for robot 2 at tick 1'),
+    (-0.5, 'law "bad" returned NoneType for robot 2 at tick 1: control() must return a LawOutput'),
+    (2.0, 'law "bad" returned a state of 5 for robot 2 at tick 1: it declares state_size = 0 (a tuple)'),
+])
+def test_a_law_output_that_is_not_a_finite_lawoutput_fails_the_run_in_one_line(qy, message):
+    core = AgentCore(index=2, robots=4, samples=[(REST, REST)] * 3, law=BadOutputLaw(), dt=0.01)
+    core.on_state(StateMsg(index=2, tick=1, q=(0.5, qy), v=(0.0, 0.0), prev=1, next=3, flags=FRESH))
+    core.on_coupled(CoupledMsg(index=1, tick=1, values=((0.0, 0.0), (0.0, 0.0))))
+    core.on_coupled(CoupledMsg(index=3, tick=1, values=((0.0, 0.0), (0.0, 0.0))))
+    with pytest.raises(LawError) as info:
+        core.try_control()
+    assert str(info.value) == message
