@@ -508,3 +508,19 @@ def test_a_law_output_that_is_not_a_finite_lawoutput_fails_the_run_in_one_line(q
     with pytest.raises(LawError) as info:
         core.try_control()
     assert str(info.value) == message
+
+
+def test_hold_on_a_side_never_heard_uses_the_agents_own_values_on_both_axes():
+    def first_control(flags: int, *, q) -> ControlMsg:
+        core = agent()
+        core.on_state(state(0, flags=flags, q=q))
+        core.on_coupled(coupled(3, 0, 0.0))
+        return core.try_control()
+
+    q = (0.25, 0.75)
+    assert first_control(PREV_HOLD, q=q) == first_control(PREV_DECOUPLE, q=q)
+    own = agent()
+    w = [values[0] for values in own.on_state(state(0, q=q)).values]  # the agent's own w per axis
+    own.on_coupled(CoupledMsg(index=1, tick=0, values=((w[0], 0.0, 0.0), (w[1], 0.0, 0.0))))
+    own.on_coupled(coupled(3, 0, 0.0))
+    assert first_control(PREV_HOLD, q=q).tau == own.try_control().tau
