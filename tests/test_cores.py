@@ -524,3 +524,12 @@ def test_hold_on_a_side_never_heard_uses_the_agents_own_values_on_both_axes():
     own.on_coupled(CoupledMsg(index=1, tick=0, values=((w[0], 0.0, 0.0), (w[1], 0.0, 0.0))))
     own.on_coupled(coupled(3, 0, 0.0))
     assert first_control(PREV_HOLD, q=q).tau == own.try_control().tau
+
+
+def test_losing_a_robot_whose_control_is_in_leaves_the_tick_waiting_for_the_others():
+    p = plant(n=3)
+    p.states()
+    p.on_control(control(1, 0))
+    assert not p.lose(1)  # robots 2 and 3 still missing
+    assert not p.on_control(control(2, 0)) and p.missing() == [3]
+    assert p.on_control(control(3, 0))
