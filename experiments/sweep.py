@@ -40,7 +40,7 @@ log = logging.getLogger(__name__)
 ROW_FILE = "row.json"  # in a cell's directory once it has finished
 PLAN_FILE = "sweep.json"  # in the sweep's directory: what it sweeps, to refuse resuming a different sweep
 FAILED = ("invalid", "failed", "error")  # statuses of cells that produced no result (run again on resume)
-# the others: "ok", "diverged" (non-finite states or errors), or a run summary's own status
+# the others: "completed", "diverged" (non-finite states or errors), or a run summary's own status
 DEFAULT_SETTLE_M = 1e-3  # [m] settling: every robot's position error below this to the end
 
 
@@ -146,7 +146,7 @@ def run_cell(cell: Cell, *, directory: Path, distributed: bool, settle_m: float)
     handler.setFormatter(logging.Formatter("%(levelname)s %(name)s: %(message)s"))
     logging.getLogger().addHandler(handler)
     scenario: Scenario | None = None
-    status, reason, summary, trajectory = "ok", "", {}, None
+    status, reason, summary, trajectory = "completed", "", {}, None
     try:
         scenario = load_scenario_with(cell.scenario, cell.overrides)
         if distributed:
@@ -158,7 +158,7 @@ def run_cell(cell: Cell, *, directory: Path, distributed: bool, settle_m: float)
             (directory / "run").mkdir()
             result = run_reference(scenario, out=directory / "run")
             summary, trajectory = result.summary, result.trajectory
-        status, reason = summary.get("status", "ok"), summary.get("reason", "")
+        status, reason = summary.get("status", "completed"), summary.get("reason", "")
     except RunInterrupted:
         raise  # the sweep stops; the cell has no row and runs again on resume
     except ConfigError as exc:
@@ -180,7 +180,7 @@ def run_cell(cell: Cell, *, directory: Path, distributed: bool, settle_m: float)
         row.update(summary_metrics(summary))
         row.update(extra["swarm"])
         bad = [k for k, v in row.items() if isinstance(v, float) and not np.isfinite(v)]
-        if status == "ok" and (summary.get("non_finite") or bad):
+        if status == "completed" and (summary.get("non_finite") or bad):
             status = row["status"] = "diverged"
             row["reason"] = "non-finite values: " + ", ".join(map(str, summary.get("non_finite") or bad))[:300]
         for per, more in zip(summary["per_robot"], extra["per_robot"]):

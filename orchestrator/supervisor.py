@@ -373,9 +373,12 @@ class Supervisor:
                 if child.name.split(".")[0] == "recorder":
                     self._recorder_lost(child)
                     continue
-                if child.name.startswith("agent-") and self.tick0_wall:
-                    if child.returncode != 0:  # (0: done with the run, or stopped cleanly: the plant says)
-                        self._agent_exited(child)  # a robot lost in the run: the plant and its neighbours go on
+                # an agent killed by a signal from outside is a robot lost in the run: the plant and its
+                # neighbours go on; one that exits with an error status reported a failure (e.g. its
+                # control law's), which fails the run with that message; 0: done, or stopped cleanly
+                if child.name.startswith("agent-") and self.tick0_wall and (child.returncode or 0) <= 0:
+                    if child.returncode != 0:
+                        self._agent_exited(child)
                     self.exits_seen.add(child.pid)
                     continue
                 if child is plant or child.returncode != 0:

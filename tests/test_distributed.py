@@ -115,15 +115,18 @@ def test_signal_to_orchestrator_stops_every_child(tmp_path, signum):
         assert json.loads((tmp_path / "run" / "summary.json").read_text())["status"] == "interrupted"
 
 
-def test_child_crash_is_reported_and_cleaned_up(tmp_path):
+def test_child_crash_is_a_lost_robot_and_the_run_ends_degraded(tmp_path):
+    """An agent SIGKILLed from outside, in a scenario with no faults: robot lost, the run goes on, exit 3."""
     with long_run(tmp_path, robots=4) as (proc, kids):
         victim = next(k for k in kids if "--index 3" in cmdline(k))
         os.kill(victim, signal.SIGKILL)
-        out, err = wait_exit(proc, timeout=60)
-        assert proc.returncode == 1
-        assert "agent-3" in err and "-9" in err and len(err.strip().splitlines()) <= 2
+        out, err = wait_exit(proc, timeout=600)
+        assert proc.returncode == 3, err
+        assert "agent-3" in err and "SIGKILL" in err
         all_stopped(kids, 20.0, "children to stop")
-        assert json.loads((tmp_path / "run" / "summary.json").read_text())["status"] == "failed"
+        summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+        assert summary["status"] == "degraded" and summary["ticks_run"] == summary["ticks"]
+        assert not summary["per_robot"][3 - 1]["alive"] and all(r["alive"] for r in summary["per_robot"] if r["index"] != 3)
 
 
 def test_orchestrator_killed_takes_children_with_it(tmp_path):

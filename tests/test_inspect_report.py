@@ -51,7 +51,9 @@ def inspections(runs):
 def test_inspect_equals_summary(runs, inspections, mode):
     result, ins = runs[mode], inspections[mode]
     on_disk = json.loads(result.summary_path.read_text())
-    assert ins.summary == on_disk
+    # all but the `recording` section, which the orchestrator adds once the recorder has closed the file
+    assert ins.summary == {k: v for k, v in on_disk.items() if k != "recording"}
+    assert on_disk["recording"] == {"missing_ticks": "", "recorder_restarts": 0}
     assert ins.robots == on_disk["robots"] == ROBOTS
     assert ins.ticks == on_disk["ticks"] + 1  # ticks 0..K
     assert ins.mode == mode and ins.dt == on_disk["dt"]

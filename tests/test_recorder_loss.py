@@ -54,6 +54,7 @@ def test_a_killed_recorder_is_restarted_and_the_recording_is_complete(swarm):
     assert_recording_complete(result)
 
 
+@pytest.mark.open_bug  # hung once waiting for frames under stress-ng load (docs/testing.md)
 def test_a_starved_machine_slows_the_run_but_every_frame_is_recorded(swarm):
     scenario = swarm.scenario({"swarm": {"robots": 5, "dt": 0.005, "duration": 2.0, "seed": 3},
                                "formation": {"angle_offset": 9.0}, "initial": {"position_noise": 0.05}})

@@ -75,7 +75,7 @@ def test_sweep_rows_hold_the_keys_and_metrics_computed_independently(tmp_path):
     axes = [parse_axis("control.beta=0.5,5"), parse_axis("swarm.seed=0:2"), parse_axis("initial.position_noise=0.01"),
             SHORT]
     result = sweep(scenarios=["paper"], axes=axes, out=tmp_path / "s", jobs=2, progress=False, settle_m=2e-3)
-    assert result.ran == 4 and [r["status"] for r in result.rows] == ["ok"] * 4
+    assert result.ran == 4 and [r["status"] for r in result.rows] == ["completed"] * 4
     assert [(r["control.beta"], r["swarm.seed"]) for r in result.rows] == [(0.5, 0), (0.5, 1), (5.0, 0), (5.0, 1)]
     for row in result.rows:
         scenario = load_scenario_with("paper", [parse_override(f"{k}={row[k]}") for k in
@@ -95,7 +95,7 @@ def test_sweep_rows_hold_the_keys_and_metrics_computed_independently(tmp_path):
     assert len(from_csv) == len(from_parquet) == 4
     for c, p, r in zip(from_csv, from_parquet, result.rows):
         assert float(c["integrated_formation_error"]) == p["integrated_formation_error"] == r["integrated_formation_error"]
-        assert c["status"] == p["status"] == "ok" and p["control.beta"] == r["control.beta"]
+        assert c["status"] == p["status"] == "completed" and p["control.beta"] == r["control.beta"]
     robots = pq.read_table(tmp_path / "s" / "robots.parquet").to_pylist()
     assert len(robots) == 4 * 20 and {r["robot"] for r in robots} == set(range(1, 21))
     first = [r for r in robots if r["cell"] == result.rows[0]["cell"]]
@@ -149,7 +149,7 @@ def test_distributed_sweep_equals_the_reference_sweep(tmp_path):
     axes = [parse_axis("control.mode=sync,nonsync"), parse_axis("swarm.robots=5"), SHORT]
     ref = sweep(scenarios=["paper"], axes=axes, out=tmp_path / "ref", progress=False, jobs=1)
     dist = sweep(scenarios=["paper"], axes=axes, out=tmp_path / "dist", distributed=True, progress=False)
-    assert [r["status"] for r in dist.rows] == ["ok", "ok"]
+    assert [r["status"] for r in dist.rows] == ["completed", "completed"]
     for d, r in zip(dist.rows, ref.rows):
         for key in ("max_formation_error", "integrated_formation_error", "integrated_position_error"):
             assert d[key] == pytest.approx(r[key], rel=1e-9, abs=1e-12)
@@ -189,14 +189,14 @@ def test_an_interrupted_sweep_keeps_its_finished_cells_and_resumes(tmp_path, sig
     assert 2 <= kept < 12
     again = swarm(*args, cwd=tmp_path)
     assert again.returncode == 0, again.stderr
-    assert f"12 cells ({12 - kept} run now): 12 ok" in again.stdout
+    assert f"12 cells ({12 - kept} run now): 12 completed" in again.stdout
 
 
 def test_a_diverging_cell_is_a_row_that_says_so(tmp_path):
     axes = [parse_axis("control.lambda=20,10000"), parse_axis("control.k_r=10000"), parse_axis("swarm.dt=0.05"),
             parse_axis("swarm.duration=2.0")]
     result = sweep(scenarios=["paper"], axes=axes, out=tmp_path / "s", jobs=1, progress=False)
-    assert [r["status"] for r in result.rows] == ["ok", "diverged"]
+    assert [r["status"] for r in result.rows] == ["completed", "diverged"]
     assert result.rows[1]["reason"].startswith("non-finite values: ")
 
 
@@ -206,7 +206,7 @@ def test_compare_policies_is_a_distributed_three_cell_sweep(tmp_path):
     assert r.returncode == 0, r.stderr
     rows = pq.read_table(tmp_path / "p" / "results.parquet").to_pylist()
     assert [row["policy.neighbour"] for row in rows] == ["rewire", "hold", "decouple"]
-    assert all(row["status"] == "ok" and row["robots_alive"] == 6 for row in rows)
+    assert all(row["status"] == "completed" and row["robots_alive"] == 6 for row in rows)
     with (tmp_path / "p" / "policies.csv").open() as f:
         table = list(csv.DictReader(f))
     assert [float(t["final_position_error"]) for t in table] == [row["survivors_final_position_error"] for row in rows]

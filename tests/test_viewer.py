@@ -47,7 +47,10 @@ def assert_complete(out, *, recording=None):
     ins = inspect_recording(recording or out / "recording.rrd")
     assert ins.ticks == summary["ticks"] + 1 and ins.missing_ticks() == {}
     if recording is None:
-        assert ins.summary == summary and ins.summary_difference() == 0.0
+        # the recording holds summary.json as it was before its `recording` section (missing ticks,
+        # restarts), which the orchestrator adds once the recorder has closed the file
+        assert ins.summary == {k: v for k, v in summary.items() if k != "recording"}
+        assert ins.summary_difference() == 0.0 and summary["recording"]["missing_ticks"] == ""
         verify = subprocess.run([str(viewer_binary()), "rrd", "verify", str(out / "recording.rrd")],
                                 capture_output=True, text=True, timeout=120)
         assert verify.returncode == 0, verify.stderr
