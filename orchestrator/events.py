@@ -14,15 +14,6 @@ from swarmcore.codec import encode_event
 log = logging.getLogger(__name__)
 
 
-def speaks_for_itself(event: dict[str, Any], source: str) -> bool:
-    """An agent's event is about its own robot: ``robot`` (if any) is the index in its key
-    ``event/agent/<i>`` (which ``--secure`` grants robot i alone). Plant and orchestrator events
-    name any robot."""
-    if not source.startswith("agent/") or "robot" not in event:
-        return True
-    return str(event["robot"]) == source.removeprefix("agent/")
-
-
 @dataclass
 class EventLog:
     """The run's event log (wall-clock offsets from launch, and the tick when known)."""

@@ -21,7 +21,6 @@ from orchestrator.deploy.hosts import HostPlan, load_hosts
 from orchestrator.deploy.layout import Layout, check_port_free
 from orchestrator.deploy.secure import RunSecrets
 from orchestrator.ending import RealtimeBounds
-from orchestrator.events import speaks_for_itself
 from orchestrator.interrupt import RunInterrupted, StopSignals
 from orchestrator.outdir import default_out_dir, prepare_out_dir
 from orchestrator.results import RunResult
@@ -36,7 +35,7 @@ from swarmcore.keys import Keys, check_run_id
 from swarmcore.scenario import Scenario, load_scenario, scenario_to_toml
 
 log = logging.getLogger(__name__)
-__all__ = ["run", "RunResult", "RunInterrupted", "speaks_for_itself", "VIEWERS"]
+__all__ = ["run", "RunResult", "RunInterrupted", "VIEWERS"]
 
 
 def run(scenario: Scenario | str | Path, *, out: Path | str | None = None, force: bool = False,

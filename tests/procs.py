@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
 
 from orchestrator.testing import process_running as is_running  # noqa: F401  (one definition, shared)
+from tests.conftest import ROOT
 
 
 def children_of(pid: int) -> list[int]:
@@ -47,3 +50,19 @@ def kill_all(pids: list[int]) -> None:
             os.kill(pid, 9)
         except ProcessLookupError:
             pass
+
+
+def start_cli(tmp_path, scenario, out, *extra):
+    """``swarm run SCENARIO --out OUT`` as a child process, its output piped (text)."""
+    return subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "run", str(scenario), "--out", str(out),
+                             "--no-progress", *extra], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+
+
+def wait_exit(proc, timeout=30):
+    """The process's (stdout, stderr) once it exits; killed if it has not within ``timeout`` [s]."""
+    try:
+        return proc.communicate(timeout=timeout)
+    finally:
+        if proc.poll() is None:
+            proc.kill()

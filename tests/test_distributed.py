@@ -6,8 +6,6 @@ import contextlib
 import json
 import os
 import signal
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -15,8 +13,8 @@ import pytest
 from orchestrator import run
 from experiments.reference import run_reference
 from swarmcore.scenario import load_scenario
-from tests.conftest import ROOT, small_scenario_text
-from tests.procs import children_of, cmdline, is_running, kill_all, wait_until
+from tests.conftest import small_scenario_text
+from tests.procs import children_of, cmdline, is_running, kill_all, start_cli, wait_exit, wait_until
 
 pytestmark = pytest.mark.integration
 
@@ -50,23 +48,9 @@ def test_distributed_equals_reference(tmp_path, mode):
                                                                "recorder.log"]
 
 
-def start_cli(tmp_path, scenario, out, *extra):
-    return subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "run", str(scenario), "--out", str(out),
-                             "--no-progress", *extra], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
-
-
 def started(out):
     log = out / "logs" / "plant.log"
     return log.exists() and "tick 0" in log.read_text()
-
-
-def wait_exit(proc, timeout=30):
-    try:
-        return proc.communicate(timeout=timeout)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
 
 
 def test_no_orphans_after_a_normal_run(tmp_path):

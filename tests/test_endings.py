@@ -8,8 +8,6 @@ import contextlib
 import json
 import os
 import signal
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -17,8 +15,8 @@ import pytest
 from orchestrator.ending import EXIT_STATUS
 from swarmcore.scenario import load_scenario
 from swarmcore.simulation import simulate
-from tests.conftest import ROOT, small_scenario_text
-from tests.procs import children_of, cmdline, is_running, kill_all, wait_until
+from tests.conftest import small_scenario_text
+from tests.procs import children_of, cmdline, is_running, kill_all, start_cli, wait_exit, wait_until
 
 pytestmark = pytest.mark.integration
 
@@ -30,9 +28,7 @@ def long_run(tmp_path, *, robots: int = 4, duration: float = 60.0, extra: tuple[
     scenario = tmp_path / "long.toml"
     scenario.write_text(small_scenario_text(robots=robots, duration=duration))
     out = tmp_path / "run"
-    proc = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "run", str(scenario), "--out", str(out),
-                             "--no-progress", *extra], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
+    proc = start_cli(tmp_path, scenario, out, *extra)
     try:
         wait_until(lambda: (out / "trace.npz").exists(), 60, "the plant's first trace checkpoint")
         yield proc, children_of(proc.pid)
@@ -40,14 +36,6 @@ def long_run(tmp_path, *, robots: int = 4, duration: float = 60.0, extra: tuple[
         kill_all(children_of(proc.pid))
         proc.kill()
         proc.communicate()
-
-
-def finish(proc, timeout=60):
-    try:
-        return proc.communicate(timeout=timeout)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
 
 
 def child(kids, needle: str) -> int:
@@ -78,7 +66,7 @@ def assert_trace_is_the_reference(tmp_path, summary) -> None:
 def test_a_signal_to_the_orchestrator_ends_interrupted_with_a_summary(tmp_path, signum):
     with long_run(tmp_path) as (proc, kids):
         proc.send_signal(signum)
-        out, err = finish(proc)
+        out, err = wait_exit(proc, timeout=60)
         summary = summary_of(tmp_path, proc, err)
         assert proc.returncode == 130 and summary["status"] == "interrupted"
         assert summary["reason"] == f"interrupted by {signal.Signals(signum).name}"
@@ -89,7 +77,7 @@ def test_a_signal_to_the_orchestrator_ends_interrupted_with_a_summary(tmp_path, 
 def test_the_plant_killed_ends_failed_with_the_ticks_it_checkpointed(tmp_path):
     with long_run(tmp_path) as (proc, kids):
         os.kill(child(kids, " plant "), signal.SIGKILL)
-        out, err = finish(proc)
+        out, err = wait_exit(proc, timeout=60)
         summary = summary_of(tmp_path, proc, err)
         assert summary["status"] == "failed" and summary["reason"].startswith("plant (pid")
         assert "-9" in summary["reason"] and "plant" in err and len(err.strip().splitlines()) <= 2
@@ -100,7 +88,7 @@ def test_every_robot_lost_ends_failed_with_a_summary(tmp_path):
     with long_run(tmp_path, extra=("--tick-deadline", "1")) as (proc, kids):
         for i in (1, 2, 3, 4):
             os.kill(child(kids, f"--index {i} "), signal.SIGKILL)
-        out, err = finish(proc)
+        out, err = wait_exit(proc, timeout=60)
         summary = summary_of(tmp_path, proc, err)
         assert summary["status"] == "failed" and 0 < summary["ticks_run"] < summary["ticks"]
         assert len(summary["per_robot"]) == 4
@@ -109,7 +97,7 @@ def test_every_robot_lost_ends_failed_with_a_summary(tmp_path):
 def test_a_robot_lost_for_good_ends_with_a_summary_naming_it(tmp_path):
     with long_run(tmp_path, duration=10.0) as (proc, kids):
         os.kill(child(kids, "--index 3 "), signal.SIGKILL)
-        out, err = finish(proc, timeout=180)
+        out, err = wait_exit(proc, timeout=180)
         summary = summary_of(tmp_path, proc, err)
         # failed while an undeclared loss stops the run, degraded once the swarm survives it
         assert summary["status"] in ("failed", "degraded") and 0 < summary["ticks_run"]

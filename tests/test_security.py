@@ -221,9 +221,15 @@ def test_access_policy_grants_each_identity_its_own_keys():
     ({"kind": "note"}, "agent/5", True),
 ])
 def test_an_agent_event_speaks_for_its_own_robot(event, source, kept):
-    from orchestrator.events import speaks_for_itself
+    """The speaker rule of the event decoder (other schema checks may still refuse an event)."""
+    from swarmcore.codec import DecodeError, decode_event, encode_event
 
-    assert speaks_for_itself(event, source) is kept
+    try:
+        decode_event(encode_event(event), robots=5, ticks=100, source=source)
+        speaks_for_itself = True
+    except DecodeError as exc:
+        speaks_for_itself = exc.reason != "speaker"
+    assert speaks_for_itself is kept
 
 
 def test_a_connection_flood_costs_a_secure_run_nothing(tmp_path):
