@@ -104,6 +104,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tick-deadline", type=float, default=None, metavar="S",
                    help="fail if one tick's controls take longer than this [s] (default 5; with --hosts "
                         "twice the lease plus 1 s)")
+    p.add_argument("--pace", type=float, default=None, metavar="FACTOR",
+                   help="release the lock-step ticks at FACTOR x real time, 0.01..100 (1: a simulated second "
+                        "per second, to watch live; default: as fast as they go); results are unchanged")
     p.add_argument("--chaos", type=int, default=None, metavar="SEED",
                    help="inject seeded random undeclared faults on the agents from outside (the scenario's "
                         "[chaos] table, or its defaults, with this seed; docs/faults.md)")
@@ -252,7 +255,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
                      record=not args.no_record, viewer=args.viewer, viewer_url=args.viewer_url,
                      viewer_bind=args.viewer_bind, web_port=args.web_port,
                      hosts=args.hosts, startup_timeout_s=args.startup_timeout, secure=args.secure,
-                     run_id=args.run_id, command=invoked_command())
+                     run_id=args.run_id, command=invoked_command(), pace=args.pace)
     except RunInterrupted as exc:
         print(f"swarm: {exc}; wrote {exc.result.summary_path}" if exc.result else f"swarm: {exc}", file=sys.stderr)
         return EXIT_STATUS[INTERRUPTED]

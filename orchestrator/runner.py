@@ -33,9 +33,11 @@ from swarmcore.laws.preflight import preflight
 from swarmcore.faults import Fault, Policy, ProcessFault
 from swarmcore.keys import Keys, check_run_id
 from swarmcore.scenario import Scenario, load_scenario, scenario_to_toml
+from swarmcore.tomltable import Range, check_flag
 
 log = logging.getLogger(__name__)
-__all__ = ["run", "RunResult", "RunInterrupted", "VIEWERS"]
+__all__ = ["run", "RunResult", "RunInterrupted", "VIEWERS", "PACE_RANGE"]
+PACE_RANGE = Range(low=0.01, high=100.0, unit="x real time")  # --pace: slow motion to fast forward
 
 
 def run(scenario: Scenario | str | Path, *, out: Path | str | None = None, force: bool = False,
@@ -43,7 +45,8 @@ def run(scenario: Scenario | str | Path, *, out: Path | str | None = None, force
         viewer_url: str | None = None, viewer_bind: str = "127.0.0.1", web_port: int | None = None, faults: list[Fault] | tuple[Fault, ...] | None = None,
         policy: Policy | None = None, tick_deadline_s: float | None = None, startup_timeout_s: float = 60.0,
         hosts: HostPlan | str | Path | None = None, secure: bool = False, run_id: str | None = None,
-        command: str | None = None, realtime_bounds: RealtimeBounds = RealtimeBounds()) -> RunResult:
+        command: str | None = None, realtime_bounds: RealtimeBounds = RealtimeBounds(),
+        pace: float | None = None) -> RunResult:
     """Run a scenario distributed: one plant process and one process per robot.
 
     Parameters
@@ -72,6 +75,9 @@ def run(scenario: Scenario | str | Path, *, out: Path | str | None = None, force
     command : how this machine's user starts swarm, for the printed commands of processes started by hand
         (default: this Python with ``-m orchestrator``; the command line passes what the user typed).
     realtime_bounds : on the realtime clock, the figures past which the run ends ``degraded``.
+    pace : release the lock-step ticks at ``pace`` x real time (1.0: a simulated second takes a
+        wall second), in :data:`PACE_RANGE`; default (None): as fast as they go. The results are the
+        same bit for bit (docs/recording.md, "Watching live").
 
     Returns
     -------
@@ -91,6 +97,8 @@ def run(scenario: Scenario | str | Path, *, out: Path | str | None = None, force
         raise ConfigError("--viewer needs the recorder: drop --no-record")
     if run_id is not None:
         check_run_id(run_id, flag="--run-id")
+    if pace is not None:
+        check_flag("--pace", pace, PACE_RANGE)
     if port is not None and hosts is not None:
         raise ConfigError("--port and --hosts: give one (the host file's [orchestrator] port sets the port)")
     if port is not None:
@@ -103,6 +111,9 @@ def run(scenario: Scenario | str | Path, *, out: Path | str | None = None, force
     if faults is not None or policy is not None:
         kept = scenario.faults if faults is None else ()
         scenario = replace(scenario, faults=()).with_faults((*kept, *(faults or ())), policy=policy)
+    if pace is not None and scenario.swarm.clock == "realtime":
+        raise ConfigError('--pace paces the lock-step clock; this scenario has clock = "realtime", which '
+                          "steps at real time already")
     n = scenario.swarm.robots
     layout = Layout.local(n, hub=port) if hosts is None else Layout.from_hosts(hosts, n)
     if hosts is not None:
@@ -140,7 +151,7 @@ def run(scenario: Scenario | str | Path, *, out: Path | str | None = None, force
             vault = RunSecrets(out_dir / "secrets", root=Keys(run_id).root, robots=n)
         job = Supervisor(run_id=run_id, vault=vault, scenario=scenario, stability=stability, out_dir=out_dir,
                    layout=layout, record=record, viewer_url=url, show_progress=progress,
-                   tick_deadline_s=tick_deadline_s, startup_timeout_s=startup_timeout_s, stop=stop,
+                   tick_deadline_s=tick_deadline_s, pace=pace, startup_timeout_s=startup_timeout_s, stop=stop,
                    command=command or shlex.join([sys.executable, "-m", "orchestrator"]), signals=signals,
                    realtime_bounds=realtime_bounds)
         return replace(job.execute(), viewer=live)

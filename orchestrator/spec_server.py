@@ -18,7 +18,7 @@ from swarmcore.trajectory import pack_reference
 
 def process_specs(*, scenario: Scenario, keys: Keys, layout: Layout, out_dir: Path, record: bool,
                   viewer_url: str | None, tick_deadline_s: float,
-                  hold_ticks: list[int]) -> dict[str, bytes]:
+                  hold_ticks: list[int], pace: float | None = None) -> dict[str, bytes]:
     """Every process's spec (JSON bytes) under its config key: one per agent, the plant, the recorder."""
     sc = scenario
     specs = {}
@@ -40,7 +40,7 @@ def process_specs(*, scenario: Scenario, keys: Keys, layout: Layout, out_dir: Pa
         tick_deadline_s=tick_deadline_s, record=record, neighbour_policy=sc.policy.neighbour,
         uncontrolled_policy=sc.policy.uncontrolled, brake=sc.policy.brake,
         hold_ticks=hold_ticks, clock=sc.swarm.clock,
-        max_control_age=sc.swarm.max_control_age).to_json()
+        max_control_age=sc.swarm.max_control_age, pace=pace).to_json()
     if record:
         toml = scenario_to_toml(sc)
         specs[keys.config("recorder")] = RecorderSpec(

@@ -61,6 +61,7 @@ class Supervisor:
     viewer_url: str | None  # the live viewer the recorder streams to, if any
     show_progress: bool
     tick_deadline_s: float
+    pace: float | None  # lock-step ticks at this factor of real time (None: as fast as they go)
     startup_timeout_s: float
     stop: threading.Event
     run_id: str
@@ -95,7 +96,7 @@ class Supervisor:
         self.server = SpecServer(keys=self.keys, robots=self.scenario.swarm.robots, specs=process_specs(
             scenario=self.scenario, keys=self.keys, layout=self.layout, out_dir=self.out_dir, record=self.record,
             viewer_url=self.viewer_url, tick_deadline_s=self.tick_deadline_s,
-            hold_ticks=self.executor.hold_ticks))
+            hold_ticks=self.executor.hold_ticks, pace=self.pace))
         self.events.echo = self.show_progress
         sc = self.scenario
         self.chaos = None if sc.chaos is None else ChaosDriver(

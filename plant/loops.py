@@ -35,8 +35,13 @@ class BarrierWatch:
     def watch(self) -> str | None:
         """Watch until tick K (None) or stop (None), or until the run must fail (why)."""
         plant = self.plant
+        gate = plant.gate
         while not (plant.finished.is_set() or plant.stop.is_set()):
-            plant.finished.wait(0.02)
+            if gate.active or gate.parked is not None:
+                if self.release_parked():
+                    continue
+            else:
+                plant.finished.wait(0.02)
             now = time.monotonic()
             if plant.holding:
                 failure = self.release_hold(plant.holding[0])
@@ -64,6 +69,23 @@ class BarrierWatch:
                 plant.put_progress(tick)
                 self.last_progress = now
         return None
+
+    def release_parked(self) -> bool:
+        """Paced or paused: release the parked tick when it may go (waits at most a poll period).
+        True while a tick is parked: a paused swarm is not a stalled one (no nudge, no deadline)."""
+        plant = self.plant
+        k = plant.gate.next_release(timeout_s=0.02, emit=plant.emit)
+        if k is not None:
+            with plant.lock:
+                items = plant.hold_or_publish_now()
+            plant.send(items)
+        elif plant.gate.parked is None:
+            return False  # waiting on the agents: the barrier's own checks below
+        now = self.last_change = time.monotonic()
+        if now - self.last_progress >= self.progress_period_s:
+            plant.put_progress(plant.core.tick)
+            self.last_progress = now
+        return True
 
     def release_hold(self, k: int) -> str | None:
         """Tick ``k`` is held: wait for the orchestrator's go, apply who is gone or back, release the agents."""
@@ -115,15 +137,38 @@ def realtime_loop(*, plant: PlantShell, progress_period_s: float) -> np.ndarray:
             ordinary_thread_priority()  # closing, writing the trace: no business in the real-time class
 
 
+class WallClock:
+    """Deadlines on the wall clock: tick k is due at t0 + k period (monotonic seconds).
+
+    The realtime plant steps on it (period dt); a paced lock-step plant releases its ticks on it
+    (period dt / pace), and re-anchors it after a pause (:meth:`restart`)."""
+
+    def __init__(self, *, period_s: float) -> None:
+        self.period_s = period_s
+        self.t0 = time.monotonic()
+
+    def due(self, k: int) -> float:
+        """When tick ``k`` is due [monotonic s]."""
+        return self.t0 + k * self.period_s
+
+    def wait_for(self, k: int, *, wait) -> float:
+        """Sleep with ``wait(seconds)`` until tick ``k`` is due; its lateness then [s]."""
+        deadline = self.due(k)
+        if (left := deadline - time.monotonic()) > 0:
+            wait(left)  # the clock itself: this is the period, not a synchronization
+        return max(0.0, time.monotonic() - deadline)
+
+    def restart(self, k: int) -> None:
+        """Tick ``k`` is due now, the ones after it a period apart (after a pause: no catching up)."""
+        self.t0 = time.monotonic() - k * self.period_s
+
+
 def clock_ticks(*, dt: float, ticks: int, wait) -> Iterator[tuple[int, float]]:
     """The wall clock of the realtime plant: yields (k, lateness [s]) at each deadline t0 + (k+1) dt,
     having slept with ``wait(seconds)`` (``stop.wait`` in the plant: a stop cuts the sleep short)."""
-    t0 = time.monotonic()
+    clock = WallClock(period_s=dt)
     for k in range(ticks):
-        deadline = t0 + (k + 1) * dt
-        if (left := deadline - time.monotonic()) > 0:
-            wait(left)  # the clock itself: this is the period, not a synchronization
-        yield k, max(0.0, time.monotonic() - deadline)
+        yield k, clock.wait_for(k + 1, wait=wait)
 
 
 def _clock(*, plant: PlantShell, progress_period_s: float) -> np.ndarray:

@@ -18,6 +18,7 @@ import numpy as np
 
 from plant.core import PlantCore
 from plant.loops import BarrierWatch, realtime_loop
+from plant.pacing import ReleaseGate
 from swarmcore.atomic import write_atomic
 from swarmcore.batchcodec import StateBatch, encode_frame
 from swarmcore.codec import Go, Kind, decode, decode_go, encode_event, encode_progress, encode_tick, run_tag
@@ -71,6 +72,7 @@ class PlantShell:
         self.core = PlantCore(spec)
         self.realtime = spec.clock == "realtime"
         self.hold_ticks = set(spec.hold_ticks)
+        self.gate = ReleaseGate(dt=spec.dt, pace=spec.pace)  # --pace, pause, step (lock-step only)
         self.lock = threading.Lock()
         self.finished = threading.Event()  # the last states are out
         self.recorded = threading.Event()  # the recorder holds every frame: only then may the last ones' session close
@@ -139,6 +141,13 @@ class PlantShell:
         return [(self.state_pubs[i], data) for i, data in self.last_states]
 
     def hold_or_publish(self) -> list:
+        """The next tick's states: parked for the main thread if the release gate is active (paced, paused),
+        else :meth:`hold_or_publish_now` (lock held)."""
+        if self.gate.active and self.gate.park(self.core.tick):
+            return []
+        return self.hold_or_publish_now()
+
+    def hold_or_publish_now(self) -> list:
         """At a fault tick, hold (ask the orchestrator for its go); else release the agents (lock held)."""
         if self.core.tick in self.hold_ticks and not self.core.done:
             self.holding.append(self.core.tick)

@@ -77,6 +77,7 @@ class PlantSpec:
     hold_ticks: list[int] = field(default_factory=list)  # ticks at which the orchestrator acts (faults)
     clock: str = "lockstep"  # or "realtime": the plant steps on the wall clock, holding the newest controls
     max_control_age: int = 4  # [ticks] realtime: an older newest control means the uncontrolled policy
+    pace: float | None = None  # lock-step: release ticks at this factor of real time (None: as fast as they go)
 
     def to_json(self) -> bytes:
         return json.dumps({"version": SPEC_VERSION, **asdict(self)}).encode()

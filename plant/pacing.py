@@ -1,0 +1,118 @@
+"""The lock-step plant's release gate: ticks paced at a factor of real time, paused, resumed, stepped.
+
+When a tick's barrier completes, the plant steps at once (the results do not depend on when the
+agents are released) and, if the gate is active, parks the new tick instead of publishing its
+states. The plant's main thread releases a parked tick when it is due on the pace's
+:class:`~plant.loops.WallClock` and the run is not paused. With no ``--pace`` and no pause the
+gate is inactive: the barrier's callback publishes directly, as it always did.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+
+from plant.loops import WallClock
+
+
+class ReleaseGate:
+    """When the agents may be released into the next tick (docs/recording.md, "Watching live").
+
+    Parameters
+    ----------
+    dt : the tick [s].
+    pace : ticks go out at ``pace`` x real time (tick k no earlier than k dt / pace after tick 0);
+        None: as fast as the barrier goes.
+
+    The barrier's callback calls :meth:`park` (the plant's lock held); commands (:meth:`pause`,
+    :meth:`resume`, :meth:`step`) come from a Zenoh callback; only the main thread releases
+    (:meth:`next_release`) and says what happened (``emit``).
+    """
+
+    def __init__(self, *, dt: float, pace: float | None) -> None:
+        self.clock = WallClock(period_s=dt / pace) if pace is not None else None
+        self.changed = threading.Condition()
+        self.active = self.clock is not None  # read unlocked on the hot path; a command sets it
+        self.parked: int | None = None  # the tick whose states wait for the main thread
+        self.paused = False
+        self.steps = 0  # ticks still to release while paused (a step command)
+        self.step_started = False  # the step's "stepping" event is out
+        self.command = 0  # sequence number of the command being carried out (in the events)
+        self.announced: int | None = None  # the tick a "paused" event was sent for
+        self.held = False  # a parked tick was held by a pause: the clock restarts at its release
+        self.resuming = False  # the next release ends a pause: a "resumed" event
+        self.anchored = False  # the clock starts at the first release
+
+    def park(self, k: int) -> bool:
+        """Tick ``k``'s states are ready (barrier callback): True if the main thread releases them."""
+        if not self.active:
+            return False
+        with self.changed:
+            self.parked = k
+            self.changed.notify_all()
+        return True
+
+    def pause(self, *, command: int) -> None:
+        """Hold the next tick (and every one after it) until :meth:`resume` or :meth:`step`."""
+        with self.changed:
+            self.active, self.paused, self.steps, self.command, self.announced = True, True, 0, command, None
+            self.resuming = False
+            self.changed.notify_all()
+
+    def resume(self, *, command: int) -> None:
+        """Release the held tick now, and go on at the pace (or as fast as the barrier goes)."""
+        with self.changed:
+            if self.paused:  # stays active: the next release goes through the main thread, which says so
+                self.paused, self.steps, self.resuming, self.command = False, 0, True, command
+                self.changed.notify_all()
+
+    def step(self, *, ticks: int, command: int) -> None:
+        """Paused: release ``ticks`` more ticks (at the pace, if any), then hold again."""
+        with self.changed:
+            if self.paused:
+                self.steps, self.step_started, self.command, self.announced = ticks, False, command, None
+                self.changed.notify_all()
+
+    def next_release(self, *, timeout_s: float, emit: Callable[[dict], None]) -> int | None:
+        """Wait up to ``timeout_s`` for a parked tick that may go now; that tick (no longer parked), or None.
+
+        ``emit`` says ``paused`` when a pause (or a step's end) holds a tick, ``stepping`` when a
+        step starts and ``resumed`` when a pause ends, each with the tick and the command's number.
+        """
+        end = time.monotonic() + timeout_s
+        with self.changed:
+            while True:
+                k = self.parked
+                if k is not None and self.paused and self.steps == 0:
+                    if self.announced != k:
+                        self.announced, self.held = k, True
+                        emit({"kind": "paused", "tick": k, "command": self.command})
+                elif k is not None:
+                    paced = self.clock is not None and self.anchored and not self.held
+                    due = self.clock.due(k) if paced else 0.0
+                    if due <= time.monotonic():
+                        return self._release(k, emit)
+                    end = min(end, due)
+                left = end - time.monotonic()
+                if left <= 0:
+                    return None
+                self.changed.wait(left)  # a park or a command notifies; else the tick's due time
+
+    def _release(self, k: int, emit: Callable[[dict], None]) -> int:
+        """Tick ``k`` goes out (``changed`` held)."""
+        self.parked = None
+        if self.paused:  # one tick of a step
+            if not self.step_started:
+                self.step_started = True
+                emit({"kind": "stepping", "tick": k, "ticks": self.steps, "command": self.command})
+            self.steps -= 1
+        if self.resuming:
+            self.resuming = False
+            emit({"kind": "resumed", "tick": k, "command": self.command})
+        if self.clock is not None and (self.held or not self.anchored):
+            self.clock.restart(k)  # from the first tick, and after a pause: no catching up
+        self.anchored, self.held = True, False
+        if not self.paused:
+            self.active = self.clock is not None
+        return k
