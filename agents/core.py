@@ -3,7 +3,9 @@
 At tick k the agent gets its state and its ring neighbours from the plant,
 publishes what its control law publishes (the paper's law: w_i, dw_i/dt and E_i),
 and once it holds both neighbours' values for tick k it asks the law for tau_i
-and its next state (docs/laws.md). Nothing here knows which law it runs.
+and its next state (docs/laws.md). Nothing here knows which law it runs, nor
+of faults: neighbour messages come through the receive filter
+(:mod:`agents.receive`), which has already chosen the one to use at each tick.
 
 A law is element-wise, so the agent calls it once per axis with plain floats:
 the same IEEE operations as the vectorised reference (the results are
@@ -22,9 +24,7 @@ from __future__ import annotations
 
 import math
 import operator
-from collections import Counter
 
-from agents.receive import ReceiveFaults
 from swarmcore.codec import ControlMsg, CoupledMsg, StateMsg
 from swarmcore.keys import ring_neighbours
 from swarmcore.laws.base import NEXT, PREV, Law, LawError, LawOutput
@@ -41,12 +41,11 @@ class AgentCore:
     """The state machine of one robot's controller."""
 
     def __init__(self, *, index: int, robots: int, samples: Samples, law: Law, dt: float,
-                 policy: str = "rewire", faults: ReceiveFaults = ReceiveFaults(),
-                 absorb_lost_integral: bool = True, realtime: bool = False) -> None:
+                 policy: str = "rewire", absorb_lost_integral: bool = True, realtime: bool = False) -> None:
         self.index, self.robots = index, robots
         self.realtime = realtime  # act on the newest data: no waiting for this tick's neighbour messages
         self.samples = samples  # robot i's reference [tick][axis] (swarmcore.trajectory)
-        self.law, self.dt, self.policy, self.faults = law, dt, policy, faults
+        self.law, self.dt, self.policy = law, dt, policy
         self.absorb_lost_integral = absorb_lost_integral  # False only to show what a naive rewire does
         self.links = (*ring_neighbours(index, robots), 0)  # prev, next, flags
         self.state: list[tuple] = [law.initial_state() for _ in AXES]  # the law's persistent state per axis
@@ -63,7 +62,6 @@ class AgentCore:
         self.gone: set[int] = set()  # robots heard lost (liveliness) and not linked to since
         self.released: dict[int, list[tuple]] = {}  # given back for a lost neighbour, until the rewire over it
         self.last_control_tick = -1
-        self.stats: Counter[str] = Counter()
         self.events: list[dict] = []  # reactions worth an event, drained by the shell
 
     @property
@@ -126,7 +124,7 @@ class AgentCore:
             current = self.last_control_tick + 1
             if self.realtime:  # a slow agent may be several ticks behind its neighbours: anchor on the state
                 current = max(current, (self.tick or 0) + 1)
-            if not current - self.faults.delay_ticks - 2 <= msg.tick <= current + 2:
+            if not current - 2 <= msg.tick <= current + 2:
                 return False  # a replay from the past or a message from the far future: never stored
         history = self.heard.setdefault(msg.index, {})
         history[msg.tick] = msg
@@ -220,11 +218,8 @@ class AgentCore:
                 return None
             msg = history[newest]
             return msg.values, newest == k
-        found = self.faults.lookup(history, k=k, side=side, stats=self.stats)  # the receive path's faults
-        if found is None:
-            return None
-        msg, fresh = found
-        return msg.values, fresh
+        msg = history.get(k)  # lock-step: tick k's (the receive filter, agents/receive.py, chose which)
+        return None if msg is None else (msg.values, True)
 
     def waiting_on(self) -> set[int]:
         """Neighbours whose message for the current tick is still missing (empty when not waiting)."""
@@ -279,7 +274,7 @@ class AgentCore:
                 held, x, y = shares.get(prev), ox.link_prev or none, oy.link_prev or none
                 shares[prev] = [x, y] if held is None else [tuple(map(_add, held[0], x)), tuple(map(_add, held[1], y))]
         self.last_control_tick = k
-        keep = k - max(self.faults.delay_ticks, 1)
+        keep = k - 1
         for history in self.heard.values():
             if len(history) > 4:  # now and then: the entries before ``keep`` are never looked up again
                 newest = max(history)

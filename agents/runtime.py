@@ -1,7 +1,9 @@
 """Agent process shell: Zenoh I/O around :class:`agents.core.AgentCore`.
 
 Hot-path callbacks (state, coupled) run on the Zenoh thread and only publish;
-subscribing to a new neighbour after a rewire is done by the main thread.
+a coupled message goes through the receive filter (:mod:`agents.receive`: loss
+and delay) on that same thread, straight into the core. Subscribing to a new
+neighbour after a rewire is done by the main thread.
 """
 
 from __future__ import annotations
@@ -13,13 +15,14 @@ import time
 from functools import partial
 
 from agents.core import AgentCore
-from agents.receive import ReceiveFaults
+from agents.receive import ReceiveFaults, ReceiveFilter
 from swarmcore.codec import Kind, decode, decode_tick, encode, encode_event, run_tag
 from swarmcore.keys import Keys, ring_neighbours
 from swarmcore.laws.base import LawError
 from swarmcore.liveliness import Member, Presence
 from swarmcore.process import Sender, fetch_spec, lower_priority, undeclare_all
 from swarmcore.rejects import RejectCounter
+from swarmcore.ring import FRESH
 from swarmcore.specs import AgentSpec
 from swarmcore.transport import Transport, direct, open_session
 
@@ -71,9 +74,9 @@ class AgentShell:
                                      delay=tuple(spec.delay) if spec.delay else None,
                                      seed=spec.seed, index=index)
         self.law = spec.control_law()
+        self.filter = ReceiveFilter(index=index, faults=faults)  # between the transport and the core
         self.core = AgentCore(index=index, robots=spec.robots, samples=spec.samples(), law=self.law,
-                              dt=spec.dt, policy=spec.neighbour_policy, faults=faults,
-                              realtime=spec.clock == "realtime")
+                              dt=spec.dt, policy=spec.neighbour_policy, realtime=spec.clock == "realtime")
         self.law_failure: LawError | None = None  # set by a callback whose law call raised
         if self.core.realtime:
             lower_priority(AGENT_NICE_REALTIME)  # the plant's clock comes first: a late step is a missed deadline
@@ -145,6 +148,8 @@ class AgentShell:
                 return
             try:
                 coupled = core.on_state(msg)
+                if coupled is not None:
+                    self.follow(fresh=bool(msg.flags & FRESH))
                 items = self.outbox(coupled, core.try_control() if coupled is not None else None)
             except LawError as exc:
                 self.fail(exc)
@@ -156,9 +161,19 @@ class AgentShell:
                                    width=self.law.published)
         if msg is None:
             return
+        core = self.core
         with self.lock:
-            if not self.core.on_coupled(msg):
+            given = self.filter.admit(msg)
+            if given is None:
                 self.rejects.count("tick")
+                return
+            taken = False
+            for m in given:
+                if core.on_coupled(m):
+                    taken = True
+                else:
+                    self.rejects.count("tick")
+            if not taken:
                 return
             try:
                 items = self.outbox(None, self.core.try_control())
@@ -166,6 +181,12 @@ class AgentShell:
                 self.fail(exc)
                 return
         self.sender.send(items)
+
+    def follow(self, *, fresh: bool = False) -> None:
+        """Tell the receive filter the core's tick and ring (lock held); hand the core what that releases."""
+        core = self.core
+        for m in self.filter.follow(tick=core.tick, links=core.links, fresh=fresh):
+            core.on_coupled(m)
 
     def fail(self, exc: LawError) -> None:
         """The law raised or returned what it may not (lock held): stop serving; the process exits with it."""
@@ -234,7 +255,7 @@ class AgentShell:
         elif missing:
             log.error("agent %d: never saw %s", index, sorted(m for m in missing))
         log.info("agent %d stopping (%s)", index, "run complete" if self.done.is_set() else "stop requested")
-        stats = dict(self.core.stats) | {f"rejected_{k}": v for k, v in self.rejects.counts.items()}
+        stats = dict(self.filter.stats) | {f"rejected_{k}": v for k, v in self.rejects.counts.items()}
         if stats:
             self.event_pub.put(encode_event({"kind": "receive-stats", "robot": index, "tick": self.core.tick, **stats}))
         return lost_supervisor
@@ -279,6 +300,8 @@ class AgentShell:
                 live = {j for role, j in presence.present if role == "agent"}
                 with lock:
                     core.neighbour_lost(item[1], live)
+                    if core.tick is not None:
+                        self.follow()
                     items = self.outbox(None, core.try_control())
                 self.sender.send(items)
             with lock:

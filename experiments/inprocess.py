@@ -12,7 +12,8 @@ in the same way as the orchestrator's (:func:`orchestrator.faults.schedule`):
 - freeze: the robot's core stops hearing anything; it is lost in the middle of
   the fault tick (the lease expires while its neighbours wait on it) and rejoins
   afresh when it is continued;
-- loss and delay: the agent's own seeded receive-path faults, as in a run;
+- loss and delay: each agent's own receive filter (:mod:`agents.receive`), fed
+  and followed as the agent shell does;
 - garbage: the rogue's malformed payloads go through the codec's decoder, which
   must reject every one of them (counted); the run's values are untouched.
 
@@ -28,11 +29,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from agents.core import AgentCore, ReceiveFaults
+from agents.core import AgentCore
+from agents.receive import ReceiveFaults, ReceiveFilter
 from orchestrator.faults import receive_windows, schedule
 from plant.core import PlantCore
 from swarmcore.codec import CoupledMsg, DecodeError, Kind, decode, run_tag
 from swarmcore.errors import ConfigError, RunError
+from swarmcore.ring import FRESH
 from swarmcore.scenario import Scenario
 from swarmcore.simulation import Trajectory, controller_references, formation_references, initial_state
 from swarmcore.specs import PlantSpec
@@ -71,20 +74,28 @@ class _Bus:
     samples: dict[int, Samples]
     plant: PlantCore
     agents: dict[int, AgentCore] = field(default_factory=dict)
+    filters: dict[int, ReceiveFilter] = field(default_factory=dict)  # each agent's receive filter
     frozen: set[int] = field(default_factory=set)
     coupled: dict[int, CoupledMsg] = field(default_factory=dict)  # each robot's newest coupled message
     events: list[dict] = field(default_factory=list)
     effective: list[dict] = field(default_factory=list)
     rejected: int = 0
 
-    def new_agent(self, i: int) -> AgentCore:
+    def new_agent(self, i: int) -> None:
+        """A new process for robot i: its core and its receive filter."""
         sc = self.scenario
         loss, delay = receive_windows(sc, i)
         faults = ReceiveFaults.build(loss=tuple(loss) if loss else None, delay=tuple(delay) if delay else None,
                                      seed=sc.swarm.seed, index=i)
-        return AgentCore(index=i, robots=sc.swarm.robots, samples=self.samples[i], law=sc.control.model,
-                         dt=sc.swarm.dt, policy=sc.policy.neighbour, faults=faults,
-                         absorb_lost_integral=self.absorb)
+        self.filters[i] = ReceiveFilter(index=i, faults=faults)
+        self.agents[i] = AgentCore(index=i, robots=sc.swarm.robots, samples=self.samples[i], law=sc.control.model,
+                                   dt=sc.swarm.dt, policy=sc.policy.neighbour, absorb_lost_integral=self.absorb)
+
+    def follow(self, i: int, *, fresh: bool = False) -> None:
+        """Robot i's filter follows its core's tick and ring; the core gets what that releases (as the shell)."""
+        core = self.agents[i]
+        for m in self.filters[i].follow(tick=core.tick, links=core.links, fresh=fresh):
+            core.on_coupled(m)
 
     def hearing(self) -> dict[int, AgentCore]:
         return {i: core for i, core in self.agents.items() if i not in self.frozen}
@@ -95,8 +106,10 @@ class _Bus:
             self.events.append({"kind": "lost", "robot": j, "tick": tick})
         self.plant.lose(j)
         hearing = self.hearing()
-        for core in hearing.values():
+        for i, core in hearing.items():
             core.neighbour_lost(j, set(hearing))
+            if core.tick is not None:
+                self.follow(i)
 
     def garbage(self, fault, *, tick: int) -> None:
         """The rogue's payloads for one fault window, through the decoder of each key they target."""
@@ -119,7 +132,7 @@ class _Bus:
         for action in plan.get(tick, []):
             f, j = action.fault, action.fault.robot
             if action.kind == "kill" and j in self.agents:
-                del self.agents[j]
+                del self.agents[j], self.filters[j]
                 self.coupled.pop(j, None)
                 self.frozen.discard(j)
                 self.lose(j, tick=tick)
@@ -130,7 +143,7 @@ class _Bus:
                 self.frozen.discard(j)
                 self._rejoin(j, tick=tick)
             elif action.kind == "respawn" and j not in self.agents:
-                self.agents[j] = self.new_agent(j)
+                self.new_agent(j)
                 self._rejoin(j, tick=tick)
             elif action.kind == "garbage":
                 self.garbage(f, tick=tick)
@@ -147,10 +160,12 @@ class _Bus:
         """Each core gets its neighbours' newest coupled messages (an agent re-sends its own to a new
         listener) and controls if it can; returns the robots still waiting."""
         waiting = set()
-        for core in cores.values():
+        for i, core in cores.items():
+            admit = self.filters[i].admit
             for j in core.neighbours:
                 if j in self.coupled:
-                    core.on_coupled(self.coupled[j])
+                    for m in admit(self.coupled[j]) or ():
+                        core.on_coupled(m)
         for i, core in cores.items():
             control = core.try_control()
             self.events.extend(core.events)
@@ -168,6 +183,7 @@ class _Bus:
         for m in plant.states():
             if m.index in hearing and (c := hearing[m.index].on_state(m)) is not None:
                 self.coupled[m.index] = c
+                self.follow(m.index, fresh=bool(m.flags & FRESH))
         waiting = self.deliver_and_control(hearing)  # everyone not waiting on a frozen robot controls now
         for j in frozen_now:  # its neighbours wait on it until its lease runs out: lost in the middle of the tick
             self.lose(j, tick=k)
@@ -201,7 +217,8 @@ def run_in_process(scenario: Scenario, *, absorb: bool = True,
         uncontrolled_policy=sc.policy.uncontrolled, brake=sc.policy.brake))
     samples = {i: unpack_reference(pack_reference(controller, row=i - 1), ticks=K) for i in range(1, n + 1)}
     bus = _Bus(scenario=sc, absorb=absorb, samples=samples, plant=plant)
-    bus.agents = {i: bus.new_agent(i) for i in range(1, n + 1)}
+    for i in range(1, n + 1):
+        bus.new_agent(i)
     plan = schedule(sc)
     if extra_kills:
         from orchestrator.faults import Action

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import rerun as rr
 
-from agents.core import ReceiveFaults
+from agents.receive import ReceiveFaults
 from recorder import layout as L
 from swarmcore.batchcodec import Frame
 from swarmcore.formation import Reference, desired_position
@@ -38,7 +38,7 @@ def _slice(ref: Reference, ticks: np.ndarray) -> Reference:
 def receive_fault_counts(scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
     """Per tick and robot, the neighbour messages dropped and taken late so far: (K+1, n) each.
 
-    A loss fault drops the messages its seeded schedule (``agents.core.ReceiveFaults``) names, one
+    A loss fault drops the messages its seeded schedule (``agents.receive.ReceiveFaults``) names, one
     draw per tick and side; a delay fault serves both sides late at every tick of its window.
     """
     K, n, dt = scenario.swarm.ticks, scenario.swarm.robots, scenario.swarm.dt

@@ -1,6 +1,7 @@
 """The agent and plant state machines wired together in one process (no Zenoh).
 
-Messages are delivered synchronously, in order; a killed robot's core is just
+Messages are delivered synchronously, in order, through each agent's receive
+filter (no faults here: it hands every message on); a killed robot's core is just
 dropped and its neighbours are told, as liveliness would; a returning robot is
 a new core that the plant admits with a fresh start, as after a restart. Used to
 test the ring algorithms (rewire, hand-back of integral shares) deterministically
@@ -14,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from agents.core import AgentCore
+from agents.receive import ReceiveFilter
 from plant.core import PlantCore
 from swarmcore.scenario import Scenario
 from swarmcore.formation import Reference
@@ -53,21 +55,26 @@ def run_bus(scenario: Scenario, *, kills: dict[int, list[int]], returns: dict[in
                          absorb_lost_integral=absorb)
 
     agents = {i: new_agent(i) for i in range(1, n + 1)}
+    filters = {i: ReceiveFilter(index=i) for i in agents}
     sums, scale = np.zeros((K, 2)), np.zeros(K)
     while not plant.done:
         for j in kills.get(plant.tick, []):
-            del agents[j]
+            del agents[j], filters[j]
             plant.lose(j)
             for core in agents.values():
                 core.neighbour_lost(j, set(agents))
         for j in (returns or {}).get(plant.tick, []):
-            agents[j] = new_agent(j)
+            agents[j], filters[j] = new_agent(j), ReceiveFilter(index=j)
             plant.join(j)
         coupled = [agents[m.index].on_state(m) for m in plant.states()]
+        for i, core in agents.items():
+            for m in filters[i].follow(tick=core.tick, links=core.links):
+                core.on_coupled(m)
         for c in coupled:
-            for core in agents.values():
+            for i, core in agents.items():
                 if c is not None and c.index in core.neighbours:
-                    core.on_coupled(c)
+                    for m in filters[i].admit(c):
+                        core.on_coupled(m)
         for core in agents.values():
             control = core.try_control()
             assert control is not None, f"robot {core.index} stuck at tick {plant.tick}"

@@ -162,18 +162,6 @@ def test_realtime_control_uses_the_newest_message_and_the_skipped_time():
     assert integral(core) == pytest.approx([0.01 * 1.0 + 0.03 * 0.8] * 2)
 
 
-def test_a_dropped_message_is_replaced_by_the_last_one_heard():
-    faults = ReceiveFaults.build(loss=(1, 2, 1.0), delay=None, seed=0, index=2)
-    lossy, plain = agent(faults=faults), agent()
-    for core in (lossy, plain):
-        step(core, 0, w_prev=0.1)
-    outs = [step(core, 1, w_prev=0.4) for core in (lossy, plain)]
-    check = agent()
-    step(check, 0, w_prev=0.1)
-    assert outs[0].tau == step(check, 1, w_prev=0.1, w_next=0.0).tau != outs[1].tau
-    assert lossy.stats["dropped"] == 2
-
-
 # ------------------------------------------------------------------ plant
 
 def plant(*, n: int = 3, K: int = 5, **extra) -> PlantCore:
@@ -300,16 +288,6 @@ def test_neighbour_messages_outside_the_tick_window_are_refused():
     for k in range(6):
         step(late, k)
     assert late.on_coupled(coupled(1, 4)) and not late.on_coupled(coupled(1, 3))  # current 6: from 4 on
-
-
-def test_a_delayed_agent_keeps_older_messages():
-    core = agent(faults=ReceiveFaults.build(loss=None, delay=(0, 50, 3), seed=0, index=2))
-    for k in range(8):
-        core.on_state(state(k))
-        core.on_coupled(coupled(1, k))
-        core.on_coupled(coupled(3, k))
-        assert core.try_control() is not None
-    assert core.on_coupled(coupled(1, 3)) and not core.on_coupled(coupled(1, 2))  # current 8 - 3 - 2 = 3
 
 
 def test_a_realtime_agent_behind_its_neighbours_anchors_the_window_on_its_state():

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from experiments.reference import run_reference
-from orchestrator import Delay, Freeze, Garbage, Kill, Restart
+from agents.receive import ReceiveFaults
+from orchestrator import Delay, Freeze, Garbage, Kill, Loss, Restart
 from swarmcore.errors import RunError
 from tests.conftest import ROOT
 from tests.test_laws import PLUGINS
@@ -57,11 +58,24 @@ def test_the_bundled_kill_scenario_equals_its_reference(swarm):
 
 
 def test_a_schedule_of_the_deterministic_fault_kinds_equals_its_reference(swarm):
-    """Kill, restart, freeze, delay and garbage. Not loss: on two drops in a row on one side an agent uses the
-    newest message it holds, and whether the previous tick's (not waited for) has arrived is up to timing
-    (docs/faults.md); observed 1e-8 apart from the reference in 2 of 3 runs."""
+    """Kill, restart, freeze, delay and garbage (loss: the next test)."""
     faults = [Kill(robot=2, at=0.3), Restart(robot=5, at=0.5, after=0.3), Freeze(robot=6, at=1.0, duration=0.4),
               Delay(robot=7, at=0.6, ticks=2, duration=0.3), Garbage(robot=1, at=0.4, rate=200.0, duration=0.2)]
     result = swarm.run(swarm.scenario(SEVEN).with_faults(faults), record=False)
     assert result.alive == [True, False, True, True, True, True, True]
+    assert_equal_to_reference(result)
+
+
+def test_a_loss_dropping_several_messages_in_a_row_equals_its_reference(swarm):
+    """The receive filter makes the agent wait for exactly the message that stands in (docs/faults.md):
+    before it, two drops in a row on one side made the run depend on which older message had arrived."""
+    loss = Loss(robot=3, at=0.3, probability=0.7, duration=0.5)
+    scenario = swarm.scenario(SEVEN).with_faults([loss, Delay(robot=6, at=0.5, ticks=3, duration=0.3)])
+    dt = scenario.swarm.dt
+    mask = ReceiveFaults.build(loss=(loss.tick(dt), loss.end_tick(dt), loss.probability), delay=None,
+                               seed=scenario.swarm.seed, index=3).loss_mask
+    assert any(a[side] and b[side] for a, b in zip(mask, mask[1:]) for side in (0, 1))  # the case in question
+    result = swarm.run(scenario, record=False)
+    stats = {e["robot"]: e for e in result.events_of("receive-stats")}
+    assert stats[3]["dropped"] == sum(map(sum, mask)) and stats[6]["late"] == 2 * 60
     assert_equal_to_reference(result)

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from agents.core import NEXT, PREV, AgentCore
-from agents.receive import ReceiveFaults
+from agents.receive import ReceiveFaults, ReceiveFilter
 from orchestrator.faults import receive_windows, schedule
 from swarmcore.batchcodec import Frame, decode_frame, encode_frame
 from swarmcore.codec import ControlMsg, CoupledMsg, DecodeError, Kind, StateMsg, decode, encode, run_tag
@@ -121,11 +121,11 @@ def test_a_non_finite_number_anywhere_in_a_frame_is_rejected(bad):
 
 # ------------------------------------------------------------------ the lock-step acceptance rule
 
-def agent(*, ticks: int = 10, realtime: bool = False, faults: ReceiveFaults = ReceiveFaults()) -> AgentCore:
+def agent(*, ticks: int = 10, realtime: bool = False) -> AgentCore:
     """Robot 2 of 3 with a reference at rest (q^d = 1, c = 1): what it computes is not the point here."""
     sample = ReferenceSample(q_d=1.0, dq_d=0.0, ddq_d=0.0, c=1.0, dc=0.0, ddc=0.0)
     return AgentCore(index=2, robots=3, samples=[(sample, sample)] * (ticks + 1),
-                     law=SyncLaw(lam=20.0, k_r=100.0, k_eps=1.0, beta=0.5), dt=0.01, realtime=realtime, faults=faults)
+                     law=SyncLaw(lam=20.0, k_r=100.0, k_eps=1.0, beta=0.5), dt=0.01, realtime=realtime)
 
 
 def state(k: int, flags: int = 0) -> StateMsg:
@@ -292,19 +292,31 @@ def test_delay_acts_from_its_first_tick_to_before_its_end():
 
 def test_a_delayed_agent_uses_the_message_of_k_minus_lag():
     """Delay 2 ticks from tick 3: at tick 3 the control uses the neighbours' tick-1 values."""
-    delayed = agent(faults=ReceiveFaults.build(loss=None, delay=(3, 6, 2), seed=0, index=2))
-    plain = agent()
+    delayed, plain = agent(), agent()
+    filters = {id(delayed): ReceiveFilter(index=2, faults=ReceiveFaults.build(loss=None, delay=(3, 6, 2), seed=0,
+                                                                             index=2)),
+               id(plain): ReceiveFilter(index=2)}
+
+    def deliver(core: AgentCore, msg: CoupledMsg) -> None:  # as the agent shell does
+        for m in filters[id(core)].admit(msg):
+            core.on_coupled(m)
+
+    def new_state(core: AgentCore, k: int) -> None:
+        core.on_state(state(k))
+        for m in filters[id(core)].follow(tick=k, links=core.links):
+            core.on_coupled(m)
+
     for core in (delayed, plain):
         for k in range(3):
-            core.on_state(state(k))
-            core.on_coupled(coupled(1, k, w=0.1 * k))
-            core.on_coupled(coupled(3, k))
+            new_state(core, k)
+            deliver(core, coupled(1, k, w=0.1 * k))
+            deliver(core, coupled(3, k))
             assert core.try_control() is not None
     outs = []
     for core in (delayed, plain):
-        core.on_state(state(3))
-        core.on_coupled(coupled(1, 3, w=0.3))
-        core.on_coupled(coupled(3, 3))
+        new_state(core, 3)
+        deliver(core, coupled(1, 3, w=0.3))
+        deliver(core, coupled(3, 3))
         outs.append(core.try_control())
     reference_core = agent()  # what tick 3 gives with the tick-1 value of robot 1 (w = 0.1)
     for k in range(3):
@@ -316,7 +328,7 @@ def test_a_delayed_agent_uses_the_message_of_k_minus_lag():
     reference_core.on_coupled(coupled(1, 3, w=0.1))
     reference_core.on_coupled(coupled(3, 3))
     assert outs[0].tau == reference_core.try_control().tau
-    assert outs[0].tau != outs[1].tau and delayed.stats["late"] == 2
+    assert outs[0].tau != outs[1].tau and filters[id(delayed)].stats["late"] == 2
 
 
 def test_final_position_and_velocity_are_those_of_the_last_tick():
