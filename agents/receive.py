@@ -132,9 +132,9 @@ class ReceiveFilter:
         if fresh:
             self.since = {}
         self.since = {j: self.since.get(j, tick) for j in sorted({prev, nxt} - {self.index})}
-        oldest = tick - self.reach
+        oldest = tick - self.reach  # (after a fresh start the older ones are older than every link: unused)
         for history in self.held.values():
-            for t in [t for t in history if t < oldest or (fresh and t < tick)]:
+            for t in [t for t in history if t < oldest]:
                 del history[t]
         if not self.faults.substitutes(tick):
             return ()

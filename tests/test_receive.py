@@ -180,6 +180,24 @@ def test_a_delayed_filter_keeps_older_messages_and_refuses_implausible_ticks():
     assert fed.filter.admit(coupled(1, 2)) == ()  # tick 7 - reach (3 + 2): held, may still stand in
     assert fed.filter.admit(coupled(1, 1)) is None and fed.filter.admit(coupled(1, 11)) is None
     assert fed.filter.admit(coupled(1, 10)) == ()  # tick 10 is delayed too: held until its state
+    clear = Fed(ReceiveFaults.build(loss=None, delay=(5, 6, 1), seed=0, index=2), ticks=60)
+    for k in range(8):
+        clear.tick(k)
+    assert clear.filter.admit(coupled(1, 6)) == ()  # past, and tick 7 uses its own: nothing for the core
+    assert clear.filter.admit(coupled(1, 8)) == (coupled(1, 8),)  # a tick to come, no stand-in there
+
+
+def test_a_ring_of_two_uses_the_previous_sides_draw_for_the_one_neighbour():
+    faults = ReceiveFaults.build(loss=(1, 40, 0.5), delay=None, seed=0, index=2)
+    k = 1 + next(t for t, (prev, nxt) in enumerate(faults.loss_mask) if prev and not nxt)  # prev drops, next not
+    fed = Fed(faults, ticks=60, robots=2)
+    for t in range(k):
+        fed.state(t, nxt=1)
+        fed.hear(1, t)
+        assert fed.core.try_control() is not None
+    fed.state(k, nxt=1)
+    fed.hear(1, k)
+    assert fed.core.try_control() is not None and fed.core.heard[1][k].values == coupled(1, k - 1, ROBOT_1_W[k - 1]).values
     assert max(len(h) for h in fed.filter.held.values()) <= fed.filter.reach + 4
 
 
