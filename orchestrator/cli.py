@@ -181,6 +181,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true", help="allow writing into an existing non-empty --out")
     p.add_argument("--screenshot", action="store_true",
                    help="also render each recording in the Rerun viewer, headless (xvfb-run)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="refused after checking it against the recorded scenario: a report draws finished "
+                        "runs; make the run with `swarm run SCENARIO --set ...` and report that")
     p.set_defaults(handler=_cmd_report)
     return parser
 
@@ -352,7 +355,8 @@ def _cmd_report(args: argparse.Namespace) -> int:
 
     first = recording_path(args.runs[0]).parent
     out = args.out or first / "report"
-    written = write_report(args.runs, out=out, force=args.force, screenshot=args.screenshot)
+    written = write_report(args.runs, out=out, force=args.force, screenshot=args.screenshot,
+                           overrides=tuple(parse_override(text) for text in args.overrides))
     for path in written:
         print(f"wrote {path}")
     return 0

@@ -8,14 +8,20 @@ comparison; table1.md for all runs; optionally a screenshot of the Rerun viewer.
 from __future__ import annotations
 
 import re
+import tomllib
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NoReturn
 
 import numpy as np
 
 from recorder.inspect import TABLE1, Inspection, inspect_recording
 from recorder.layout import world_bounds
 from orchestrator.outdir import prepare_out_dir
+from swarmcore.errors import ConfigError
+from swarmcore.overrides import Override, apply_overrides
+from swarmcore.scenario import parse_scenario
+from swarmcore.tomltable import show
 
 DPI = 120
 MODE_LABELS = {"sync": "sync", "nonsync": "non-sync"}
@@ -50,7 +56,7 @@ def load_runs(paths: list[Path | str]) -> list[Run]:
 
 
 def write_report(paths: list[Path | str], *, out: Path | str, force: bool = False,
-                 screenshot: bool = False) -> list[Path]:
+                 screenshot: bool = False, overrides: tuple[Override, ...] = ()) -> list[Path]:
     """Write figures (PNG) and table1.md for the runs at ``paths`` into ``out``; returns the files written.
 
     Parameters
@@ -59,11 +65,14 @@ def write_report(paths: list[Path | str], *, out: Path | str, force: bool = Fals
     out : the report directory; must be new or empty unless ``force``.
     force : allow writing into an existing non-empty ``out``.
     screenshot : also render each recording in the Rerun viewer (needs Xvfb).
+    overrides : ``--set`` given to ``swarm report``: refused, see :func:`refuse_overrides`.
 
     Raises
     ------
-    ConfigError : a recording is missing or unreadable, or ``out`` is not usable.
+    ConfigError : a recording is missing or unreadable, ``out`` is not usable, or ``overrides`` are given.
     """
+    if overrides:
+        refuse_overrides(load_runs(paths), overrides)
     if screenshot:
         from recorder.screenshot import require_xvfb
         require_xvfb()  # before anything is written
@@ -82,6 +91,46 @@ def write_report(paths: list[Path | str], *, out: Path | str, force: bool = Fals
     if screenshot:
         written += _screenshots(runs, out=out)
     return written
+
+
+def refuse_overrides(runs: list[Run], overrides: tuple[Override, ...]) -> NoReturn:
+    """``--set`` on a report: checked against each recorded scenario like the file, then refused, saying why.
+
+    A report draws recordings of runs that have ended, so a scenario key cannot change what it shows. A
+    bad key or value gets the error the file would give; a good one gets the value each recording ran
+    with, and how to make the run that has it.
+
+    Raises
+    ------
+    ConfigError : always, one line.
+    """
+    flags = " ".join(o.flag for o in overrides)
+    ran_with = []
+    for run in runs:
+        ins = run.inspection
+        if ins.scenario_toml is None:
+            raise ConfigError(f"{flags}: {ins.path} holds no scenario to apply it to (a report only draws "
+                              f"recordings; run the scenario with {flags} and report that run)")
+        doc = tomllib.loads(ins.scenario_toml)
+        parse_scenario(apply_overrides(doc, overrides), source=f"{ins.path} {flags}")  # the file's error
+        ran_with.append(f"{ins.path} ran with " + ", ".join(f"{o.key} = {_recorded(doc, o.key)}"
+                                                            for o in overrides))
+    raise ConfigError(f"{flags}: swarm report draws finished recordings and cannot change them "
+                      f"({'; '.join(ran_with)}); make the run with `swarm run SCENARIO {flags}` "
+                      f"and report that run")
+
+
+def _recorded(doc: dict, key: str) -> str:
+    """The value at ``section.key`` (or ``faults.1.at``) of a resolved scenario document, as TOML."""
+    node = doc
+    for part in key.split("."):
+        if isinstance(node, list) and part.isdigit() and 1 <= int(part) <= len(node):
+            node = node[int(part) - 1]
+        elif isinstance(node, dict) and part in node:
+            node = node[part]
+        else:
+            return "(not set)"
+    return show(node)
 
 
 def _screenshots(runs: list[Run], *, out: Path) -> list[Path]:

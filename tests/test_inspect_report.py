@@ -16,6 +16,7 @@ from recorder.inspect import TABLE1, inspect_recording
 from recorder.report import write_report
 from recorder import layout as L
 from swarmcore.errors import ConfigError
+from swarmcore.overrides import parse_override
 from tests.conftest import ROOT, small_scenario_text
 from tests.procs import children_of, cmdline
 
@@ -192,6 +193,31 @@ def test_report_refuses_missing_run_and_used_out(runs, tmp_path):
     with pytest.raises(ConfigError, match="not empty"):
         write_report([runs["sync"].out], out=tmp_path / "rep")
     assert len(write_report([runs["sync"].out], out=tmp_path / "rep", force=True)) == 4
+
+
+def test_report_set_is_checked_against_the_recording_then_refused(runs, inspections, tmp_path):
+    """A report draws finished runs: --set is validated like the file against the recorded scenario, then
+    refused in one line (exit 2) that says what the recording ran with; nothing is written."""
+    import tomllib
+
+    out = tmp_path / "rep"
+    beta = tomllib.loads(inspections["sync"].scenario_toml)["control"]["beta"]
+    r = swarm("report", runs["sync"].out, "--set", "control.beta=5", "--out", out)
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
+    assert "--set control.beta=5: swarm report draws finished recordings and cannot change them" in r.stderr
+    assert f"{runs['sync'].recording_path} ran with control.beta = {beta!r}" in r.stderr
+    assert "swarm run SCENARIO --set control.beta=5" in r.stderr
+    for bad, needle in (("control.beta=-1", "[control] beta = -1.0"), ("control.colour=1", "colour"),
+                        ("swarm.robots=two", "--set swarm.robots=two: must be an integer"),
+                        ("beta=5", "must be section.key=value")):
+        r = swarm("report", runs["sync"].out, "--set", bad, "--out", out)
+        assert r.returncode == 2 and needle in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+        assert "cannot change them" not in r.stderr  # the bad value's own error, as in the file
+    assert not out.exists()
+    with pytest.raises(ConfigError, match="cannot change them"):
+        write_report([runs["sync"].out, runs["nonsync"].out], out=out,
+                     overrides=(parse_override("swarm.seed=4"),))
+    assert not out.exists()
 
 
 def test_screenshot_without_xvfb_is_a_clear_error(monkeypatch, tmp_path):
