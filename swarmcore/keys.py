@@ -25,12 +25,12 @@ from dataclasses import dataclass
 from swarmcore.errors import ConfigError
 
 ROLES = ("orchestrator", "plant", "agent", "recorder")
-_RUN_ID = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
+_RUN_ID = re.compile(r"[A-Za-z0-9_-]{1,64}")
 
 
 def valid_run_id(run: str) -> bool:
     """Run ids are one key chunk: letters, digits, '-' and '_' (no '/', '*', '$')."""
-    return bool(_RUN_ID.match(run))
+    return _RUN_ID.fullmatch(run) is not None  # not match(...$): "$" also matches before a final newline
 
 
 def check_run_id(run: str, *, flag: str) -> None:

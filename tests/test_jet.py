@@ -37,3 +37,11 @@ def test_numpy_array_times_jet_stays_a_jet():
     out = np.array([1.0, 2.0]) * Jet.time(np.array([3.0, 4.0]))
     assert isinstance(out, Jet)
     assert np.array_equal(out.d1, [1.0, 2.0])
+
+
+def test_time_over_an_array_is_float_arrays_of_ones_and_zeros():
+    """The time axis a formation is evaluated on: dt/dt = 1 and d2t/dt2 = 0 per sample, as float arrays."""
+    t = Jet.time(np.linspace(0.0, 1.0, 5))
+    for part, value in ((t.d1, 1.0), (t.d2, 0.0)):
+        assert isinstance(part, np.ndarray) and part.dtype == np.float64 and part.shape == (5,)
+        assert np.array_equal(part, np.full(5, value))

@@ -6,7 +6,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from swarmcore.control import integral_link_shares, integral_step
-from swarmcore.ring import NEXT_DECOUPLE, NEXT_HOLD, PREV_HOLD, nearest_live, ring_links
+from swarmcore.ring import NEXT_DECOUPLE, NEXT_HOLD, PREV_DECOUPLE, PREV_HOLD, nearest_live, ring_distance, ring_links
 from swarmcore.scenario import parse_scenario
 from swarmcore.simulation import simulate
 from tests.bus import run_bus
@@ -161,3 +161,26 @@ def test_random_loss_and_return_schedules_keep_the_invariant_and_converge(fault_
     assert result.survivors_final_error(live) < CONVERGED_M, (kills, returns)
     if not returns:  # losses only: the survivors end where the fault-free swarm does
         assert result.survivors_final_error(live) < 10 * plain.survivors_final_error(live), kills
+
+
+def test_ring_distance_counts_steps_in_either_direction():
+    assert ring_distance(frm=2, to=5, robots=7, forward=True) == 3
+    assert ring_distance(frm=2, to=5, robots=7, forward=False) == 4
+    assert ring_distance(frm=6, to=1, robots=7, forward=True) == 2
+    assert ring_distance(frm=1, to=6, robots=7, forward=False) == 2
+
+
+@pytest.mark.parametrize(("i", "live", "policy", "links"), [
+    # the ends of the ring: robot 1's previous is n, robot n's next is 1, whatever the policy
+    (1, {1, 2, 3, 4, 5}, "hold", (5, 2, 0)),
+    (5, {1, 2, 3, 4, 5}, "decouple", (4, 1, 0)),
+    (1, {1, 2, 3, 4}, "hold", (5, 2, PREV_HOLD)),
+    (5, {2, 3, 4, 5}, "decouple", (4, 1, NEXT_DECOUPLE)),
+    (4, {1, 2, 4}, "decouple", (3, 5, PREV_DECOUPLE | NEXT_DECOUPLE)),  # both sides gone: both flags
+    (4, {1, 2, 4}, "hold", (3, 5, PREV_HOLD | NEXT_HOLD)),
+    (2, {2, 3}, "decouple", (1, 3, PREV_DECOUPLE)),
+    (1, {1, 3}, "rewire", (3, 3, 0)),
+    (5, {1, 2, 3, 4, 5}, "rewire", (4, 1, 0)),
+])
+def test_ring_links_at_the_ends_and_with_both_sides_lost(i, live, policy, links):
+    assert ring_links(i=i, live=live, robots=5, policy=policy) == links
