@@ -20,13 +20,15 @@ def main_with(args: argparse.Namespace) -> int:
     from agents.runtime import run_agent
     from swarmcore.errors import ConfigError
 
-    def body(transport, stop):
+    def check():
         if args.index < 1:
             raise ConfigError(f"--index {args.index}: must be a robot index >= 1")
-        return run_agent(index=args.index, run=args.run, transport=transport, stop=stop,
+
+    def body(transport, stop, seal):
+        return run_agent(index=args.index, run=args.run, transport=transport, stop=stop, seal=seal,
                          spec_timeout_s=args.spec_timeout, rejoin=args.rejoin)
 
-    return serve(args, f"agent-{args.index}", body)
+    return serve(args, f"agent-{args.index}", body, check=check)
 
 
 def main(argv: list[str] | None = None) -> int:

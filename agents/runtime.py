@@ -23,6 +23,7 @@ from swarmcore.liveliness import Member, Presence
 from swarmcore.process import Sender, fetch_spec, lower_priority, undeclare_all
 from swarmcore.rejects import RejectCounter
 from swarmcore.ring import FRESH
+from swarmcore.seal import Seal
 from swarmcore.specs import AgentSpec
 from swarmcore.transport import Transport, direct, open_session
 
@@ -32,7 +33,7 @@ STUCK_S = 1.0  # [s] waiting this long on a neighbour without a liveliness token
 ORCHESTRATOR: Member = ("orchestrator", None)
 
 
-def run_agent(*, index: int, run: str, transport: Transport, stop: threading.Event,
+def run_agent(*, index: int, run: str, transport: Transport, stop: threading.Event, seal: Seal,
               spec_timeout_s: float = 30.0, rejoin: bool = False) -> int:
     """Serve robot ``index`` until the run ends or ``stop`` is set; returns an exit status.
 
@@ -43,8 +44,9 @@ def run_agent(*, index: int, run: str, transport: Transport, stop: threading.Eve
     with open_session(transport) as session:
         watcher = presence.subscribe(session)
         spec = fetch_spec(session, key=keys.config("agent", index), presence=presence,
-                          parse=AgentSpec.from_json, timeout_s=spec_timeout_s, stop=stop)
-        agent = AgentShell(session=session, spec=spec, index=index, keys=keys, presence=presence, stop=stop)
+                          parse=AgentSpec.from_json, seal=seal, timeout_s=spec_timeout_s, stop=stop)
+        agent = AgentShell(session=session, spec=spec, index=index, keys=keys, presence=presence, stop=stop,
+                           seal=seal)
         lost_supervisor = agent.serve(spec_timeout_s=spec_timeout_s, rejoin=rejoin)
         agent.close(watcher=watcher)
     agent.rejects.flush()
@@ -65,10 +67,11 @@ class AgentShell:
     """
 
     def __init__(self, *, session, spec: AgentSpec, index: int, keys: Keys, presence: Presence,
-                 stop: threading.Event) -> None:
+                 stop: threading.Event, seal: Seal) -> None:
         import zenoh
 
         self.session, self.spec, self.index, self.keys, self.tag = session, spec, index, keys, run_tag(keys.run)
+        self.seal = seal  # the control plane's: events out, nudges in
         self.presence, self.stop = presence, stop
         faults = ReceiveFaults.build(loss=tuple(spec.loss) if spec.loss else None,
                                      delay=tuple(spec.delay) if spec.delay else None,
@@ -103,6 +106,9 @@ class AgentShell:
             self.wake.put(("supervisor", False))
 
     # ------------------------------------------------------------ puts
+
+    def emit(self, event: dict) -> None:
+        self.event_pub.put(encode_event(event, seal=self.seal, key=self.keys.event(f"agent/{self.index}")))
 
     def outbox(self, coupled, control) -> list:
         """What to put for these results (lock held); the caller puts them after releasing the lock.
@@ -196,7 +202,8 @@ class AgentShell:
 
     def on_nudge(self, sample) -> None:
         # the plant waits on a tick: re-send what we sent last (receivers drop duplicates)
-        if self.rejects.decoded(decode_tick, sample.payload.to_bytes(), ticks=self.spec.ticks) is None:
+        if self.rejects.decoded(decode_tick, sample.payload.to_bytes(), ticks=self.spec.ticks, seal=self.seal,
+                                key=self.keys.nudge()) is None:
             return
         with self.lock:
             items = self.resend(control=True)
@@ -257,7 +264,7 @@ class AgentShell:
         log.info("agent %d stopping (%s)", index, "run complete" if self.done.is_set() else "stop requested")
         stats = dict(self.filter.stats) | {f"rejected_{k}": v for k, v in self.rejects.counts.items()}
         if stats:
-            self.event_pub.put(encode_event({"kind": "receive-stats", "robot": index, "tick": self.core.tick, **stats}))
+            self.emit({"kind": "receive-stats", "robot": index, "tick": self.core.tick, **stats})
         return lost_supervisor
 
     def main_loop(self, *, grace_s: float) -> bool:
@@ -307,7 +314,7 @@ class AgentShell:
             with lock:
                 events, core.events = core.events, []
             for event in events:
-                self.event_pub.put(encode_event(event))
+                self.emit(event)
             self.subscribe_neighbours()
             with lock:
                 items = self.outbox(None, core.try_control())

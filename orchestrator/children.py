@@ -76,8 +76,9 @@ class Child:
 class ChildGroup:
     """Every process of one run; stops all of them, and reaps each one."""
 
-    def __init__(self, log_dir: Path) -> None:
+    def __init__(self, log_dir: Path, *, env: dict[str, str] | None = None) -> None:
         self.log_dir = log_dir
+        self.env = env or {}  # for every child, over this process's own (the run's secret: never on argv)
         self.children: dict[str, Child] = {}
 
     def spawn(self, name: str, argv: list[str]) -> Child:
@@ -87,7 +88,7 @@ class ChildGroup:
             generation += 1
             name = f"{base}.{generation}"
         log_path = self.log_dir / f"{name}.log"
-        env = {**ONE_BLAS_THREAD, **os.environ, SUPERVISOR_ENV: str(os.getpid()), "PYTHONUNBUFFERED": "1"}
+        env = {**ONE_BLAS_THREAD, **os.environ, **self.env, SUPERVISOR_ENV: str(os.getpid()), "PYTHONUNBUFFERED": "1"}
         with open(log_path, "ab") as log_file:
             popen = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=log_file, stderr=subprocess.STDOUT,
                                      env=env, start_new_session=True, close_fds=True)

@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from swarmcore.codec import encode_event
+from swarmcore.seal import Seal
 
 log = logging.getLogger(__name__)
 
@@ -22,7 +23,9 @@ class EventLog:
     items: list[dict[str, Any]] = field(default_factory=list)
     tick: int | None = None
     lock: threading.Lock = field(default_factory=threading.Lock)
-    publish: Callable[[str], Any] | None = None  # called with each event's JSON once the session is up
+    publish: Callable[[bytes], Any] | None = None  # called with each sealed event once the session is up
+    seal: Seal | None = None  # with publish: the run's seal, and the key the events go out on
+    key: str = ""
     echo: bool = False  # log each event after tick 0 (with the progress output)
 
     def add(self, kind: str, **detail: Any) -> None:
@@ -34,5 +37,5 @@ class EventLog:
             self.items.append(event)
         if self.echo and event.get("tick") is not None:  # after tick 0: worth a line of its own
             log.info("event %s", " ".join(f"{k}={v}" for k, v in event.items() if k != "wall_s"))
-        if self.publish is not None:
-            self.publish(encode_event(event))
+        if self.publish is not None and self.seal is not None:
+            self.publish(encode_event(event, seal=self.seal, key=self.key))

@@ -14,6 +14,7 @@ from swarmcore.codec import Go, encode_go
 from swarmcore.faults import Act, Fault
 from swarmcore.keys import Keys
 from swarmcore.scenario import Scenario
+from swarmcore.seal import Seal
 
 log = logging.getLogger(__name__)
 
@@ -57,6 +58,7 @@ class FaultExecutor:
     record_event: Callable[..., None]
     current_tick: Callable[[], int | None]
     stop: threading.Event
+    seal: Seal  # the go is sealed with the run's secret
     plan: dict[int, list[Action]] = field(init=False)
     expected_exits: set[int] = field(default_factory=set)  # pids whose death a fault explains
     effective: list[dict] = field(default_factory=list)  # faults with the tick they took effect
@@ -94,7 +96,8 @@ class FaultExecutor:
             self.effective.append({"kind": f.kind, "robot": f.robot, "at": f.at, "tick": tick,
                                    "action": action.kind.value})
             self.record_event("fault", tick=tick, fault=f.kind, action=action.kind.value, robot=f.robot)
-        self.put(self.keys.go(), encode_go(Go(tick=tick, gone=tuple(gone), ready=tuple(ready))))
+        self.put(self.keys.go(), encode_go(Go(tick=tick, gone=tuple(gone), ready=tuple(ready)), seal=self.seal,
+                                           key=self.keys.go()))
 
     def _flood(self, fault: Fault) -> None:
         """A rogue peer: malformed messages on the robot's keys, ``rate`` per second until the window ends."""

@@ -33,6 +33,7 @@ from swarmcore.laws.preflight import preflight
 from swarmcore.faults import Fault, Policy, ProcessFault
 from swarmcore.keys import Keys, check_run_id
 from swarmcore.scenario import Scenario, load_scenario, scenario_to_toml
+from swarmcore.seal import SECRET_FILE, RunSecret
 from swarmcore.tomltable import Range, check_flag
 
 log = logging.getLogger(__name__)
@@ -125,9 +126,12 @@ def run(scenario: Scenario | str | Path, *, out: Path | str | None = None, force
     check_output_space(Path(out) if out is not None else Path("runs"), need_bytes=output_bytes(scenario))
     made = out is None or not Path(out).exists()
     out_dir = prepare_out_dir(Path(out) if out is not None else default_out_dir(scenario.name), force=force)
+    secret = RunSecret.generate()  # seals the control plane (docs/security.md); the children get it in their environment
     try:
         write_text_atomic(out_dir / "scenario.toml", scenario_to_toml(scenario))
         (out_dir / "logs").mkdir(exist_ok=True)
+        (out_dir / SECRET_FILE).unlink(missing_ok=True)  # --force: a previous run's
+        secret.write(out_dir / SECRET_FILE)  # 0600, for a process started by hand
     except (OutputError, OSError) as exc:
         if made:  # leave no half-made run directory behind
             shutil.rmtree(out_dir, ignore_errors=True)
@@ -149,7 +153,7 @@ def run(scenario: Scenario | str | Path, *, out: Path | str | None = None, force
         if secure:
             layout = layout.secured()
             vault = RunSecrets(out_dir / "secrets", root=Keys(run_id).root, robots=n)
-        job = Supervisor(run_id=run_id, vault=vault, scenario=scenario, stability=stability, out_dir=out_dir,
+        job = Supervisor(run_id=run_id, vault=vault, secret=secret, scenario=scenario, stability=stability, out_dir=out_dir,
                    layout=layout, record=record, viewer_url=url, show_progress=progress,
                    tick_deadline_s=tick_deadline_s, pace=pace, startup_timeout_s=startup_timeout_s, stop=stop,
                    command=command or shlex.join([sys.executable, "-m", "orchestrator"]), signals=signals,

@@ -10,6 +10,7 @@ from pathlib import Path
 from orchestrator.deploy.layout import Layout
 from orchestrator.faults import receive_windows
 from swarmcore.keys import Keys
+from swarmcore.seal import Seal
 from swarmcore.scenario import Scenario, scenario_to_toml
 from swarmcore.simulation import controller_references, formation_references, initial_state
 from swarmcore.specs import AgentSpec, PlantSpec, RecorderSpec, scenario_sections
@@ -53,16 +54,19 @@ def process_specs(*, scenario: Scenario, keys: Keys, layout: Layout, out_dir: Pa
 
 @dataclass
 class SpecServer:
-    """The queryable's side: replies with a process's spec, or an error naming the processes that exist."""
+    """The queryable's side: replies with a process's spec, or an error naming the processes that exist;
+    both sealed with the run's secret (a process takes no other answer)."""
 
     keys: Keys
     robots: int
+    seal: Seal
     specs: dict[str, bytes] = field(default_factory=dict)
 
     def on_query(self, query) -> None:
         key = str(query.key_expr)
         if key in self.specs:
-            query.reply(query.key_expr, self.specs[key])
+            query.reply(query.key_expr, self.seal.seal(self.specs[key], key=key))
         else:
-            query.reply_err(f"no such process in run {self.keys.run}: "
-                            f"{key.removeprefix(self.keys.root + '/config/')} (robots are 1..{self.robots})")
+            message = (f"no such process in run {self.keys.run}: "
+                       f"{key.removeprefix(self.keys.root + '/config/')} (robots are 1..{self.robots})")
+            query.reply_err(self.seal.seal(message.encode(), key=key))

@@ -6,7 +6,6 @@ and turns the plant's trace into summary.json with the same metric functions as 
 
 from __future__ import annotations
 
-import json
 import logging
 import signal
 import sys
@@ -33,13 +32,14 @@ from orchestrator.results import RunResult, fault_rates, latency_timing, load_tr
 from orchestrator.results import survivor_metrics, summary_dict, trajectory_metrics, write_json
 from orchestrator.spec_server import SpecServer, process_specs
 from swarmcore.atomic import write_text_atomic
-from swarmcore.codec import decode_event, decode_progress, decode_tick
+from swarmcore.codec import DecodeError, decode_progress, decode_recording, decode_tick, encode_summary, parse_event
 from swarmcore.errors import OutputError, RunError
 from swarmcore.faults import fault_to_dict
 from swarmcore.keys import Keys
 from swarmcore.liveliness import Presence
 from swarmcore.rejects import RateLimit, RejectCounter
 from swarmcore.scenario import Scenario
+from swarmcore.seal import SECRET_ENV, SECRET_FILE, RunSecret, Seal
 from swarmcore.simulation import Trajectory
 from swarmcore.transport import Transport, open_session
 
@@ -66,6 +66,7 @@ class Supervisor:
     stop: threading.Event
     run_id: str
     vault: RunSecrets | None = None  # credentials of a --secure run
+    secret: RunSecret = field(default_factory=RunSecret.generate)  # seals the control plane (swarmcore.seal)
     stability: dict | None = None  # the law's preflight record (swarmcore.laws.preflight), for summary.json
     signals: StopSignals | None = None  # which signal stopped the run, if one did
     realtime_bounds: RealtimeBounds = RealtimeBounds()
@@ -77,7 +78,8 @@ class Supervisor:
 
     def __post_init__(self) -> None:
         self.keys = Keys(self.run_id)
-        self.children = ChildGroup(self.out_dir / "logs")
+        self.seal = Seal(self.secret)
+        self.children = ChildGroup(self.out_dir / "logs", env={SECRET_ENV: self.secret.to_hex()})
         self.holds: list[int] = []
         self.exits_seen: set[int] = set()  # pids of agents that died undeclared, already reported
         self.manual: list[str] = []  # commands of the processes started by hand (host file)
@@ -92,8 +94,8 @@ class Supervisor:
         self.executor = FaultExecutor(
             scenario=self.scenario, keys=self.keys, pid_of=self._agent_pid, respawn=self._respawn,
             put=lambda key, payload: self.session.put(key, payload),
-            record_event=self.events.add, current_tick=lambda: self.events.tick, stop=self.stop)
-        self.server = SpecServer(keys=self.keys, robots=self.scenario.swarm.robots, specs=process_specs(
+            record_event=self.events.add, current_tick=lambda: self.events.tick, stop=self.stop, seal=self.seal)
+        self.server = SpecServer(keys=self.keys, robots=self.scenario.swarm.robots, seal=self.seal, specs=process_specs(
             scenario=self.scenario, keys=self.keys, layout=self.layout, out_dir=self.out_dir, record=self.record,
             viewer_url=self.viewer_url, tick_deadline_s=self.tick_deadline_s,
             hold_ticks=self.executor.hold_ticks, pace=self.pace))
@@ -131,8 +133,9 @@ class Supervisor:
 
     def _start(self, name: str, place: Place, argv: list[str]) -> None:
         """Spawn ``python -m argv`` where ``place`` says; a process started by hand gets its command logged."""
-        if place.launcher is None:
-            command = f"{self.command} " + " ".join(["agent" if argv[0] == "agents" else argv[0], *argv[1:]])
+        if place.launcher is None:  # the secret by file: a command line is no place for it (ps shows it)
+            command = f"{self.command} " + " ".join(["agent" if argv[0] == "agents" else argv[0], *argv[1:],
+                                                      "--secret-file", str(self.out_dir / SECRET_FILE)])
             self.manual.append(f"# on {place.host}:\n{command}")
             return
         self.children.spawn(name, [*place.launcher, sys.executable, "-m", *argv])
@@ -143,7 +146,7 @@ class Supervisor:
 
     def on_hold(self, sample) -> None:
         tick = self.rejects.decoded(decode_tick, sample.payload.to_bytes(), what="hold", sender=self._source(sample),
-                                    ticks=self.scenario.swarm.ticks)
+                                    ticks=self.scenario.swarm.ticks, seal=self.seal, key=self.keys.hold())
         if tick is None:
             return
         with self.hold_lock:
@@ -155,14 +158,11 @@ class Supervisor:
         self.holds.append(tick)
 
     def on_recording(self, sample) -> None:
-        try:
-            report = json.loads(sample.payload.to_bytes())
-            if isinstance(report, dict) and all(isinstance(k, int) for k in report.get("missing", None)):
-                self.recording_report = report
-                return
-        except (ValueError, TypeError):
-            pass
-        self.rejects.count("recording", what="recording", sender="recorder")
+        report = self.rejects.decoded(decode_recording, sample.payload.to_bytes(), what="recording",
+                                      sender="recording", ticks=self.scenario.swarm.ticks, seal=self.seal,
+                                      key=self.keys.recording())
+        if report is not None:
+            self.recording_report = {"missing": list(report.missing), "path": report.path}
 
     def _recorder_lost(self, child: Child) -> None:
         """The recorder died before the end: the run goes on; start it again (it continues the same
@@ -190,17 +190,26 @@ class Supervisor:
         if source not in self.event_sources:  # one counter for every unknown name (they are unbounded)
             self.rejects.count("sender", what="event", sender="event/(unknown)")
             return
-        if not self.event_rate.allow(source):  # a flood: dropped before it is decoded, logged or re-published
+        # the seal first (cheap: an HMAC): a stranger's flood is refused as "tag" and cannot use up the
+        # rate of the sender it names; a flood that is sealed (a run's own process gone wrong, or the
+        # secret leaked) is limited, before it is decoded, logged or re-published
+        try:
+            data = self.seal.open(sample.payload.to_bytes(), key=str(sample.key_expr))
+        except DecodeError as exc:
+            self.rejects.count(exc.reason, what="event", sender="event/" + source)
+            return
+        if not self.event_rate.allow(source):
             self.rejects.count("rate", what="event", sender="event/" + source)
             return
-        event = self.rejects.decoded(decode_event, sample.payload.to_bytes(), what="event", sender="event/" + source, source=source,
+        event = self.rejects.decoded(parse_event, data, what="event", sender="event/" + source, source=source,
                                      robots=self.scenario.swarm.robots, ticks=self.scenario.swarm.ticks)
         if event is not None:
             self.events.record({**event, "source": source})
 
     def on_progress(self, sample) -> None:
         progress = self.rejects.decoded(decode_progress, sample.payload.to_bytes(), what="progress",
-                                        sender=self._source(sample), ticks=self.scenario.swarm.ticks)
+                                        sender=self._source(sample), ticks=self.scenario.swarm.ticks, seal=self.seal,
+                                        key=self.keys.progress())
         if progress is not None:
             tick, wall = progress.tick, progress.wall
             if not self.tick0_wall:
@@ -247,7 +256,7 @@ class Supervisor:
                        session.declare_subscriber(keys.all_events(), self.on_event),
                        session.declare_subscriber(keys.recording(), self.on_recording),
                        presence.subscribe(session), event_pub]
-            self.events.publish = event_pub.put
+            self.events.seal, self.events.key, self.events.publish = self.seal, keys.eventlog(), event_pub.put
             handles.append(session.liveliness().declare_token(keys.alive("orchestrator")))
             try:
                 self._spawn_all()
@@ -296,7 +305,7 @@ class Supervisor:
 
     def _close_recording(self, session, result: RunResult) -> str | None:
         """Send the summary to the recorder, wait for it to close the recording; what it lacks, if anything."""
-        session.put(self.keys.summary(), json.dumps(result.summary))
+        session.put(self.keys.summary(), encode_summary(result.summary, seal=self.seal, key=self.keys.summary()))
         recorder = self.children.latest("recorder")
         if recorder is None:  # started by hand: its report is all there is
             return None

@@ -18,13 +18,15 @@ def main_with(args: argparse.Namespace) -> int:
     from plant.runtime import run_plant
     from swarmcore.errors import ConfigError
 
-    def body(transport, stop):
+    def check():
         if not args.out.is_dir():
             raise ConfigError(f"--out {args.out}: not a directory")
-        return run_plant(run=args.run, transport=transport, stop=stop, out=args.out,
+
+    def body(transport, stop, seal):
+        return run_plant(run=args.run, transport=transport, stop=stop, seal=seal, out=args.out,
                          spec_timeout_s=args.spec_timeout)
 
-    return serve(args, "plant", body)
+    return serve(args, "plant", body, check=check)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -27,6 +27,7 @@ from swarmcore.keys import Keys
 from swarmcore.liveliness import Member, Presence
 from swarmcore.process import Courier, Sender, fetch_spec, undeclare_all
 from swarmcore.rejects import RejectCounter
+from swarmcore.seal import Seal
 from swarmcore.specs import PlantSpec
 from swarmcore.transport import Transport, direct, open_session
 
@@ -37,7 +38,7 @@ RECORDED_WAIT_S = 300.0  # [s] at the end, longest wait for the recorder's confi
 RESEND_MAX_FRAMES = 500  # frames re-sent per query
 
 
-def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Path,
+def run_plant(*, run: str, transport: Transport, stop: threading.Event, seal: Seal, out: Path,
               spec_timeout_s: float = 30.0, progress_period_s: float = 0.2) -> int:
     """Integrate the swarm in lock-step until tick K (or ``stop``); writes ``out/trace.npz``."""
     keys = Keys(run)
@@ -45,8 +46,8 @@ def run_plant(*, run: str, transport: Transport, stop: threading.Event, out: Pat
     with open_session(transport) as session:
         watchers = [presence.subscribe(session), ready.subscribe(session)]
         spec = fetch_spec(session, key=keys.config("plant"), presence=presence, parse=PlantSpec.from_json,
-                          timeout_s=spec_timeout_s, stop=stop)
-        plant = PlantShell(session=session, spec=spec, keys=keys, presence=presence, ready=ready, stop=stop,
+                          seal=seal, timeout_s=spec_timeout_s, stop=stop)
+        plant = PlantShell(session=session, spec=spec, keys=keys, presence=presence, ready=ready, stop=stop, seal=seal,
                            checkpoint_path=out / TRACE_FILE)
         failure = plant.serve(spec_timeout_s=spec_timeout_s, progress_period_s=progress_period_s)
         plant.close(watchers=watchers)
@@ -64,10 +65,11 @@ class PlantShell:
     """
 
     def __init__(self, *, session, spec: PlantSpec, keys: Keys, presence: Presence, ready: Presence,
-                 stop: threading.Event, checkpoint_path: Path | None = None) -> None:
+                 stop: threading.Event, seal: Seal, checkpoint_path: Path | None = None) -> None:
         import zenoh
 
         self.session, self.spec, self.keys, self.tag = session, spec, keys, run_tag(keys.run)
+        self.seal = seal  # the control plane's: progress, holds, nudges and events out, go in
         self.presence, self.ready, self.stop = presence, ready, stop
         self.core = PlantCore(spec)
         self.realtime = spec.clock == "realtime"
@@ -106,7 +108,7 @@ class PlantShell:
     # ------------------------------------------------------------ puts
 
     def emit(self, event: dict) -> None:
-        self.event_pub.put(encode_event(event))
+        self.event_pub.put(encode_event(event, seal=self.seal, key=self.keys.event("plant")))
 
     def send(self, items: list) -> None:
         """Put (outside the lock); once the last states are out, the run is finished."""
@@ -115,7 +117,7 @@ class PlantShell:
             self.finished.set()
 
     def put_progress(self, tick: int) -> None:
-        self.progress_pub.put(encode_progress(tick=tick, wall=time.time()))
+        self.progress_pub.put(encode_progress(tick=tick, wall=time.time(), seal=self.seal, key=self.keys.progress()))
 
     # ------------------------------------------------------------ the barrier (lock held)
 
@@ -151,7 +153,7 @@ class PlantShell:
         """At a fault tick, hold (ask the orchestrator for its go); else release the agents (lock held)."""
         if self.core.tick in self.hold_ticks and not self.core.done:
             self.holding.append(self.core.tick)
-            self.courier.put(self.hold_pub, encode_tick(self.core.tick))
+            self.courier.put(self.hold_pub, encode_tick(self.core.tick, seal=self.seal, key=self.keys.hold()))
             return []
         return self.publish_states()
 
@@ -177,7 +179,7 @@ class PlantShell:
                 return
             items = [(self.state_pubs[i], data) for i, data in self.last_states if i in missing]
         self.send(items)
-        self.nudge_pub.put(encode_tick(tick))
+        self.nudge_pub.put(encode_tick(tick, seal=self.seal, key=self.keys.nudge()))
         self.emit({"kind": "nudge", "tick": tick, "waiting_for": missing})
 
     # ------------------------------------------------------------ Zenoh callbacks
@@ -201,7 +203,8 @@ class PlantShell:
         self.send(items)
 
     def on_go(self, sample) -> None:
-        go = self.rejects.decoded(decode_go, sample.payload.to_bytes(), ticks=self.core.ticks, robots=self.core.robots)
+        go = self.rejects.decoded(decode_go, sample.payload.to_bytes(), ticks=self.core.ticks, robots=self.core.robots,
+                                  seal=self.seal, key=self.keys.go())
         if go is None:
             return
         if go.tick not in self.hold_ticks:  # well formed, but not a tick this run holds at

@@ -11,8 +11,8 @@ from swarmcore.entry import add_process_args, serve
 def main_with(args: argparse.Namespace) -> int:
     from recorder.runtime import run_recorder
 
-    return serve(args, "recorder", lambda transport, stop: run_recorder(
-        run=args.run, transport=transport, stop=stop, spec_timeout_s=args.spec_timeout))
+    return serve(args, "recorder", lambda transport, stop, seal: run_recorder(
+        run=args.run, transport=transport, stop=stop, seal=seal, spec_timeout_s=args.spec_timeout))
 
 
 def main(argv: list[str] | None = None) -> int:

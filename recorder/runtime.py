@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import logging
-import struct
 import threading
 import time
 from datetime import timedelta
@@ -12,16 +11,16 @@ from datetime import timedelta
 import numpy as np
 
 from swarmcore.batchcodec import decode_frame
-from swarmcore.codec import decode_event, decode_summary, run_tag
+from swarmcore.codec import RecordingReport, decode_event, decode_progress, decode_summary, encode_recording, run_tag
 from swarmcore.keys import Keys
 from swarmcore.liveliness import Presence
 from swarmcore.process import fetch_spec, lower_priority
 from swarmcore.rejects import RejectCounter
+from swarmcore.seal import Seal
 from swarmcore.specs import RecorderSpec
 from swarmcore.transport import Transport, direct, open_session
 
 log = logging.getLogger(__name__)
-PROGRESS = struct.Struct("<Id")  # tick, wall time: the plant's progress (plant/runtime.py sends it)
 NICENESS = 10  # [nice] once joined; per process group (see swarmcore.process.lower_priority)
 FLUSH_PERIOD_S = 0.5  # [s] how often received frames are written
 VIEWER_FLUSH_TIMEOUT_S = 10.0  # [s] at the end, for a live viewer to take the rest (the file does not wait)
@@ -61,7 +60,8 @@ def close_recording(rec, *, viewer_url: str | None) -> None:
     rec.disconnect()
 
 
-def run_recorder(*, run: str, transport: Transport, stop: threading.Event, spec_timeout_s: float = 30.0) -> int:
+def run_recorder(*, run: str, transport: Transport, stop: threading.Event, seal: Seal,
+                 spec_timeout_s: float = 30.0) -> int:
     """Record the run until its summary arrives (or ``stop``); returns 0 if no tick is missing."""
     import rerun as rr
     import zenoh
@@ -78,7 +78,7 @@ def run_recorder(*, run: str, transport: Transport, stop: threading.Event, spec_
     with open_session(transport) as session:
         watcher = presence.subscribe(session)
         spec = fetch_spec(session, key=keys.config("recorder"), presence=presence, parse=RecorderSpec.from_json,
-                          timeout_s=spec_timeout_s, stop=stop)
+                          seal=seal, timeout_s=spec_timeout_s, stop=stop)
         scenario = spec.model()
         rec = rr.RecordingStream(spec.application_id, recording_id=spec.recording_id,
                                  batcher_config=rr.ChunkBatcherConfig(flush_tick=timedelta(seconds=1.0)))
@@ -93,14 +93,16 @@ def run_recorder(*, run: str, transport: Transport, stop: threading.Event, spec_
 
         def on_event(sample) -> None:
             event = rejects.decoded(decode_event, sample.payload.to_bytes(), what="event", sender="eventlog",
-                                    robots=scenario.swarm.robots, ticks=scenario.swarm.ticks)
+                                    robots=scenario.swarm.robots, ticks=scenario.swarm.ticks, seal=seal,
+                                    key=keys.eventlog())
             if event is not None:
                 with lock:
                     events.append(event)
 
         def on_summary(sample) -> None:
             doc = rejects.decoded(decode_summary, sample.payload.to_bytes(), what="summary", sender="summary",
-                                  robots=scenario.swarm.robots, ticks=scenario.swarm.ticks)
+                                  robots=scenario.swarm.robots, ticks=scenario.swarm.ticks, seal=seal,
+                                  key=keys.summary())
             if doc is not None:
                 with lock:
                     summary.append(doc)
@@ -108,9 +110,10 @@ def run_recorder(*, run: str, transport: Transport, stop: threading.Event, spec_
         sent: list[int] = [-1]  # the plant's progress: ticks below it are complete, their frames sent
 
         def on_progress(sample) -> None:
-            data = sample.payload.to_bytes()
-            if len(data) == PROGRESS.size:
-                sent[0] = max(sent[0], PROGRESS.unpack(data)[0])
+            progress = rejects.decoded(decode_progress, sample.payload.to_bytes(), what="progress", sender="progress",
+                                       ticks=scenario.swarm.ticks, seal=seal, key=keys.progress())
+            if progress is not None:
+                sent[0] = max(sent[0], progress.tick)
 
         subs = [session.declare_subscriber(keys.frame(), direct(on_frame)),
                 session.declare_subscriber(keys.progress(), on_progress),
@@ -170,8 +173,8 @@ def run_recorder(*, run: str, transport: Transport, stop: threading.Event, spec_
             for event in summary[-1].get("events", []):  # events from before the recorder subscribed
                 writer.write_event(event)  # (launch, early joins) are in the summary
         missing = writer.ticks_missing()
-        session.put(keys.recording(), json.dumps({"missing": missing, "ticks": scenario.swarm.ticks,
-                                                  "path": spec.path}))
+        session.put(keys.recording(), encode_recording(RecordingReport(missing=tuple(missing), path=spec.path),
+                                                       ticks=scenario.swarm.ticks, seal=seal, key=keys.recording()))
         for handle in [alive, recorded, *subs, watcher]:
             if handle is not None:
                 handle.undeclare()

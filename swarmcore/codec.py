@@ -19,6 +19,10 @@ import struct
 import zlib
 from dataclasses import dataclass
 from enum import IntEnum
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from swarmcore.seal import Seal
 
 Vec2 = tuple[float, float]  # (x, y); encode also takes any 2-sequence, e.g. a numpy row
 MAGIC = b"SW"
@@ -181,9 +185,11 @@ def decode(data: bytes, *, kind: Kind, index: int, tag: int,
 
 # ---------------------------------------------------------------- the control plane
 #
-# Progress, hold and nudge are small structs; go, events and the summary are JSON objects with a
-# size limit and a schema. Every decoder raises DecodeError (reason "size", "json", "schema", "tick",
-# "robot", "nonfinite") and nothing else, whatever the bytes.
+# Progress, hold and nudge are small structs; go, events, the summary and the recorder's report are JSON
+# objects with a size limit and a schema. Every one is sealed with the run's secret (swarmcore.seal: a
+# sequence number and an HMAC tag over the key it goes out on and the payload); every decoder opens the
+# seal first, and raises DecodeError (reason "size", "tag", "replay", "json", "schema", "tick", "robot",
+# "nonfinite") and nothing else, whatever the bytes.
 
 PROGRESS = struct.Struct("<Id")  # plant -> orchestrator: tick, wall time of that tick [s since epoch]
 TICK = struct.Struct("<I")  # hold (plant -> orchestrator: held at tick), nudge (plant -> agents: overdue tick)
@@ -191,6 +197,8 @@ MAX_GO_BYTES = 65_536  # a go names at most every robot twice
 MAX_EVENT_BYTES = 4096
 MAX_EVENT_KIND = 64  # characters
 MAX_SUMMARY_BYTES = 64 * 2**20
+MAX_RECORDING_BYTES = 16 * 2**20  # the recorder's report names every tick it lacks
+SEAL_BYTES = 24  # what sealing adds: swarmcore.seal.TRAILER
 
 
 @dataclass(frozen=True, slots=True)
@@ -208,12 +216,20 @@ class Go:
     ready: tuple[int, ...] = ()
 
 
-def encode_progress(*, tick: int, wall: float) -> bytes:
-    return PROGRESS.pack(tick, wall)
+def _opened(data: bytes, *, seal: Seal, key: str, limit: int) -> bytes:
+    """The payload of a sealed message of at most ``limit`` bytes that arrived on ``key``."""
+    if len(data) > limit + SEAL_BYTES:
+        raise DecodeError("size", f"{len(data)} bytes, at most {limit + SEAL_BYTES}")
+    return seal.open(data, key=key)
 
 
-def decode_progress(data: bytes, *, ticks: int) -> Progress:
+def encode_progress(*, tick: int, wall: float, seal: Seal, key: str) -> bytes:
+    return seal.seal(PROGRESS.pack(tick, wall), key=key)
+
+
+def decode_progress(data: bytes, *, ticks: int, seal: Seal, key: str) -> Progress:
     """A progress report of a run of ``ticks`` ticks (tick 0..ticks, a finite wall time)."""
+    data = _opened(data, seal=seal, key=key, limit=PROGRESS.size)
     if len(data) != PROGRESS.size:
         raise DecodeError("size", f"{len(data)} bytes, expected {PROGRESS.size}")
     tick, wall = PROGRESS.unpack(data)
@@ -224,12 +240,13 @@ def decode_progress(data: bytes, *, ticks: int) -> Progress:
     return Progress(tick=tick, wall=wall)
 
 
-def encode_tick(tick: int) -> bytes:
-    return TICK.pack(tick)
+def encode_tick(tick: int, *, seal: Seal, key: str) -> bytes:
+    return seal.seal(TICK.pack(tick), key=key)
 
 
-def decode_tick(data: bytes, *, ticks: int) -> int:
+def decode_tick(data: bytes, *, ticks: int, seal: Seal, key: str) -> int:
     """A hold or a nudge: one tick in 0..ticks."""
+    data = _opened(data, seal=seal, key=key, limit=TICK.size)
     if len(data) != TICK.size:
         raise DecodeError("size", f"{len(data)} bytes, expected {TICK.size}")
     (tick,) = TICK.unpack(data)
@@ -266,13 +283,13 @@ def _robots(value, *, robots: int, what: str) -> tuple[int, ...]:
     return tuple(value)
 
 
-def encode_go(go: Go) -> bytes:
-    return json.dumps({"tick": go.tick, "gone": list(go.gone), "ready": list(go.ready)}).encode()
+def encode_go(go: Go, *, seal: Seal, key: str) -> bytes:
+    return seal.seal(json.dumps({"tick": go.tick, "gone": list(go.gone), "ready": list(go.ready)}).encode(), key=key)
 
 
-def decode_go(data: bytes, *, ticks: int, robots: int) -> Go:
+def decode_go(data: bytes, *, ticks: int, robots: int, seal: Seal, key: str) -> Go:
     """A go for a run of ``robots`` robots and ``ticks`` ticks."""
-    doc = _json_object(data, limit=MAX_GO_BYTES)
+    doc = _json_object(_opened(data, seal=seal, key=key, limit=MAX_GO_BYTES), limit=MAX_GO_BYTES)
     if set(doc) - {"tick", "gone", "ready"}:
         raise DecodeError("schema", "unknown keys")
     tick = doc.get("tick")
@@ -284,16 +301,23 @@ def decode_go(data: bytes, *, ticks: int, robots: int) -> Go:
               ready=_robots(doc.get("ready", []), robots=robots, what="ready"))
 
 
-def encode_event(event: dict) -> bytes:
+def encode_event(event: dict, *, seal: Seal, key: str) -> bytes:
     """An event's bytes (strict JSON: a non-finite number is an error here, not at the reader)."""
-    return json.dumps(event, allow_nan=False).encode()
+    return seal.seal(json.dumps(event, allow_nan=False).encode(), key=key)
 
 
-def decode_event(data: bytes, *, robots: int, ticks: int, source: str | None = None) -> dict:
+def decode_event(data: bytes, *, robots: int, ticks: int, seal: Seal, key: str, source: str | None = None) -> dict:
     """An event: a JSON object with a short string ``kind``; ``tick`` (if any) in 0..ticks or null,
     ``robot`` (if any) in 1..robots. From ``source`` ``agent/<i>`` (its key), ``robot`` must be i:
     a robot speaks for itself only."""
-    doc = _json_object(data, limit=MAX_EVENT_BYTES)
+    return parse_event(_opened(data, seal=seal, key=key, limit=MAX_EVENT_BYTES), robots=robots, ticks=ticks,
+                       source=source)
+
+
+def parse_event(payload: bytes, *, robots: int, ticks: int, source: str | None = None) -> dict:
+    """An event's payload once its seal is open (:func:`decode_event` without the seal: for a receiver
+    that checks the seal, then its own limits, then the event)."""
+    doc = _json_object(payload, limit=MAX_EVENT_BYTES)
     _check_event(doc, robots=robots, ticks=ticks, source=source)
     return doc
 
@@ -328,12 +352,40 @@ def _check_event(doc: dict, *, robots: int, ticks: int, source: str | None) -> N
             raise DecodeError("speaker", f"{source} spoke for robot {robot}")
 
 
-def decode_summary(data: bytes, *, robots: int, ticks: int) -> dict:
+def encode_summary(summary: dict, *, seal: Seal, key: str) -> bytes:
+    return seal.seal(json.dumps(summary).encode(), key=key)
+
+
+def decode_summary(data: bytes, *, robots: int, ticks: int, seal: Seal, key: str) -> dict:
     """The run's summary (orchestrator -> recorder): a JSON object whose ``events`` are events."""
-    doc = _json_object(data, limit=MAX_SUMMARY_BYTES)
+    doc = _json_object(_opened(data, seal=seal, key=key, limit=MAX_SUMMARY_BYTES), limit=MAX_SUMMARY_BYTES)
     events = doc.get("events", [])
     if not isinstance(events, list) or not all(isinstance(e, dict) for e in events):
         raise DecodeError("schema", "events must be a list of objects")
     for event in events:
         _check_event(event, robots=robots, ticks=ticks, source=None)
     return doc
+
+
+@dataclass(frozen=True, slots=True)
+class RecordingReport:
+    """Recorder -> orchestrator, its last word: the ticks its recording lacks, and where it is."""
+
+    missing: tuple[int, ...]
+    path: str
+
+
+def encode_recording(report: RecordingReport, *, ticks: int, seal: Seal, key: str) -> bytes:
+    return seal.seal(json.dumps({"missing": list(report.missing), "ticks": ticks, "path": report.path}).encode(),
+                     key=key)
+
+
+def decode_recording(data: bytes, *, ticks: int, seal: Seal, key: str) -> RecordingReport:
+    """The recorder's report on a run of ``ticks`` ticks: ``missing`` ticks in 0..ticks, a string ``path``."""
+    doc = _json_object(_opened(data, seal=seal, key=key, limit=MAX_RECORDING_BYTES), limit=MAX_RECORDING_BYTES)
+    missing, path = doc.get("missing"), doc.get("path", "")
+    if not isinstance(missing, list) or not all(_is_int(k) for k in missing) or not isinstance(path, str):
+        raise DecodeError("schema", "missing must be a list of ticks and path a string")
+    if not all(0 <= k <= ticks for k in missing):
+        raise DecodeError("tick", f"a missing tick outside 0..{ticks}")
+    return RecordingReport(missing=tuple(missing), path=path)

@@ -12,8 +12,10 @@ import time
 from collections.abc import Callable
 from typing import TypeVar
 
+from swarmcore.codec import DecodeError
 from swarmcore.errors import ConfigError, RunError
 from swarmcore.liveliness import Presence
+from swarmcore.seal import Seal
 
 log = logging.getLogger(__name__)
 T = TypeVar("T")
@@ -90,9 +92,13 @@ def stop_on_signals(stop: threading.Event) -> dict[int, int]:
     return received
 
 
-def fetch_spec(session, *, key: str, presence: Presence, parse: Callable[[bytes], T],
+def fetch_spec(session, *, key: str, presence: Presence, parse: Callable[[bytes], T], seal: Seal,
                timeout_s: float, stop: threading.Event) -> T:
-    """Ask the orchestrator's queryable for this process's spec, once it is alive."""
+    """Ask the orchestrator's queryable for this process's spec, once it is alive.
+
+    Only a reply sealed with the run's secret counts (the orchestrator seals its answers and its
+    errors): one from anyone else is logged and passed over, and the process asks again.
+    """
     deadline = time.monotonic() + timeout_s
     while not stop.is_set():
         left = deadline - time.monotonic()
@@ -101,16 +107,24 @@ def fetch_spec(session, *, key: str, presence: Presence, parse: Callable[[bytes]
         if presence.wait_for({("orchestrator", None)}, timeout=left, stop=stop):
             break
         for reply in session.get(key, timeout=min(2.0, max(left, 0.1))):
-            if reply.ok is not None:
-                return parse(reply.ok.payload.to_bytes())
-            if reply.err is not None:
-                message = reply.err.payload.to_bytes().decode("utf-8", "replace")
-                if message.strip().lower() == "timeout":
+            sample = reply.ok if reply.ok is not None else reply.err
+            if sample is None:
+                continue
+            data = sample.payload.to_bytes()
+            try:
+                opened = seal.open(data, key=key)
+            except DecodeError as exc:
+                if reply.err is not None and data.strip().lower() == b"timeout":
                     # Zenoh's own error for a query unanswered in time (a starved host, a slow
                     # orchestrator): not the orchestrator's answer; ask again until the deadline
                     log.info("spec query for %s timed out; asking again (%.0f s left)", key, left)
-                    continue
-                raise ConfigError(message)
+                else:
+                    log.warning("a reply to the spec query for %s was refused (%s); waiting for the orchestrator's",
+                                key, exc.reason)
+                continue
+            if reply.ok is not None:
+                return parse(opened)
+            raise ConfigError(opened.decode("utf-8", "replace"))
     raise RunError(f"no spec at {key} within {timeout_s:g} s: is the orchestrator of this run reachable?")
 
 

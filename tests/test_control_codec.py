@@ -1,8 +1,11 @@
-"""The control plane's decoders (progress, hold, nudge, go, events, summary): golden values, and whatever
-bytes or well-formed-but-wrong documents arrive, a DecodeError with a reason, never anything else."""
+"""The control plane's decoders (progress, hold, nudge, go, events, summary, the recorder's report): golden
+values, and whatever bytes or well-formed-but-wrong documents arrive, sealed with the run's secret or not, a
+DecodeError with a reason, never anything else."""
 
 from __future__ import annotations
 
+import hashlib
+import hmac
 import json
 import struct
 
@@ -14,47 +17,99 @@ from swarmcore.codec import (
     DecodeError,
     Go,
     Progress,
+    RecordingReport,
     decode_event,
     decode_go,
     decode_progress,
+    decode_recording,
     decode_summary,
     decode_tick,
     encode_event,
     encode_go,
     encode_progress,
+    encode_recording,
+    encode_summary,
     encode_tick,
 )
+from swarmcore.seal import RunSecret, Seal
 
 ROBOTS, TICKS = 6, 1200
+SECRET = RunSecret(bytes(range(32)))
+KEYS = ["swarm/r/progress", "swarm/r/hold", "swarm/r/go", "swarm/r/event/agent/3", "swarm/r/event/plant",
+        "swarm/r/summary", "swarm/r/recording"]  # the key each decoder below listens on
 
 
-def decoders():
-    """Every control-plane decoder, with this test run's expectations."""
+def decoders(receiver: Seal | None = None):
+    """Every control-plane decoder, with this test run's expectations, opening seals with ``receiver``."""
+    seal = receiver or Seal(SECRET)
     return [
-        lambda b: decode_progress(b, ticks=TICKS),
-        lambda b: decode_tick(b, ticks=TICKS),
-        lambda b: decode_go(b, ticks=TICKS, robots=ROBOTS),
-        lambda b: decode_event(b, robots=ROBOTS, ticks=TICKS, source="agent/3"),
-        lambda b: decode_event(b, robots=ROBOTS, ticks=TICKS, source="plant"),
-        lambda b: decode_summary(b, robots=ROBOTS, ticks=TICKS),
+        lambda b: decode_progress(b, ticks=TICKS, seal=seal, key=KEYS[0]),
+        lambda b: decode_tick(b, ticks=TICKS, seal=seal, key=KEYS[1]),
+        lambda b: decode_go(b, ticks=TICKS, robots=ROBOTS, seal=seal, key=KEYS[2]),
+        lambda b: decode_event(b, robots=ROBOTS, ticks=TICKS, source="agent/3", seal=seal, key=KEYS[3]),
+        lambda b: decode_event(b, robots=ROBOTS, ticks=TICKS, source="plant", seal=seal, key=KEYS[4]),
+        lambda b: decode_summary(b, robots=ROBOTS, ticks=TICKS, seal=seal, key=KEYS[5]),
+        lambda b: decode_recording(b, ticks=TICKS, seal=seal, key=KEYS[6]),
     ]
 
 
+SENDER = Seal(SECRET)
+
+
+def sealed(data: bytes, which: int) -> bytes:
+    """``data`` as the run's own sender would put it on decoder ``which``'s key."""
+    return SENDER.seal(data, key=KEYS[which])
+
+
+def pinned_tag(payload: bytes, *, key: str, sequence: int) -> bytes:
+    """The tag as docs/security.md defines it, computed here with hashlib alone."""
+    message = key.encode() + b"\x00" + struct.pack("<Q", sequence) + payload
+    return hmac.new(SECRET.key, message, hashlib.sha256).digest()[:16]
+
+
 def test_golden_bytes():
-    assert encode_progress(tick=7, wall=1.5) == struct.pack("<Id", 7, 1.5)
-    assert encode_tick(116) == b"\x74\x00\x00\x00"
-    assert encode_go(Go(tick=3, gone=(2,), ready=())) == b'{"tick": 3, "gone": [2], "ready": []}'
+    seal = Seal(SECRET, first_sequence=41)
+    assert seal.seal(b"", key="k") == struct.pack("<Q", 41) + pinned_tag(b"", key="k", sequence=41)
+    assert encode_progress(tick=7, wall=1.5, seal=seal, key=KEYS[0]) == (
+        struct.pack("<Id", 7, 1.5) + struct.pack("<Q", 42)
+        + pinned_tag(struct.pack("<Id", 7, 1.5), key=KEYS[0], sequence=42))
+    assert encode_tick(116, seal=seal, key=KEYS[1])[:-24] == b"\x74\x00\x00\x00"
+    assert encode_go(Go(tick=3, gone=(2,), ready=()), seal=seal, key=KEYS[2])[:-24] == (
+        b'{"tick": 3, "gone": [2], "ready": []}')
+    assert pinned_tag(b"", key="k", sequence=41).hex() == "f55c7e02ce4b8eb2807e12f6773f9768"  # pinned once
 
 
 def test_round_trips():
-    assert decode_progress(encode_progress(tick=TICKS, wall=2.0), ticks=TICKS) == Progress(tick=TICKS, wall=2.0)
-    assert decode_tick(encode_tick(0), ticks=TICKS) == 0
-    go = Go(tick=116, gone=(6,), ready=(1, 2))
-    assert decode_go(encode_go(go), ticks=TICKS, robots=ROBOTS) == go
+    progress, tick, go, agent_event, _, summary_of, recording = decoders()
+    assert progress(encode_progress(tick=TICKS, wall=2.0, seal=SENDER, key=KEYS[0])) == Progress(tick=TICKS, wall=2.0)
+    assert tick(encode_tick(0, seal=SENDER, key=KEYS[1])) == 0
+    g = Go(tick=116, gone=(6,), ready=(1, 2))
+    assert go(encode_go(g, seal=SENDER, key=KEYS[2])) == g
     event = {"kind": "rewired", "robot": 3, "lost": 4, "to": 5, "tick": 10, "absorbed": [0.5, -0.25]}
-    assert decode_event(encode_event(event), robots=ROBOTS, ticks=TICKS, source="agent/3") == event
+    assert agent_event(encode_event(event, seal=SENDER, key=KEYS[3])) == event
     summary = {"robots": ROBOTS, "events": [{"kind": "launch", "tick": None, "wall_s": 0.1, "source": "x"}]}
-    assert decode_summary(json.dumps(summary).encode(), robots=ROBOTS, ticks=TICKS) == summary
+    assert summary_of(encode_summary(summary, seal=SENDER, key=KEYS[5])) == summary
+    report = RecordingReport(missing=(3, 4, TICKS), path="run/recording.rrd")
+    assert recording(encode_recording(report, ticks=TICKS, seal=SENDER, key=KEYS[6])) == report
+
+
+def test_unsealed_altered_moved_or_replayed_messages_are_refused():
+    """The issue's messages without a seal; a seen message altered, put on another key, or again."""
+    progress, tick, go, agent_event, plant_event, summary_of, recording = decoders()
+    for decoder, data in [(recording, b'{"missing": []}'), (summary_of, b"1"), (go, b'{"tick": 3, "gone": []}'),
+                          (tick, struct.pack("<I", 3)), (progress, struct.pack("<Id", 3, 1.0)),
+                          (agent_event, b'{"kind": "lost", "robot": 3}'), (plant_event, b"")]:
+        assert outcome(decoder, data) == "tag"
+    hold = encode_tick(5, seal=SENDER, key=KEYS[1])
+    assert tick(hold) == 5
+    assert outcome(tick, hold) == "replay"  # seen before
+    altered = bytearray(encode_tick(6, seal=SENDER, key=KEYS[1]))
+    altered[0] = 7  # tick 6 -> 7, the tag left as it was
+    assert outcome(tick, bytes(altered)) == "tag"
+    nudge = encode_tick(8, seal=SENDER, key="swarm/r/nudge")  # a nudge put on the hold key
+    assert outcome(tick, nudge) == "tag"
+    stranger = Seal(RunSecret(bytes(32)))  # another run's (or a guessed) secret
+    assert outcome(tick, encode_tick(9, seal=stranger, key=KEYS[1])) == "tag"
 
 
 WRONG = [  # (decoder index, bytes, reason): the issue's messages first
@@ -89,10 +144,19 @@ WRONG = [  # (decoder index, bytes, reason): the issue's messages first
 ]
 
 
+WRONG += [
+    (6, b'{"missing": [1, -1]}', "tick"),
+    (6, b'{"missing": [1, 2.5]}', "schema"),
+    (6, b'{"missing": "all"}', "schema"),
+    (6, b'{"missing": [], "path": 3}', "schema"),
+]
+
+
 @pytest.mark.parametrize("which,data,reason", WRONG, ids=[f"{w}-{d[:24]!r}" for w, d, _ in WRONG])
 def test_wrong_messages_are_refused_with_a_reason(which, data, reason):
+    """Sealed by the run's own sender (so the seal passes): the decoder's own check refuses them."""
     with pytest.raises(DecodeError) as info:
-        decoders()[which](data)
+        decoders()[which](sealed(data, which))
     assert info.value.reason == reason
 
 
@@ -107,8 +171,9 @@ def outcome(decoder, data):
 @given(data=st.binary(max_size=300))
 @settings(max_examples=300, deadline=None)
 def test_random_bytes_never_raise_anything_but_decode_error(data):
-    for decoder in decoders():
-        outcome(decoder, data)
+    for which, decoder in enumerate(decoders()):
+        assert outcome(decoder, data) in ("tag", "size")  # unsealed: refused before anything reads it
+        outcome(decoder, sealed(data, which))  # sealed: the decoder's own checks
 
 
 json_values = st.recursive(
@@ -123,7 +188,7 @@ json_values = st.recursive(
 def test_well_formed_but_wrong_documents_never_raise_anything_but_decode_error(doc):
     data = json.dumps(doc).encode()  # NaN and Infinity included: json.dumps writes them
     for which, decoder in enumerate(decoders()):
-        result = outcome(decoder, data)
+        result = outcome(decoder, sealed(data, which))
         if which in (3, 4) and isinstance(result, dict) and "robot" in result:  # an event passed: within the run
             assert 1 <= result["robot"] <= ROBOTS
         if isinstance(result, Go):
@@ -133,8 +198,12 @@ def test_well_formed_but_wrong_documents_never_raise_anything_but_decode_error(d
 @given(tick=st.integers(min_value=0, max_value=2**32 - 1), robot=st.integers(min_value=-5, max_value=20),
        speaker=st.integers(min_value=1, max_value=ROBOTS))
 def test_a_robot_speaks_only_for_itself_and_ticks_stay_in_the_run(tick, robot, speaker):
-    data = encode_event({"kind": "lost", "robot": robot, "tick": tick})
-    result = outcome(lambda b: decode_event(b, robots=ROBOTS, ticks=TICKS, source=f"agent/{speaker}"), data)
+    key = f"swarm/r/event/agent/{speaker}"
+    data = encode_event({"kind": "lost", "robot": robot, "tick": tick}, seal=SENDER, key=key)
+    receiver = Seal(SECRET)
+    result = outcome(lambda b: decode_event(b, robots=ROBOTS, ticks=TICKS, source=f"agent/{speaker}", seal=receiver,
+                                            key=key), data)
     ok = robot == speaker and tick <= TICKS
     assert (result == {"kind": "lost", "robot": robot, "tick": tick}) == ok
-    assert outcome(lambda b: decode_tick(b, ticks=TICKS), encode_tick(tick)) == (tick if tick <= TICKS else "tick")
+    assert outcome(decoders(receiver)[1], encode_tick(tick, seal=SENDER, key=KEYS[1])) == (
+        tick if tick <= TICKS else "tick")

@@ -1,11 +1,14 @@
 """A hostile peer on an open run's control plane (issue: nothing from the network can crash, stall or
-silently change a run). A second thread floods the hub with 1 KB events: they are rate-limited per sender.
+silently change a run).
 
 A plain Zenoh peer that knows the run id and dials every process's endpoint puts the issue's messages
 (``b"1"`` on the event log, a go past the end, forged holds, an agent speaking for another robot) and
-random bytes on every control-plane key while the run goes on. Every process keeps running, the run
-completes with its recording, its per-robot results equal the reference's, and the rejected messages
-are counted by kind and sender.
+random bytes on every control-plane key while the run goes on; it also overhears the run's own sealed
+control-plane messages and puts them again (a replay), altered in one byte, and on another key. A second
+thread floods the hub with 1 KB events without the run's secret; a third, an insider holding the run's
+secret (``RUN/run.key``), floods it with sealed ones: they are rate-limited per sender. Every process
+keeps running, the run completes with its recording, its per-robot results equal the reference's, and
+the rejected messages are counted by reason, kind and sender.
 """
 
 from __future__ import annotations
@@ -22,8 +25,9 @@ import pytest
 from experiments.reference import run_reference
 from orchestrator import run
 from orchestrator.deploy.layout import free_ports
-from swarmcore.codec import encode_tick
+from swarmcore.codec import TICK, encode_event, encode_tick
 from swarmcore.keys import Keys
+from swarmcore.seal import SECRET_FILE, RunSecret, Seal, secret_from
 from swarmcore.scenario import load_scenario
 from tests.conftest import load_strict_json, small_scenario_text
 
@@ -31,15 +35,19 @@ pytestmark = pytest.mark.integration
 ROBOTS = 5
 
 
+GUESS = Seal(RunSecret(bytes(32)))  # a stranger's seal: well-formed messages, the wrong secret
+
+
 def poison(keys: Keys) -> list[tuple[str, bytes]]:
-    """The issue's messages, and well-formed-but-wrong ones, each on the key it attacks."""
+    """The issue's messages, and well-formed-but-wrong ones, each on the key it attacks; then well-formed
+    messages sealed with a guessed secret."""
     return [
         (keys.eventlog(), b"1"),  # crashed the recorder
         (keys.go(), b'{"tick": 3000, "gone": 5}'),  # crashed the plant
         (keys.go(), b'{"tick": 116, "gone": [5], "ready": []}'),  # well formed, but no hold at 116
-        (keys.hold(), encode_tick(116)),  # a forged hold: no fault is planned at 116
-        (keys.hold(), encode_tick(3000)),
-        (keys.nudge(), encode_tick(2**32 - 1)),
+        (keys.hold(), TICK.pack(116)),  # a forged hold: no fault is planned at 116
+        (keys.hold(), TICK.pack(3000)),
+        (keys.nudge(), TICK.pack(2**32 - 1)),
         (keys.progress(), b"\x00" * 12),  # wall time 0 is finite: tick 0 again
         (keys.event("agent/2"), json.dumps({"kind": "lost", "robot": 4, "tick": 5}).encode()),  # for another
         (keys.event("agent/2"), b'{"kind": "x", "wall_s": [1]}'),
@@ -47,7 +55,20 @@ def poison(keys: Keys) -> list[tuple[str, bytes]]:
         (keys.eventlog(), b'{"kind": "x", "tick": 99999}'),
         (keys.summary(), b'{"events": [1]}'),
         (keys.summary(), b"\xff" * 100),
+        (keys.hold(), encode_tick(116, seal=GUESS, key=keys.hold())),
+        (keys.event("agent/2"), encode_event({"kind": "lost", "robot": 2}, seal=GUESS, key=keys.event("agent/2"))),
     ]
+
+
+CONTROL_KEYS = ("progress", "hold", "go", "nudge", "eventlog", "event/**")  # what the peer overhears
+
+
+def tampered(keys: Keys, key: str, data: bytes) -> list[tuple[str, bytes]]:
+    """A seen sealed message again as it was (a replay), with one payload byte changed, and on another key
+    (the hold's, or the nudge's for a hold: both carry one tick)."""
+    altered = bytearray(data)
+    altered[0] ^= 0x01
+    return [(key, data), (key, bytes(altered)), (keys.nudge() if key == keys.hold() else keys.hold(), data)]
 
 
 class Hostile:
@@ -66,6 +87,13 @@ class Hostile:
         self.session = zenoh.open(conf)
         self.sent = 0
         self.flooded = 0
+        self.replayed = 0
+        self.seen: list[tuple[str, bytes]] = []  # the run's own control-plane messages, overheard
+        self.listeners = [self.session.declare_subscriber(f"{self.keys.root}/{k}", self.overhear) for k in CONTROL_KEYS]
+
+    def overhear(self, sample) -> None:
+        if len(self.seen) < 200:
+            self.seen.append((str(sample.key_expr), sample.payload.to_bytes()))
 
     def flood_until(self, done: threading.Event) -> None:
         rng = random.Random(15)
@@ -75,6 +103,9 @@ class Hostile:
         while not done.is_set():
             for key, payload in poison(self.keys):
                 self.session.put(key, payload)
+            for key, payload in [t for seen in self.seen[-20:] for t in tampered(self.keys, *seen)]:
+                self.session.put(key, payload)
+                self.replayed += 1
             for key in keys:
                 size = rng.choice([0, 1, 3, 4, 5, 11, 13, 64, 5000])
                 if size == 4 or size == 12:
@@ -93,7 +124,23 @@ class Hostile:
             self.flooded += 200
             done.wait(0.001)
 
+    def insider_flood_until(self, done: threading.Event, *, key_file: Path) -> None:
+        """Valid events sealed with the run's own secret (a process gone wrong, a leaked run.key), robot 3
+        speaking for itself, as fast as this thread can put them."""
+        while not key_file.exists():
+            if done.wait(0.01):
+                return
+        seal = Seal(secret_from(secret_file=key_file, environ={}))
+        key = self.keys.event("agent/3")
+        while not done.is_set():
+            for _ in range(100):
+                self.session.put(key, encode_event({"kind": "y", "robot": 3, "pad": "a" * 1000}, seal=seal, key=key))
+            self.flooded += 100
+            done.wait(0.001)
+
     def close(self) -> None:
+        for listener in self.listeners:
+            listener.undeclare()
         self.session.close()
 
 
@@ -120,7 +167,9 @@ def test_a_hostile_peer_on_the_control_plane_changes_nothing(tmp_path: Path):
     done = threading.Event()
     hostile = Hostile(run_id=run_id, endpoints=endpoints)
     floods = [threading.Thread(target=hostile.flood_until, args=(done,)),
-              threading.Thread(target=hostile.event_flood_until, args=(done,))]
+              threading.Thread(target=hostile.event_flood_until, args=(done,)),
+              threading.Thread(target=hostile.insider_flood_until, args=(done,),
+                               kwargs={"key_file": tmp_path / "run" / SECRET_FILE})]
     for flood in floods:
         flood.start()
     try:
@@ -133,7 +182,7 @@ def test_a_hostile_peer_on_the_control_plane_changes_nothing(tmp_path: Path):
         thread.join(timeout=60)
     assert "error" not in box, box.get("error")
     result = box["result"]
-    assert hostile.sent > 10
+    assert hostile.sent > 10 and hostile.replayed > 100, (hostile.sent, hostile.replayed)
     ref = run_reference(load_scenario(scenario))
     assert np.allclose(result.trajectory.q, ref.trajectory.q, rtol=0, atol=1e-9)
     for a, b in zip(result.summary["per_robot"], ref.summary["per_robot"], strict=True):
@@ -144,9 +193,13 @@ def test_a_hostile_peer_on_the_control_plane_changes_nothing(tmp_path: Path):
     assert by_kind.get("event", 0) > 0 and by_kind.get("hold", 0) > 0 and by_kind.get("progress", 0) > 0
     assert result.summary["rejected_by_sender"].get("event/agent/2", 0) > 0
     reasons = result.summary["rejected_by_reason"]
-    assert reasons.get("rate", 0) > 0 and reasons.get("sender", 0) > 0, reasons  # the event flood: limited
-    flood_events = [e for e in result.events if e["kind"] == "x"]
-    assert len(flood_events) <= 200 + 50 * 60, len(flood_events)  # the burst, and 50/s for the run at most
+    assert reasons.get("sender", 0) > 0, reasons  # events from a name that is no process of the run
+    assert reasons.get("tag", 0) > 0 and reasons.get("replay", 0) > 0, reasons  # unsealed, altered; replayed
+    assert not [e for e in result.events if e["kind"] in ("x", "lost")]  # nothing without the secret got in
+    assert reasons.get("rate", 0) > 0, reasons  # the insider's sealed flood: limited
+    assert result.summary["rejected_by_sender"].get("event/agent/3", 0) > 0
+    flood_events = [e for e in result.events if e["kind"] == "y"]
+    assert 0 < len(flood_events) <= 200 + 50 * 60, len(flood_events)  # the burst, and 50/s for the run at most
     assert result.recording_path is not None
     load_strict_json(result.summary_path)
     for log in result.log_dir.iterdir():

@@ -81,6 +81,8 @@ def test_command_lines(tmp_path, busy_port):
     a_file = tmp_path / "file.txt"
     a_file.write_text("x")
     half_hosts = tmp_path / "hosts.toml"
+    key_file = tmp_path / "run.key"
+    key_file.write_text("ab" * 32)
     half_hosts.write_text('[orchestrator]\naddress = "127.0.0.1"\n[[host]]\nname = "a"\naddress = "127.0.0.1"\n'
                           'plant = true\nrobots = "1-2"\n')
     cases = [
@@ -113,7 +115,11 @@ def test_command_lines(tmp_path, busy_port):
         (["agent", "--index", "2", "--run", "abc", "--connect", "localhost"], "endpoint 'localhost': must look like"),
         (["agent", "--index", "2", "--run", "abc", "--spec-timeout", "-1"], "--spec-timeout -1.0: must be a number in (0, 3600] [s]"),
         (["agent", "--index", "2", "--run", "abc", "--config", tmp_path / "none.json5"], "no such Zenoh configuration"),
-        (["agent", "--index", "2", "--run", "abc", "--listen", f"tcp/127.0.0.1:{busy_port}"], "cannot open a Zenoh session"),
+        (["agent", "--index", "2", "--run", "abc", "--listen", f"tcp/127.0.0.1:{busy_port}", "--secret-file", key_file],
+         "cannot open a Zenoh session"),
+        (["agent", "--index", "2", "--run", "abc"], "no run secret: the orchestrator passes it in SWARM_RUN_SECRET"),
+        (["agent", "--index", "2", "--run", "abc", "--secret-file", tmp_path / "none.key"], "none.key: cannot read it"),
+        (["agent", "--index", "2", "--run", "abc", "--secret-file", a_file], "must be 64 hex digits"),
         (["plant", "--run", "abc", "--out", tmp_path / "nowhere"], "not a directory"),
         (["inspect", tmp_path / "missing.rrd"], "missing.rrd"),
         (["bench", "--sizes", "five"], "--sizes 'five': must be comma-separated integers"),
@@ -144,7 +150,8 @@ def test_agent_index_out_of_range_is_refused_by_the_running_orchestrator(tmp_pat
         child = children_of(run.pid)[0]  # its command line carries the run id
         argv = cmdline(child).split()
         rid = argv[argv.index("--run") + 1]
-        r = swarm("agent", "--index", "9", "--run", rid, "--connect", f"tcp/127.0.0.1:{port}", "--spec-timeout", "10")
+        r = swarm("agent", "--index", "9", "--run", rid, "--connect", f"tcp/127.0.0.1:{port}", "--spec-timeout", "10",
+                  "--secret-file", tmp_path / "run" / "run.key")
         assert_one_line_error(r, "no such process in run")
         assert "robots are 1..3" in r.stderr
     finally:

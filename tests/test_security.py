@@ -223,9 +223,11 @@ def test_access_policy_grants_each_identity_its_own_keys():
 def test_an_agent_event_speaks_for_its_own_robot(event, source, kept):
     """The speaker rule of the event decoder (other schema checks may still refuse an event)."""
     from swarmcore.codec import DecodeError, decode_event, encode_event
+    from swarmcore.seal import RunSecret, Seal
 
+    seal, key = Seal(RunSecret.generate()), f"swarm/r/event/{source}"
     try:
-        decode_event(encode_event(event), robots=5, ticks=100, source=source)
+        decode_event(encode_event(event, seal=seal, key=key), robots=5, ticks=100, source=source, seal=seal, key=key)
         speaks_for_itself = True
     except DecodeError as exc:
         speaks_for_itself = exc.reason != "speaker"
