@@ -13,8 +13,8 @@ from swarmcore.laws.base import NEXT, PREV
 from swarmcore.ring import FRESH
 from tests.test_cores import agent, coupled, state
 
-ROBOT_1_W = {k: 0.1 * (k + 1) for k in range(20)}  # robot 1's w at tick k: every tick's value differs
-ROBOT_3_W = {k: -0.05 * (k + 1) for k in range(20)}
+ROBOT_1_W = {k: 0.01 * (k + 1) for k in range(60)}  # robot 1's w at tick k: every tick's value differs
+ROBOT_3_W = {k: -0.005 * (k + 1) for k in range(60)}
 
 
 class Fed:
@@ -53,7 +53,7 @@ class Fed:
 def plain_taus(sources: dict[int, tuple[int, int]], ticks: int) -> list[tuple[float, float]]:
     """tau of ticks 0..ticks-1 of a core without faults handed, at tick k, robot 1's values of tick
     sources[k][0] and robot 3's of sources[k][1] (k, k when not listed)."""
-    core = agent(ticks=20)
+    core = agent(ticks=60)
     taus = []
     for k in range(ticks):
         src1, src3 = sources.get(k, (k, k))
@@ -73,7 +73,7 @@ def test_without_faults_every_message_passes_as_it_came():
 
 def test_a_dropped_message_is_replaced_by_the_previous_ticks():
     faults = ReceiveFaults.build(loss=(1, 2, 1.0), delay=None, seed=0, index=2)  # tick 1, both sides
-    fed = Fed(faults, ticks=20)
+    fed = Fed(faults, ticks=60)
     taus = [fed.tick(k).tau for k in range(3)]
     assert taus == plain_taus({1: (0, 0)}, 3)
     assert fed.filter.stats == {"dropped": 2}
@@ -85,9 +85,9 @@ def test_two_drops_in_a_row_use_the_message_before_whatever_the_arrival_order():
     the core waits for them, rather than using an older one (the old limit of a distributed run)."""
     faults = ReceiveFaults.build(loss=(2, 4, 1.0), delay=None, seed=0, index=2)
     expected = plain_taus({2: (1, 1), 3: (2, 2)}, 5)
-    in_order = Fed(faults, ticks=20)
+    in_order = Fed(faults, ticks=60)
     assert [in_order.tick(k).tau for k in range(5)] == expected
-    late = Fed(faults, ticks=20)
+    late = Fed(faults, ticks=60)
     taus = [late.tick(k).tau for k in range(2)]
     late.state(2)
     late.hear(1, 1)  # a duplicate of tick 1's (a nudge's re-send): already used, changes nothing
@@ -108,10 +108,10 @@ def test_two_drops_in_a_row_use_the_message_before_whatever_the_arrival_order():
 def test_a_delayed_agent_uses_the_messages_of_k_minus_lag_and_waits_for_them():
     faults = ReceiveFaults.build(loss=None, delay=(3, 6, 2), seed=0, index=2)  # ticks 3, 4, 5: 2 ticks late
     expected = plain_taus({3: (1, 1), 4: (2, 2), 5: (3, 3)}, 7)
-    fed = Fed(faults, ticks=20)
+    fed = Fed(faults, ticks=60)
     assert [fed.tick(k).tau for k in range(7)] == expected
     assert fed.filter.stats == {"late": 6}
-    slow = Fed(faults, ticks=20)  # tick 3's messages (not waited for at tick 3) come after tick 5's state
+    slow = Fed(faults, ticks=60)  # tick 3's messages (not waited for at tick 3) come after tick 5's state
     taus = [slow.tick(k).tau for k in range(3)]
     for k in (3, 4):
         slow.state(k)
@@ -132,7 +132,7 @@ def test_no_stand_in_is_older_than_the_link():
     """Robot 3's side moves to robot 4 at tick 2 inside a loss window: robot 4's tick-1 message (heard,
     as every subscriber of its key hears it) was not sent on this link, so tick 2 uses robot 4's own."""
     faults = ReceiveFaults.build(loss=(2, 4, 1.0), delay=None, seed=0, index=2)
-    fed = Fed(faults, ticks=20, robots=5)
+    fed = Fed(faults, ticks=60, robots=5)
     for k in range(2):
         fed.tick(k)
     four = {1: CoupledMsg(index=4, tick=1, values=((0.7, 0.0, 0.0),) * 2),
@@ -151,9 +151,18 @@ def test_no_stand_in_is_older_than_the_link():
     assert fed.filter.stats == {"dropped": 3}
 
 
+def test_a_delay_of_more_ticks_than_a_core_keeps_messages_still_acts():
+    """40 ticks late (a core keeps 16 messages per neighbour: before the filter such a delay did nothing)."""
+    faults = ReceiveFaults.build(loss=None, delay=(45, 50, 40), seed=0, index=2)
+    fed = Fed(faults, ticks=60)
+    taus = [fed.tick(k).tau for k in range(52)]
+    assert taus == plain_taus({k: (k - 40, k - 40) for k in range(45, 50)}, 52)
+    assert fed.filter.stats == {"late": 10}
+
+
 def test_after_a_fresh_start_a_delay_waits_until_its_lag_has_passed():
     faults = ReceiveFaults.build(loss=None, delay=(0, 20, 2), seed=0, index=2)
-    fed = Fed(faults, ticks=20)
+    fed = Fed(faults, ticks=60)
     for k in range(3):
         fed.tick(k)  # ticks 0 and 1: no message 2 ticks older than the run; tick 2: tick 0's
     assert fed.filter.stats == {"late": 2}
