@@ -114,8 +114,12 @@ def test_any_set_of_lost_robots_keeps_the_integrals_summing_to_zero(kills, survi
 
 
 LONG = {**SEVEN, "swarm": {**SEVEN["swarm"], "duration": 6.0}}
-LAST_EVENT_TICK = 300  # events in the first 1.5 s of 6 s: the swarm has time to converge again
-CONVERGED_M = 1e-3  # [m] a robot back from 0.1-1.5 s of braking is this close to its target at 6 s
+LAST_EVENT_TICK = 300  # events in the first 1.5 s of 6 s: the swarm has 4.5 s at least to converge again
+# A robot back from up to 1.5 s of braking restarts farther off its target than the initial noise puts the
+# fault-free swarm: at 6 s the survivors are within this factor of the fault-free swarm's error 4.5 s after
+# its start (the time they had at least). Observed at most 15.6 over 400 random schedules and 12.2 over 400
+# schedules that hypothesis steered towards the largest ratio (hypothesis.target).
+RETURN_FACTOR = 30
 
 
 @st.composite
@@ -149,8 +153,7 @@ def fault_free_by_size():
     return fault_free
 
 
-@settings(max_examples=40, deadline=None, derandomize=True,  # the same 40 schedules in every run: no flake
-          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(schedule=schedules())
 def test_random_loss_and_return_schedules_keep_the_invariant_and_converge(fault_free_by_size, schedule):
     n, kills, returns, live = schedule
@@ -158,7 +161,9 @@ def test_random_loss_and_return_schedules_keep_the_invariant_and_converge(fault_
     result = run_bus(scenario, kills=kills, returns=returns)
     assert np.abs(result.integral_sums).max() <= rounding(result), (kills, returns)
     # a robot back from braking starts far off and pulls its neighbours: all converge, later
-    assert result.survivors_final_error(live) < CONVERGED_M, (kills, returns)
+    rows, since = [i - 1 for i in live], scenario.swarm.ticks - LAST_EVENT_TICK
+    fault_free_then = np.linalg.norm(plain.formation.q_d[since, rows] - plain.plant.q[since, rows], axis=-1).max()
+    assert result.survivors_final_error(live) < RETURN_FACTOR * fault_free_then, (kills, returns)
     if not returns:  # losses only: the survivors end where the fault-free swarm does
         assert result.survivors_final_error(live) < 10 * plain.survivors_final_error(live), kills
 
