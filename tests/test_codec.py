@@ -213,3 +213,24 @@ def test_a_message_of_another_run_is_rejected_whatever_its_tick():
         with pytest.raises(DecodeError) as info:
             decode(data, kind=Kind.COUPLED, index=3, tag=TAG, width=3)
         assert info.value.reason == "run"
+
+
+def test_a_state_batch_keeps_its_ring_for_the_plant_to_reuse_it():
+    ring = {2: (1, 3, 0), 3: (2, 5, 2), 5: (3, 2, 16)}
+    batch = StateBatch(ring=ring, tag=TAG)
+    assert batch.ring is ring  # the plant rebuilds the batch only when its ring is another object
+    assert batch.rows.tolist() == [1, 2, 4] and batch.rows.dtype == np.intp
+
+
+def test_a_frame_of_another_swarm_size_is_refused_naming_both_sizes():
+    frame = Frame(tick=1, controlled=np.ones(4, bool), alive=np.ones(4, bool),
+                  **{f: np.zeros((4, 2)) for f in ("q", "v", "tau", "eps", "E")})
+    data = encode_frame(frame, tag=TAG)
+    three = data[:16] + data[16:19] + data[20:20 + 3 * 2 * 5 * 8]  # the header says 4, the size is 3 robots'
+    assert len(three) == frame_size(3)
+    with pytest.raises(DecodeError) as info:
+        decode_frame(three, robots=3, tag=TAG)
+    assert info.value.reason == "kind" and str(info.value) == "kind: frame of 4 robots, expected 3"
+    back = decode_frame(data, robots=4, tag=TAG)
+    assert back.controlled.dtype == bool and back.alive.dtype == bool
+    assert all(getattr(back, f).dtype == np.float64 for f in ("q", "v", "tau", "eps", "E"))
