@@ -104,3 +104,27 @@ def test_gain_condition_margin_is_minus_dc_over_c():
     ref = formation_reference(formation=paper_formation(), t=np.linspace(0, 6, 13), index=np.arange(1, 21))
     assert np.allclose(gain_condition_margin(ref), np.max(-ref.dc / ref.c, axis=-1))
     assert gain_condition_margin(ref).max() < 100.0  # the paper's K_r satisfies Theorem 1
+
+
+def test_a_stage_on_the_same_curve_as_the_one_before_it_keeps_that_curve():
+    """Ellipse, then a superellipse from 2 s, then the same superellipse with other radii from 4 s: between 2 s
+    and 4 s the targets are on the superellipse of radii 2.5 x 2.5 (rate 10: e^-19.9 of the ellipse is left)."""
+    f = Formation(stages=(Stage(0.0, Ellipse(), 4.0, 2.0), Stage(2.0, Superellipse(4.0), 2.5, 2.5),
+                          Stage(4.0, Superellipse(4.0), 3.0, 2.0)),
+                  rate=10.0, angle_offset_deg=9.0, coupling_scale=0.1, robots=6)
+    ref = formation_reference(formation=f, t=np.array([3.99]), index=np.arange(1, 7))
+    x, y = ref.q_d[0, :, 0], ref.q_d[0, :, 1]
+    assert np.allclose((x / 2.5) ** 4 + (y / 2.5) ** 4, 1.0, atol=1e-6)
+
+
+def test_switch_weight_is_one_minus_a_decaying_exponential_from_its_start():
+    """Eq. (20)'s blend from start = 2 s at rate 3/s, with its derivatives written out: 0 before the start."""
+    from swarmcore.formation import switch_weight
+    from swarmcore.jet import Jet
+
+    t = np.array([1.0, 2.0, 2.5])
+    w = switch_weight(t=Jet.time(t), start=2.0, rate=3.0)
+    e = math.exp(-1.5)
+    assert np.allclose(w.v, [0.0, 0.0, 1.0 - e], rtol=0, atol=1e-15)
+    assert np.allclose(w.d1, [0.0, 3.0, 3.0 * e], rtol=0, atol=1e-14)
+    assert np.allclose(w.d2, [0.0, -9.0, -9.0 * e], rtol=0, atol=1e-13)
