@@ -22,6 +22,7 @@ from swarmcore.scenario import RANGES
 from swarmcore.tomltable import Range, check_flag
 
 log = logging.getLogger("swarm")
+STEP_RANGE = Range(low=1, high=10**9, integer=True)  # swarm ctl RUN step N (the run checks N against its ticks)
 RUN_EXIT_STATUS = """\
 summary.json is written however the run ends; its "status" and the exit status:
   0    completed    every tick ran
@@ -120,6 +121,13 @@ def build_parser() -> argparse.ArgumentParser:
                         "where `rerun` listens)")
     _add_web(p)
     p.set_defaults(handler=_cmd_run)
+
+    p = sub.add_parser("ctl", help="pause, resume or step a running `swarm run` (from another terminal)")
+    p.add_argument("run", type=Path, metavar="RUN", help="the run's directory (swarm run --out, or the one it printed)")
+    p.add_argument("command", choices=("pause", "resume", "step"),
+                   help="pause: hold at the next tick; resume: go on; step: N ticks, then hold again")
+    p.add_argument("ticks", nargs="?", type=int, default=None, metavar="N", help="step: how many ticks (default 1)")
+    p.set_defaults(handler=_cmd_ctl)
 
     p = sub.add_parser("view", help="open finished runs in the Rerun viewer, together (or a web viewer: --web)")
     p.add_argument("runs", type=Path, nargs="+", metavar="RUN", help="run directories (or recording.rrd files)")
@@ -274,6 +282,19 @@ def _cmd_run(args: argparse.Namespace) -> int:
         print(f"web viewer: {result.viewer.web_url} (serving until Ctrl-C)", flush=True)
         result.viewer.serve_until_interrupted()
     return degraded
+
+
+def _cmd_ctl(args: argparse.Namespace) -> int:
+    from orchestrator.ctl import steer_run
+
+    if args.ticks is not None and args.command != "step":
+        raise ConfigError(f"swarm ctl {args.command} {args.ticks}: only step takes a number of ticks")
+    ticks = 0 if args.command != "step" else 1 if args.ticks is None else args.ticks
+    if args.command == "step":
+        check_flag("step N", ticks, STEP_RANGE)
+    reply = steer_run(args.run, command=args.command, ticks=ticks)
+    print(reply.message if reply.ok else f"swarm ctl: {reply.message}", file=sys.stdout if reply.ok else sys.stderr)
+    return 0 if reply.ok else 1
 
 
 def _cmd_view(args: argparse.Namespace) -> int:

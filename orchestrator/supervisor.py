@@ -31,6 +31,8 @@ from orchestrator.provenance import provenance
 from orchestrator.results import RunResult, fault_rates, latency_timing, load_trace, realtime_timing, run_timing
 from orchestrator.results import survivor_metrics, summary_dict, trajectory_metrics, write_json
 from orchestrator.spec_server import SpecServer, process_specs
+from orchestrator.steering import CTL_FILE, Steering, write_ctl_file
+from orchestrator.terminal import TerminalKeys
 from swarmcore.atomic import write_text_atomic
 from swarmcore.codec import DecodeError, decode_progress, decode_recording, decode_tick, encode_summary, parse_event
 from swarmcore.errors import OutputError, RunError
@@ -100,6 +102,12 @@ class Supervisor:
             viewer_url=self.viewer_url, tick_deadline_s=self.tick_deadline_s,
             hold_ticks=self.executor.hold_ticks, pace=self.pace))
         self.events.echo = self.show_progress
+        swarm = self.scenario.swarm
+        self.steering = Steering(
+            seal=self.seal, keys=self.keys, ticks=swarm.ticks, dt=swarm.dt, rejects=self.rejects,
+            record=self.events.add, put=lambda key, payload: self.session.put(key, payload),
+            realtime=swarm.clock == "realtime",
+            confirm_s=self.tick_deadline_s + 5.0 + (swarm.dt / self.pace if self.pace else 0.0))
         sc = self.scenario
         self.chaos = None if sc.chaos is None else ChaosDriver(
             config=sc.chaos, robots=sc.swarm.robots, dt=sc.swarm.dt, duration=sc.swarm.duration,
@@ -205,6 +213,8 @@ class Supervisor:
                                      robots=self.scenario.swarm.robots, ticks=self.scenario.swarm.ticks)
         if event is not None:
             self.events.record({**event, "source": source})
+            if source == "plant":
+                self.steering.on_plant_event(event)
 
     def on_progress(self, sample) -> None:
         progress = self.rejects.decoded(decode_progress, sample.payload.to_bytes(), what="progress",
@@ -216,7 +226,10 @@ class Supervisor:
                 self.tick0_wall.append(wall)
                 self.events.tick = 0
                 self.events.add("start")
+                self.steering.started()
             self.events.tick = tick
+            if tick >= self.scenario.swarm.ticks:
+                self.steering.ended(tick)
 
     def on_presence(self, member, up) -> None:
         role, i = member
@@ -255,10 +268,16 @@ class Supervisor:
                        session.declare_subscriber(keys.hold(), self.on_hold),
                        session.declare_subscriber(keys.all_events(), self.on_event),
                        session.declare_subscriber(keys.recording(), self.on_recording),
+                       session.declare_queryable(keys.ctl(), self.steering.on_query),
                        presence.subscribe(session), event_pub]
             self.events.seal, self.events.key, self.events.publish = self.seal, keys.eventlog(), event_pub.put
             handles.append(session.liveliness().declare_token(keys.alive("orchestrator")))
+            ctl_file = self.out_dir / CTL_FILE
+            keyboard = TerminalKeys(steering=self.steering)
             try:
+                self.steering.start()
+                keyboard.start()
+                write_ctl_file(ctl_file, run_id=self.run_id, connect=layout.hub.endpoint, secure=self.vault is not None)
                 self._spawn_all()
                 self.events.add("launch", processes=len(self.children.children))
                 self._announce_manual()
@@ -278,6 +297,9 @@ class Supervisor:
                     if self.record and result is not None:
                         recording = self._close_recording(session, result)
             finally:
+                self.steering.close()
+                keyboard.close()
+                ctl_file.unlink(missing_ok=True)
                 self.events.publish = None
                 for child in self.children.all():
                     child.signal(signal.SIGCONT)  # a frozen agent must be able to hear SIGTERM

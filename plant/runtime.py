@@ -21,7 +21,7 @@ from plant.loops import BarrierWatch, realtime_loop
 from plant.pacing import ReleaseGate
 from swarmcore.atomic import write_atomic
 from swarmcore.batchcodec import StateBatch, encode_frame
-from swarmcore.codec import Go, Kind, decode, decode_go, encode_event, encode_progress, encode_tick, run_tag
+from swarmcore.codec import Go, Kind, decode, decode_go, decode_steer, encode_event, encode_progress, encode_tick, run_tag
 from swarmcore.errors import RunError
 from swarmcore.keys import Keys
 from swarmcore.liveliness import Member, Presence
@@ -217,6 +217,19 @@ class PlantShell:
             self.gos[go.tick] = go
             self.go_arrived.notify_all()
 
+    def on_steer(self, sample) -> None:
+        """The orchestrator's pause, resume or step (sealed, taken once): to the release gate."""
+        steer = self.rejects.decoded(decode_steer, sample.payload.to_bytes(), ticks=self.core.ticks, to_plant=True,
+                                     seal=self.seal, key=self.keys.steer())
+        if steer is None:
+            return
+        if steer.command == "pause":
+            self.gate.pause(command=steer.seq)
+        elif steer.command == "resume":
+            self.gate.resume(command=steer.seq)
+        else:
+            self.gate.step(ticks=steer.ticks, command=steer.seq)
+
     def on_resend(self, query) -> None:
         """Frames again for a recorder that missed them (restarted, say): ``from=a;to=b``, at most
         RESEND_MAX_FRAMES per query, only ticks already complete."""
@@ -271,6 +284,8 @@ class PlantShell:
         self.listeners = [session.declare_subscriber(keys.control(i), direct(partial(self.on_control, robot=i)))
                           for i in range(1, core.robots + 1)]  # one per robot: the index comes with the subscription
         self.listeners.append(session.declare_subscriber(keys.go(), self.on_go))
+        if not self.realtime:  # the realtime clock steps on the wall clock: nothing to pause
+            self.listeners.append(session.declare_subscriber(keys.steer(), self.on_steer))
         self.listeners.append(session.liveliness().declare_subscriber(keys.recorded(), self.on_recorded,
                                                                       history=True))
         if self.spec.record:

@@ -389,3 +389,90 @@ def decode_recording(data: bytes, *, ticks: int, seal: Seal, key: str) -> Record
     if not all(0 <= k <= ticks for k in missing):
         raise DecodeError("tick", f"a missing tick outside 0..{ticks}")
     return RecordingReport(missing=tuple(missing), path=path)
+
+
+# ---------------------------------------------------------------- steering: swarm ctl pause|resume|step
+#
+# ``swarm ctl`` asks the orchestrator (a query on ``ctl``: a request with a fresh nonce), the
+# orchestrator tells the plant (a put on ``steer``: a command numbered 1, 2, ...) and answers the
+# query once the plant's ``paused``/``resumed`` event names that number (the answer carries the
+# request's nonce). All three are sealed with the run's secret like every control-plane message
+# (``swarm ctl`` reads it from RUN/run.key), so a request cannot pass for a command to the plant
+# (another key under the tag), and a request or command is taken once.
+
+STEER_COMMANDS = ("pause", "resume", "step")
+STEER_STATES = ("starting", "running", "paused", "ended")
+MAX_STEER_BYTES = 1024
+_NONCE_HEX = 32  # characters: 16 random bytes
+
+
+@dataclass(frozen=True, slots=True)
+class Steer:
+    """Pause, resume, or step ``ticks`` ticks. From ``swarm ctl``: ``nonce`` (32 hex digits, fresh);
+    from the orchestrator to the plant: ``seq``, the command's number (1, 2, ... in the order sent)."""
+
+    command: str
+    ticks: int = 0  # step: 1..K ticks; 0 otherwise
+    seq: int = 0
+    nonce: str = ""
+
+
+@dataclass(frozen=True, slots=True)
+class SteerReply:
+    """The orchestrator's answer to one ``swarm ctl`` request (``nonce``: the request's)."""
+
+    ok: bool
+    message: str
+    state: str  # starting, running, paused, ended
+    tick: int | None
+    nonce: str
+
+
+def _is_nonce(x) -> bool:
+    return isinstance(x, str) and len(x) == _NONCE_HEX and all(c in "0123456789abcdef" for c in x)
+
+
+def encode_steer(steer: Steer, *, to_plant: bool, seal: Seal, key: str) -> bytes:
+    """A request (``swarm ctl`` -> orchestrator) or, ``to_plant``, a command (orchestrator -> plant)."""
+    doc = {"command": steer.command, "ticks": steer.ticks}
+    doc |= {"seq": steer.seq} if to_plant else {"nonce": steer.nonce}
+    return seal.seal(json.dumps(doc).encode(), key=key)
+
+
+def decode_steer(data: bytes, *, ticks: int, to_plant: bool, seal: Seal, key: str) -> Steer:
+    """A sealed request or command of a run of ``ticks`` ticks (a step: 1..ticks ticks)."""
+    doc = _json_object(_opened(data, seal=seal, key=key, limit=MAX_STEER_BYTES), limit=MAX_STEER_BYTES)
+    if set(doc) != {"command", "ticks", "seq" if to_plant else "nonce"}:
+        raise DecodeError("schema", "keys must be command, ticks and " + ("seq" if to_plant else "nonce"))
+    command, n = doc["command"], doc["ticks"]
+    if command not in STEER_COMMANDS:
+        raise DecodeError("schema", "command must be " + ", ".join(STEER_COMMANDS))
+    if not _is_int(n) or not (1 <= n <= ticks if command == "step" else n == 0):
+        raise DecodeError("tick", f"ticks {n!r}: a step is 1..{ticks} ticks, pause and resume 0")
+    if to_plant:
+        if not _is_int(doc["seq"]) or not 1 <= doc["seq"] <= MAX_TICK:
+            raise DecodeError("schema", "seq must be a positive integer")
+        return Steer(command=command, ticks=n, seq=doc["seq"])
+    if not _is_nonce(doc["nonce"]):
+        raise DecodeError("schema", f"nonce must be {_NONCE_HEX} lower-case hex digits")
+    return Steer(command=command, ticks=n, nonce=doc["nonce"])
+
+
+def encode_steer_reply(reply: SteerReply, *, seal: Seal, key: str) -> bytes:
+    return seal.seal(json.dumps({"ok": reply.ok, "message": reply.message, "state": reply.state, "tick": reply.tick,
+                                 "nonce": reply.nonce}).encode(), key=key)
+
+
+def decode_steer_reply(data: bytes, *, nonce: str, seal: Seal, key: str) -> SteerReply:
+    """The orchestrator's sealed answer to the request that carried ``nonce``."""
+    doc = _json_object(_opened(data, seal=seal, key=key, limit=MAX_STEER_BYTES), limit=MAX_STEER_BYTES)
+    if set(doc) != {"ok", "message", "state", "tick", "nonce"}:
+        raise DecodeError("schema", "keys must be ok, message, state, tick and nonce")
+    if doc["nonce"] != nonce:
+        raise DecodeError("replay", "the answer to another request")
+    tick = doc["tick"]
+    if not isinstance(doc["ok"], bool) or not isinstance(doc["message"], str) or doc["state"] not in STEER_STATES \
+            or not (tick is None or _is_int(tick) and 0 <= tick <= MAX_TICK):
+        raise DecodeError("schema", "ok a boolean, message a string, state " + ", ".join(STEER_STATES)
+                          + ", tick an integer or null")
+    return SteerReply(ok=doc["ok"], message=doc["message"], state=doc["state"], tick=tick, nonce=nonce)

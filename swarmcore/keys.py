@@ -15,6 +15,8 @@
 ``swarm/<run>/nudge``               plant -> agents: a tick is overdue, re-send what you sent for it
 ``swarm/<run>/summary``             orchestrator -> recorder: summary.json at the end (JSON)
 ``swarm/<run>/recorded``            liveliness: the recorder holds every frame 0..K (the plant may close)
+``swarm/<run>/ctl``                 queryable at the orchestrator: ``swarm ctl`` pause, resume, step (sealed)
+``swarm/<run>/steer``               orchestrator -> plant: pause, resume, step (sealed)
 """
 
 from __future__ import annotations
@@ -122,6 +124,12 @@ class Keys:
 
     def summary(self) -> str:
         return f"{self.root}/summary"
+
+    def ctl(self) -> str:
+        return f"{self.root}/ctl"
+
+    def steer(self) -> str:
+        return f"{self.root}/steer"
 
     def robot_index(self, key: str) -> int | None:
         """The robot index in ``swarm/<run>/robot/<i>/...`` or ``.../alive/agent/<i>``; None otherwise."""

@@ -5,6 +5,11 @@ real runs."""
 from __future__ import annotations
 
 import json
+import os
+import re
+import signal
+import subprocess
+import sys
 import time
 
 import numpy as np
@@ -13,7 +18,12 @@ import pytest
 from orchestrator import run
 from plant.loops import WallClock
 from plant.pacing import ReleaseGate
-from tests.conftest import small_scenario_text
+from recorder.inspect import inspect_recording
+from swarmcore.codec import DecodeError, Steer, SteerReply, decode_steer, decode_steer_reply, encode_steer
+from swarmcore.codec import encode_steer_reply
+from swarmcore.seal import RunSecret, Seal
+from tests.conftest import ROOT, small_scenario_text
+from tests.procs import start_cli, wait_exit, wait_until
 from tests.test_misuse import swarm
 
 
@@ -112,6 +122,71 @@ def test_a_paced_gate_does_not_catch_up_after_a_pause():
     assert time.monotonic() - start >= 0.009  # a period after tick 1, not released in a burst
 
 
+# ---------------------------------------------------------------- the steering messages (sealed like the control plane)
+
+SECRET, CTL, STEER, NONCE = RunSecret(bytes(range(32))), "swarm/r/ctl", "swarm/r/steer", "0123456789abcdef" * 2
+
+
+def _request(doc: dict, *, seal: Seal | None = None, key: str = CTL) -> bytes:
+    return (seal or Seal(SECRET)).seal(json.dumps(doc).encode(), key=key)
+
+
+def test_steering_messages_round_trip():
+    sender, receiver = Seal(SECRET), Seal(SECRET)
+    request = Steer(command="step", ticks=5, nonce=NONCE)
+    data = encode_steer(request, to_plant=False, seal=sender, key=CTL)
+    assert decode_steer(data, ticks=100, to_plant=False, seal=receiver, key=CTL) == request
+    command = Steer(command="pause", seq=3)
+    data = encode_steer(command, to_plant=True, seal=sender, key=STEER)
+    assert decode_steer(data, ticks=100, to_plant=True, seal=receiver, key=STEER) == command
+    reply = SteerReply(ok=True, message="paused at tick 7", state="paused", tick=7, nonce=NONCE)
+    data = encode_steer_reply(reply, seal=sender, key=CTL)
+    assert decode_steer_reply(data, nonce=NONCE, seal=receiver, key=CTL) == reply
+
+
+STEER_WRONG = [  # (what it is decoded as, bytes, reason)
+    ("request", encode_steer(Steer(command="pause", nonce=NONCE), to_plant=False, seal=Seal(RunSecret(bytes(32))),
+                             key=CTL), "tag"),  # another run's secret
+    ("command", encode_steer(Steer(command="pause", nonce=NONCE), to_plant=False, seal=Seal(SECRET), key=CTL),
+     "tag"),  # a request put on the plant's key
+    ("request", encode_steer(Steer(command="pause", seq=1), to_plant=True, seal=Seal(SECRET), key=STEER), "tag"),
+    ("request", encode_steer_reply(SteerReply(ok=True, message="", state="paused", tick=1, nonce=NONCE),
+                                   seal=Seal(SECRET), key=CTL), "schema"),  # an answer passed off as a request
+    ("request", _request({"command": "halt", "ticks": 0, "nonce": NONCE}), "schema"),
+    ("request", _request({"command": "step", "ticks": 0, "nonce": NONCE}), "tick"),
+    ("request", _request({"command": "step", "ticks": 101, "nonce": NONCE}), "tick"),
+    ("request", _request({"command": "pause", "ticks": 3, "nonce": NONCE}), "tick"),
+    ("request", _request({"command": "step", "ticks": True, "nonce": NONCE}), "tick"),
+    ("request", _request({"command": "pause", "ticks": 0, "nonce": "XY" * 16}), "schema"),
+    ("request", _request({"command": "pause", "ticks": 0}), "schema"),
+    ("command", _request({"command": "pause", "ticks": 0, "seq": 0}, key=STEER), "schema"),
+    ("command", _request({"command": "pause", "ticks": 0, "seq": 1, "x": 1}, key=STEER), "schema"),
+    ("reply", encode_steer_reply(SteerReply(ok=True, message="", state="paused", tick=1, nonce="f" * 32),
+                                 seal=Seal(SECRET), key=CTL), "replay"),  # the answer to another request
+    ("reply", _request({"ok": 1, "message": "", "state": "paused", "tick": 1, "nonce": NONCE}), "schema"),
+    ("request", b"x" * 3000, "size"),
+]
+
+
+@pytest.mark.parametrize("what,data,reason", STEER_WRONG, ids=[f"{i}-{w}" for i, (w, _, _) in enumerate(STEER_WRONG)])
+def test_wrong_steering_is_refused_with_a_reason(what, data, reason):
+    decoder = {"request": lambda b, s: decode_steer(b, ticks=100, to_plant=False, seal=s, key=CTL),
+               "command": lambda b, s: decode_steer(b, ticks=100, to_plant=True, seal=s, key=STEER),
+               "reply": lambda b, s: decode_steer_reply(b, nonce=NONCE, seal=s, key=CTL)}[what]
+    with pytest.raises(DecodeError) as info:
+        decoder(data, Seal(SECRET))
+    assert info.value.reason == reason
+
+
+def test_a_request_is_taken_once():
+    receiver = Seal(SECRET)
+    data = encode_steer(Steer(command="resume", nonce=NONCE), to_plant=False, seal=Seal(SECRET), key=CTL)
+    assert decode_steer(data, ticks=100, to_plant=False, seal=receiver, key=CTL).command == "resume"
+    with pytest.raises(DecodeError) as info:
+        decode_steer(data, ticks=100, to_plant=False, seal=receiver, key=CTL)
+    assert info.value.reason == "replay"
+
+
 # ---------------------------------------------------------------- real runs
 
 
@@ -156,3 +231,170 @@ def test_pace_refuses_the_realtime_clock_and_words(tmp_path):
     assert len(proc.stderr.strip().splitlines()) == 1
     proc = swarm("run", path, "--out", tmp_path / "run", "--pace", "fast")
     assert proc.returncode == 2 and "--pace: invalid float value: 'fast'" in proc.stderr
+
+
+# ---------------------------------------------------------------- swarm ctl against a real run
+
+
+def ctl(out, *args, timeout=90):
+    return subprocess.run([sys.executable, "-m", "orchestrator.cli", "ctl", str(out), *map(str, args)],
+                          capture_output=True, text=True, cwd=ROOT, timeout=timeout)
+
+
+def pause_once_started(out, proc) -> int:
+    """``swarm ctl OUT pause`` as soon as the run takes it; the tick it paused at."""
+    wait_until(lambda: (out / "ctl.json").exists() or proc.poll() is not None, 60, "ctl.json")
+    deadline = time.monotonic() + 60
+    while True:
+        assert proc.poll() is None, proc.communicate()
+        got = ctl(out, "pause")
+        if got.returncode == 0:
+            match = re.fullmatch(r"paused at tick (\d+) \(t = [0-9.]+ s\)", got.stdout.strip())
+            assert match, got.stdout
+            return int(match.group(1))
+        assert "not started" in got.stderr, got.stderr  # before tick 0: the run is starting
+        assert time.monotonic() < deadline, got.stderr
+
+
+def raw_request(out, payload: bytes, *, wait_s: float = 2.0) -> list[bytes]:
+    """A request's bytes put to the run's ctl key by a plain Zenoh peer; the answers' bytes."""
+    import zenoh
+
+    doc = json.loads((out / "ctl.json").read_text())
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"client"')
+    conf.insert_json5("connect/endpoints", json.dumps([doc["connect"]]))
+    with zenoh.open(conf) as session:
+        querier = session.declare_querier(f"swarm/{doc['run_id']}/ctl", timeout=wait_s)
+        wait_until(lambda: querier.matching_status.matching, 10, "the orchestrator's ctl queryable")
+        return [r.ok.payload.to_bytes() for r in querier.get(payload=payload) if r.ok is not None]
+
+
+@pytest.mark.integration
+def test_pause_step_resume_through_swarm_ctl_is_bit_identical_and_recorded(tmp_path):
+    path = _scenario(tmp_path, duration=3.0)
+    out = tmp_path / "run"
+    proc = start_cli(tmp_path, path, out, "--pace", "1", "--tick-deadline", "1")
+    try:
+        k = pause_once_started(out, proc)
+        assert set(json.loads((out / "ctl.json").read_text())) == {"run_id", "connect", "secure"}  # no secret
+        time.sleep(3.5)  # paused longer than the tick deadline (1 s), the nudge, the lease and the grace (3 s)
+        assert ctl(out, "pause").stdout.strip().startswith(f"already paused at tick {k} ")
+        got = ctl(out, "step", 5)
+        assert got.returncode == 0 and got.stdout.startswith(f"paused at tick {k + 5} "), got
+        got = ctl(out, "step")
+        assert got.returncode == 0 and got.stdout.startswith(f"paused at tick {k + 6} "), got
+
+        # strangers: a request sealed with another key, and a replay of a request the run took
+        run_id = json.loads((out / "ctl.json").read_text())["run_id"]
+        secret = RunSecret.from_hex((out / "run.key").read_text(), source="run.key")
+        forged = encode_steer(Steer(command="resume", nonce="ab" * 16), to_plant=False,
+                              seal=Seal(RunSecret(bytes(32))), key=f"swarm/{run_id}/ctl")
+        assert raw_request(out, forged) == []
+        seen = encode_steer(Steer(command="step", ticks=2, nonce="cd" * 16), to_plant=False, seal=Seal(secret),
+                            key=f"swarm/{run_id}/ctl")
+        assert len(raw_request(out, seen, wait_s=30)) == 1  # taken: two more ticks
+        assert raw_request(out, seen) == []  # the same bytes again: no answer, no step
+        got = ctl(out, "resume")
+        assert got.returncode == 0 and got.stdout.startswith(f"resumed at tick {k + 8} "), got
+        stdout, stderr = wait_exit(proc, timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, stderr
+    assert not (out / "ctl.json").exists()
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "completed" and not summary["warnings"]
+    held = [(e["kind"], e["tick"]) for e in summary["events"] if e.get("source") == "plant"
+            and e["kind"] in ("paused", "stepping", "resumed")]
+    assert held == [("paused", k), ("stepping", k), ("paused", k + 5), ("stepping", k + 5), ("paused", k + 6),
+                    ("stepping", k + 6), ("paused", k + 8), ("resumed", k + 8)]
+    assert summary["rejected_by_kind"].get("ctl", 0) >= 2  # the forged request and the replay
+    assert summary["rejected_by_reason"].get("tag") and summary["rejected_by_reason"].get("replay")
+    assert not [e for e in summary["events"] if e["kind"] in ("nudge", "lost", "no-robots")]
+    unpaced = run(path, out=tmp_path / "unpaced", progress=False, record=False)
+    assert summary["per_robot"] == unpaced.summary["per_robot"]  # exactly
+    recorded = [(e.tick, e.text.split()[0]) for e in inspect_recording(out / "recording.rrd").events
+                if e.text.split()[0] in ("paused", "resumed")]
+    assert recorded == [(k, "paused"), (k + 5, "paused"), (k + 6, "paused"), (k + 8, "paused"), (k + 8, "resumed")]
+
+
+@pytest.mark.integration
+def test_ctrl_c_while_paused_ends_the_run_with_its_summary(tmp_path):
+    path = _scenario(tmp_path, duration=60.0)
+    out = tmp_path / "run"
+    proc = start_cli(tmp_path, path, out)
+    try:
+        k = pause_once_started(out, proc)
+        time.sleep(1.5)  # paused past the tick deadline's nudges
+        proc.send_signal(signal.SIGINT)
+        stdout, stderr = wait_exit(proc, timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "interrupted" and "SIGINT" in summary["reason"]
+    assert ("paused", k) in [(e["kind"], e["tick"]) for e in summary["events"]]
+    assert summary["ticks_run"] == k
+    assert "Traceback" not in stderr
+    assert not (out / "ctl.json").exists()
+
+
+def _read_until(master: int, needle: bytes, seen: bytearray, timeout_s: float = 60.0) -> None:
+    """Read the terminal's output until ``needle`` appears in it (a state the run reports)."""
+    import select
+
+    deadline = time.monotonic() + timeout_s
+    while needle not in seen:
+        left = deadline - time.monotonic()
+        assert left > 0, f"no {needle!r} in the terminal: {bytes(seen)[-2000:]!r}"
+        ready, _, _ = select.select([master], [], [], left)
+        if ready:
+            try:
+                chunk = os.read(master, 4096)
+            except OSError:  # the run closed the terminal
+                chunk = b""
+            assert chunk, f"the terminal closed before {needle!r}: {bytes(seen)[-2000:]!r}"
+            seen += chunk
+
+
+@pytest.mark.integration
+def test_space_in_the_terminal_pauses_and_resumes(tmp_path):
+    import fcntl
+    import termios
+
+    path = _scenario(tmp_path, duration=2.0)
+    out = tmp_path / "run"
+    master, slave = os.openpty()
+    before = termios.tcgetattr(slave)
+
+    def own_terminal():  # the run's controlling terminal, with it in the foreground: an interactive run
+        os.setsid()
+        fcntl.ioctl(0, termios.TIOCSCTTY, 0)
+
+    proc = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "run", str(path), "--out", str(out),
+                             "--pace", "1"], cwd=ROOT, stdin=slave, stdout=slave, stderr=slave,
+                            preexec_fn=own_terminal)
+    seen = bytearray()
+    try:
+        _read_until(master, b"keys: space pauses", seen)
+        _read_until(master, b"event kind=start", seen)
+        os.write(master, b" ")
+        _read_until(master, b"paused at tick", seen)
+        os.write(master, b"s")
+        _read_until(master, b"stepping", seen)
+        os.write(master, b" ")
+        _read_until(master, b"resumed at tick", seen)
+        assert proc.wait(timeout=60) == 0, bytes(seen)[-2000:]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        os.close(master)
+    assert termios.tcgetattr(slave) == before  # the terminal is given back as it was
+    os.close(slave)
+    summary = json.loads((out / "summary.json").read_text())
+    steers = [(e["command"], e["by"]) for e in summary["events"] if e["kind"] == "steer"]
+    assert steers == [("pause", "terminal"), ("step", "terminal"), ("resume", "terminal")]
+    held = [e["kind"] for e in summary["events"] if e["kind"] in ("paused", "stepping", "resumed")]
+    assert held == ["paused", "stepping", "paused", "resumed"]
