@@ -387,12 +387,12 @@ def test_space_in_the_terminal_pauses_and_resumes(tmp_path):
         os.write(master, b" ")
         _read_until(master, b"resumed at tick", seen)
         assert proc.wait(timeout=60) == 0, bytes(seen)[-2000:]
+        assert termios.tcgetattr(slave) == before  # the terminal is given back as it was
     finally:
         if proc.poll() is None:
             proc.kill()
         os.close(master)
-    assert termios.tcgetattr(slave) == before  # the terminal is given back as it was
-    os.close(slave)
+        os.close(slave)
     summary = json.loads((out / "summary.json").read_text())
     steers = [(e["command"], e["by"]) for e in summary["events"] if e["kind"] == "steer"]
     assert steers == [("pause", "terminal"), ("step", "terminal"), ("resume", "terminal")]
