@@ -3,7 +3,14 @@
 Absurd numbers in scenario files and on the command line: each is refused before anything starts with
 one line naming the key, the value and the allowed range (exit 2), and leaves no run directory. A run too
 big for the machine is refused the same way. A run whose state diverges still writes strict JSON and
-says so (exit 1).
+says so (exit 1). The run's secret: a process without it, or with a malformed one, stops with one
+line; the issue's control-plane messages, forged (no seal, a guessed secret), altered, moved to
+another key or replayed, are refused by every decoder with their reason.
+
+The network cases run against live runs in ``tests/test_hostile_network.py`` (an open run: a plain peer
+on every endpoint, forged and replayed control-plane messages, event floods with and without the
+secret) and ``tests/test_hostile_secure.py`` (``--secure``: plain TCP against TLS, TLS without a
+certificate, connection floods, an event flood with stolen credentials).
 """
 
 from __future__ import annotations
@@ -228,3 +235,79 @@ def test_the_event_rate_limit_is_a_token_bucket_per_sender():
     assert sum(limit.allow("agent/2", now=1.0) for _ in range(1000)) == 50  # a second's refill
     assert limit.allow("agent/3", now=1.0)  # another sender has its own bucket
     assert sum(limit.allow("agent/2", now=100.0) for _ in range(1000)) == 200  # never more than the burst
+
+
+SECRET_FLAGS = [  # (process flags after --run abc, environment secret, the error)
+    (["agent", "--index", "2"], None, "no run secret: the orchestrator passes it in SWARM_RUN_SECRET"),
+    (["plant"], "0" * 63, "SWARM_RUN_SECRET: the run secret must be 64 hex digits"),
+    (["recorder"], "xy" * 32, "SWARM_RUN_SECRET: the run secret must be 64 hex digits"),
+    (["agent", "--index", "2", "--secret-file", "/nonexistent/run.key"], None, "/nonexistent/run.key: cannot read it"),
+    (["agent", "--index", "2", "--secret-file", "/dev/null"], "ab" * 32, "--secret-file /dev/null: the run secret must be"),
+]
+
+
+@pytest.mark.parametrize("argv,secret,needle", SECRET_FLAGS, ids=[c[2][:40] for c in SECRET_FLAGS])
+def test_a_process_without_the_runs_secret_stops_with_one_line(monkeypatch, capsys, argv, secret, needle):
+    from swarmcore.seal import SECRET_ENV
+
+    if secret is None:
+        monkeypatch.delenv(SECRET_ENV, raising=False)
+    else:
+        monkeypatch.setenv(SECRET_ENV, secret)
+    refused(capsys, [*argv, "--run", "abc"], needle)
+
+
+def forged_control_plane():
+    """The issue's control-plane messages and their decoders: (name, key, decoder, payload), each payload
+    well formed, so that only its seal decides."""
+    import json
+    import struct
+
+    from swarmcore.codec import decode_event, decode_go, decode_progress, decode_recording, decode_summary, decode_tick
+
+    n, k = 5, 400
+    return [
+        ("go", "swarm/r/go", lambda d, s, key: decode_go(d, ticks=k, robots=n, seal=s, key=key),
+         b'{"tick": 116, "gone": [5], "ready": []}'),
+        ("hold", "swarm/r/hold", lambda d, s, key: decode_tick(d, ticks=k, seal=s, key=key), struct.pack("<I", 116)),
+        ("nudge", "swarm/r/nudge", lambda d, s, key: decode_tick(d, ticks=k, seal=s, key=key), struct.pack("<I", 7)),
+        ("progress", "swarm/r/progress", lambda d, s, key: decode_progress(d, ticks=k, seal=s, key=key),
+         struct.pack("<Id", 300, 1.0)),
+        ("event", "swarm/r/event/agent/2",
+         lambda d, s, key: decode_event(d, robots=n, ticks=k, source="agent/2", seal=s, key=key),
+         b'{"kind": "lost", "robot": 2, "tick": 5}'),
+        ("eventlog", "swarm/r/eventlog", lambda d, s, key: decode_event(d, robots=n, ticks=k, seal=s, key=key),
+         b'{"kind": "fault", "tick": 3}'),
+        ("summary", "swarm/r/summary", lambda d, s, key: decode_summary(d, robots=n, ticks=k, seal=s, key=key),
+         json.dumps({"status": "completed", "events": []}).encode()),
+        ("recording", "swarm/r/recording", lambda d, s, key: decode_recording(d, ticks=k, seal=s, key=key),
+         b'{"missing": [], "ticks": 400, "path": "x"}'),
+    ]
+
+
+@pytest.mark.parametrize("case", forged_control_plane(), ids=lambda c: c[0] if isinstance(c, tuple) else str(c))
+def test_forged_altered_moved_and_replayed_control_messages_are_refused(case):
+    from swarmcore.codec import DecodeError
+    from swarmcore.seal import RunSecret, Seal
+
+    _, key, decoder, payload = case
+    secret = RunSecret.generate()
+    sender, receiver = Seal(secret), Seal(secret)
+
+    def reason(data: bytes, on: str = key) -> str:
+        try:
+            decoder(data, receiver, on)
+        except DecodeError as exc:
+            return exc.reason
+        return "taken"
+
+    assert reason(payload) == "tag"  # as the issue sent it: no seal
+    assert reason(Seal(RunSecret.generate()).seal(payload, key=key)) == "tag"  # a guessed secret
+    seen = sender.seal(payload, key=key)
+    altered = bytearray(seen)
+    altered[0] ^= 0x01
+    assert reason(bytes(altered)) == "tag"  # a seen message changed in one byte
+    elsewhere = "swarm/r/nudge" if key == "swarm/r/hold" else "swarm/r/hold"
+    assert reason(sender.seal(payload, key=elsewhere)) == "tag"  # a seen message put on another key
+    assert reason(seen) == "taken"  # the run's own
+    assert reason(seen) == "replay"  # ... once
