@@ -97,10 +97,15 @@ class PlantShell:
         self.state_pubs = {i: session.declare_publisher(keys.state(i), congestion_control=drop, express=True)
                            for i in range(1, self.core.robots + 1)}
         self.progress_pub = session.declare_publisher(keys.progress())
-        self.hold_pub = session.declare_publisher(keys.hold(), congestion_control=block)
+        # the courier's blocking puts at a priority of their own: Zenoh queues each priority separately,
+        # under a lock that a put waiting for room holds, so a frame stuck on a slow subscriber's
+        # link never holds up a state for that link (it is dropped at once, as it should be)
+        courier_priority = zenoh.Priority.DATA_LOW
+        self.hold_pub = session.declare_publisher(keys.hold(), congestion_control=block, priority=courier_priority)
         self.nudge_pub = session.declare_publisher(keys.nudge(), congestion_control=block)
         self.event_pub = session.declare_publisher(keys.event("plant"))
-        self.frame_pub = session.declare_publisher(keys.frame(), congestion_control=block) if spec.record else None
+        self.frame_pub = (session.declare_publisher(keys.frame(), congestion_control=block, priority=courier_priority)
+                          if spec.record else None)
         self.listeners: list = []
         self.alive = None
         presence.on_change, ready.on_change = self.on_agent, self.on_ready

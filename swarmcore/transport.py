@@ -30,6 +30,7 @@ MODES = ("peer", "client", "router")
 LEAN_RUNTIME = "(rx: (handover: app), tx: (handover: app), net: (handover: app), acc: (handover: app), app: (worker_threads: 1))"
 OPEN_WAIT_MS = 50  # [ms] see zenoh_config
 LEASE_MS = 1000  # a silent (e.g. SIGSTOPped) peer is dropped after about this long
+STUCK_LINK_SHARE = 5  # a link that takes no message for lease / this is closed (see zenoh_config)
 
 
 @dataclass(frozen=True, slots=True)
@@ -131,14 +132,14 @@ def zenoh_config(transport: Transport):
     # segment in /dev/shm, and a big message (an agent's spec) went through the sender's 16 MB pool,
     # which then counted in the memory of every process that mapped it
     conf.insert_json5("transport/shared_memory/enabled", "false")
-    if transport.lease_ms > LEASE_MS:
-        # a longer lease (multi-host) is for links that may break: Zenoh's own thread waits this long
-        # to queue a message it may not drop (declarations, tokens) to a stuck link before closing
-        # it, and while it waits every other link of the process goes unserved; keep that well
-        # inside the lease (Zenoh's default: 5 s, the same as a multi-host lease)
-        conf.insert_json5("transport/link/tx/queue/congestion_control/block/wait_before_close",
-                          str(transport.lease_ms * 1000 // 5))
-
+    # Zenoh waits this long for room to queue a message it may not drop (a frame, a declaration, a
+    # token) on a stuck link (a stopped or slow peer, a subscriber that never reads) before closing
+    # that link; the thread that waits is the process's one Zenoh thread or a courier holding the
+    # queue's lock, so every other link of the process may go unserved meanwhile. Zenoh's default
+    # (5 s) is five of our leases: the run's own links would lapse behind one stuck link. A fifth of
+    # the lease closes the stuck link while everything else is still alive (docs/protocol.md).
+    conf.insert_json5("transport/link/tx/queue/congestion_control/block/wait_before_close",
+                      str(transport.lease_ms * 1000 // STUCK_LINK_SHARE))  # [us]
     return conf
 
 
