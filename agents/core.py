@@ -128,6 +128,7 @@ class AgentCore:
                 return False  # a replay from the past or a message from the far future: never stored
         history = self.heard.setdefault(msg.index, {})
         history[msg.tick] = msg
+        self.gone.discard(msg.index)  # heard from since its loss: back in the ring (restarted and joined)
         if len(history) > MAX_HELD:  # before the first state (a fresh process) there is no window yet
             del history[min(history)]
         return True

@@ -294,18 +294,24 @@ class AgentShell:
                 if not stuck or tick != stuck_tick:
                     stuck_tick, stuck_since = (tick if stuck else None), now
                 elif now - stuck_since > STUCK_S:
+                    with lock:
+                        heard_lost = set(core.gone)
                     for j in stuck:
-                        if not presence.has(("agent", j)):
-                            self.wake.put(("lost", j))
+                        # gone, or heard lost and back already (restarted) but not in the plant's ring:
+                        # the plant links us to a returning robot itself, at a tick boundary
+                        if j in heard_lost or not presence.has(("agent", j)):
+                            self.wake.put(("stuck", j))
                 continue
             if item == "failed":
                 return False
             if isinstance(item, tuple) and item[0] == "supervisor":
                 supervisor_gone_at = None if item[1] else time.monotonic()
                 continue
-            if isinstance(item, tuple) and item[0] == "lost":
+            if isinstance(item, tuple) and item[0] in ("lost", "stuck"):
                 live = {j for role, j in presence.present if role == "agent"}
                 with lock:
+                    if item[0] == "stuck":  # robots heard lost and not linked to since are not in the ring yet
+                        live -= core.gone | {item[1]}
                     core.neighbour_lost(item[1], live)
                     if core.tick is not None:
                         self.follow()
