@@ -16,7 +16,7 @@ from functools import partial
 
 from agents.core import AgentCore
 from agents.receive import ReceiveFaults, ReceiveFilter
-from swarmcore.codec import Kind, decode, decode_tick, encode, encode_event, run_tag
+from swarmcore.codec import DecodeError, Kind, decode, decode_tick, encode, encode_event, run_tag
 from swarmcore.keys import Keys, ring_neighbours
 from swarmcore.laws.base import LawError
 from swarmcore.liveliness import Member, Presence
@@ -31,6 +31,7 @@ log = logging.getLogger(__name__)
 AGENT_NICE_REALTIME = 10  # realtime clock: agents yield the CPU to the plant's timer
 STUCK_S = 1.0  # [s] waiting this long on a neighbour without a liveliness token: treat it as lost
 ORCHESTRATOR: Member = ("orchestrator", None)
+STATE, COUPLED = Kind.STATE, Kind.COUPLED  # looked up once, not per message
 
 
 def run_agent(*, index: int, run: str, transport: Transport, stop: threading.Event, seal: Seal,
@@ -77,6 +78,7 @@ class AgentShell:
                                      delay=tuple(spec.delay) if spec.delay else None,
                                      seed=spec.seed, index=index)
         self.law = spec.control_law()
+        self.width = self.law.published  # numbers per axis in a coupled message
         self.filter = ReceiveFilter(index=index, faults=faults)  # between the transport and the core
         self.core = AgentCore(index=index, robots=spec.robots, samples=spec.samples(), law=self.law,
                               dt=spec.dt, policy=spec.neighbour_policy, realtime=spec.clock == "realtime")
@@ -123,10 +125,12 @@ class AgentShell:
         if control is not None:
             self.last_control = encode(control, tag=self.tag)
             items.append((self.control_pub, self.last_control))
-        if self.core.events:
+        core = self.core
+        if core.events:
             self.wake.put("events")
-        if self.core.neighbours - set(self.subs):
-            self.wake.put("subscribe")
+        prev, nxt, _ = core.links
+        if (prev not in self.subs and prev != self.index) or (nxt not in self.subs and nxt != self.index):
+            self.wake.put("subscribe")  # a neighbour not subscribed to yet (core.neighbours, without its sets)
         return items
 
     def resend(self, *, control: bool) -> list:
@@ -140,8 +144,10 @@ class AgentShell:
 
     def on_state(self, sample) -> None:
         core = self.core
-        msg = self.rejects.decoded(decode, sample.payload.to_bytes(), kind=Kind.STATE, index=self.index, tag=self.tag)
-        if msg is None:
+        try:  # not through RejectCounter.decoded: one Python call less on every message
+            msg = decode(sample.payload.to_bytes(), kind=STATE, index=self.index, tag=self.tag)
+        except DecodeError as exc:
+            self.rejects.count(exc.reason)
             return
         with self.lock:
             if core.is_final(msg):
@@ -163,9 +169,10 @@ class AgentShell:
         self.sender.send(items)
 
     def on_coupled(self, sample, *, robot: int) -> None:
-        msg = self.rejects.decoded(decode, sample.payload.to_bytes(), kind=Kind.COUPLED, index=robot, tag=self.tag,
-                                   width=self.law.published)
-        if msg is None:
+        try:
+            msg = decode(sample.payload.to_bytes(), kind=COUPLED, index=robot, tag=self.tag, width=self.width)
+        except DecodeError as exc:
+            self.rejects.count(exc.reason)
             return
         core = self.core
         with self.lock:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import statistics
 import tempfile
 import time
@@ -54,15 +55,64 @@ def reference_rate(scenario: Scenario, repeats: int = 3) -> float:
     return scenario.swarm.ticks / statistics.median(times)
 
 
+#: Process kinds whose CPU per tick the bench reports; ``agent`` is the median agent.
+CPU_KINDS = ("agent", "plant", "recorder", "orchestrator")
+CPU_BOUND_SHARE = 0.8  # summed CPU filling this share of the cores: the cores, not the wake-ups, set the rate
+SHORT_SHARE = 0.25  # the difference method's short run is this share of the full length
+
+
+def cpu_by_kind(cpu_s: dict[str, float], *, orchestrator_s: float | None = None) -> dict[str, float]:
+    """CPU seconds per process kind from summary.json's ``timing.cpu_s`` (``agent-3``, ``recorder.1``, ...):
+    the median agent; the plant; every recorder process summed (a restart is a second one); the orchestrator."""
+    kinds: dict[str, list[float]] = {}
+    for name, seconds in cpu_s.items():
+        kinds.setdefault(name.split("-")[0].split(".")[0], []).append(seconds)
+    out = {"agent": statistics.median(kinds["agent"]), "plant": sum(kinds["plant"])}
+    if "recorder" in kinds:
+        out["recorder"] = sum(kinds["recorder"])
+    if orchestrator_s is not None:
+        out["orchestrator"] = orchestrator_s
+    return out
+
+
+def cpu_per_tick(short: dict[str, Any], long: dict[str, Any]) -> dict[str, float]:
+    """CPU per tick per process kind [us] by the difference method: two runs of different lengths, the
+    difference of each kind's CPU over the difference of their ticks, so start-up and shut-down cancel."""
+    extra = long["ticks"] - short["ticks"]
+    return {k: round((long["cpu"][k] - short["cpu"][k]) / extra * 1e6, 1)
+            for k in CPU_KINDS if k in long["cpu"] and k in short["cpu"]}
+
+
+def cpu_share(per_tick_us: dict[str, float], *, robots: int, ticks_per_s: float, cores: int) -> float:
+    """The share of the machine's cores that the summed CPU per tick fills at ``ticks_per_s``: near 1, the
+    run is CPU-bound (less CPU per tick is a higher rate); well below, it is latency-bound (it waits on wake-ups)."""
+    summed_us = robots * per_tick_us.get("agent", 0.0) + sum(v for k, v in per_tick_us.items() if k != "agent")
+    return round(summed_us * 1e-6 * ticks_per_s / cores, 3)
+
+
+def machine_cores() -> int:
+    return len(os.sched_getaffinity(0))
+
+
 def distributed(scenario: Scenario, work: Path, name: str, **options: Any) -> dict[str, Any]:
+    started = time.process_time()  # the orchestrator runs in this process
     result = run(scenario, out=work / name, progress=False, **options)
+    orchestrator_s = time.process_time() - started
     t = result.summary["timing"]
-    return {"ticks_per_s": t["ticks_per_s"], "real_time_factor": t["real_time_factor"],
+    return {"ticks": scenario.swarm.ticks, "cpu": cpu_by_kind(t["cpu_s"], orchestrator_s=orchestrator_s),
+            "ticks_per_s": t["ticks_per_s"], "real_time_factor": t["real_time_factor"],
             "launch_to_tick0_s": t["launch_to_tick0_s"], "tick_ms_p50": t["tick_ms_p50"],
             "tick_ms_p99": t["tick_ms_p99"], "agent_peak_rss_mb_max": t["agent_peak_rss_mb_max"],
             "control_latency_ms_p50": t.get("control_latency_ms_p50"),
             "control_latency_ms_p99": t.get("control_latency_ms_p99"),
             **{k: v for k, v in t.items() if "faults" in k}}
+
+
+def bare(*, robots: int, ticks: int, work: Path) -> dict[str, Any]:
+    """The bare barrier's figures, with its CPU per kind as :func:`distributed` gives them."""
+    result = run_bare(robots=robots, ticks=ticks, work=work)
+    result.update(ticks=ticks, cpu={"agent": result["cpu_s"]["agent_median"], "plant": result["cpu_s"]["plant"]})
+    return result
 
 
 def timer_floor(*, dt: float, ticks: int) -> dict[str, float]:
@@ -144,14 +194,22 @@ def bench(*, scenario_path: Path, sizes: tuple[int, ...], duration: float, repea
         work = Path(tmp)
         for n in sizes:
             sc = sized(base, n, duration)
-            row: dict[str, Any] = {"reference_ticks_per_s": round(reference_rate(sc), 1)}
+            row: dict[str, Any] = {"reference_ticks_per_s": round(reference_rate(sc), 1),
+                                   "load_average_before": [round(x, 2) for x in os.getloadavg()]}
             # interleaved (recorded, plain, bare) per repeat, ratios taken within a repeat: this
             # machine's speed drifts by up to 2x within an hour, so only neighbouring runs compare
-            runs, plain, bares = [], [], []
+            # CPU per tick by the difference method: each run again at a quarter of its length
+            short = sized(base, n, duration * SHORT_SHARE)
+            runs, plain, bares, cpu = [], [], [], []
             for r in range(repeats):
                 runs.append(distributed(sc, work, f"n{n}-rec{r}"))
                 plain.append(distributed(sc, work, f"n{n}-norec{r}", record=False))
-                bares.append(run_bare(robots=n, ticks=sc.swarm.ticks, work=work / f"bare-{n}-{r}"))
+                bares.append(bare(robots=n, ticks=sc.swarm.ticks, work=work / f"bare-{n}-{r}"))
+                cpu.append({"full": cpu_per_tick(distributed(short, work, f"n{n}-norec-short{r}", record=False),
+                                                 plain[-1]),
+                            "recorded": cpu_per_tick(distributed(short, work, f"n{n}-rec-short{r}"), runs[-1]),
+                            "bare": cpu_per_tick(bare(robots=n, ticks=short.swarm.ticks,
+                                                      work=work / f"bare-short-{n}-{r}"), bares[-1])})
             med = lambda rows, key: statistics.median(x[key] for x in rows)  # noqa: E731
             row.update({
                 "ticks_per_s": med(runs, "ticks_per_s"),
@@ -170,6 +228,18 @@ def bench(*, scenario_path: Path, sizes: tuple[int, ...], duration: float, repea
             row["ratio_to_bare"] = round(statistics.median(
                 a["ticks_per_s"] / b["ticks_per_s"] for a, b in zip(plain, bares)), 3)
             row["bare_hop_ms"] = bares[len(bares) // 2]["hop_ms"]  # of one run (the middle one)
+            row["cpu_us_per_tick"] = {
+                which: {k: statistics.median(c[which][k] for c in cpu) for k in cpu[0][which]}
+                for which in ("full", "recorded", "bare")}
+            row["cpu_ratio_to_bare"] = {k: round(statistics.median(c["full"][k] / c["bare"][k] for c in cpu), 3)
+                                        for k in ("agent", "plant")}
+            cores = machine_cores()
+            row["cpu_share"] = {
+                "full": cpu_share(row["cpu_us_per_tick"]["full"], robots=n, ticks_per_s=row["ticks_per_s_no_record"],
+                                  cores=cores),
+                "bare": cpu_share(row["cpu_us_per_tick"]["bare"], robots=n, ticks_per_s=row["bare_ticks_per_s"],
+                                  cores=cores), "cores": cores}
+            row["load_average_after"] = [round(x, 2) for x in os.getloadavg()]
             results["sizes"][str(n)] = row
             log.info("n=%d: %s", n, row)
         kill_n = 20 if 20 in sizes else sizes[0]
@@ -204,6 +274,16 @@ def table(results: dict[str, Any]) -> str:
     lines += ["", "full protocol, state out -> control in (three hops and the agents' work) p50/p99 [ms], no recorder:"]
     lines += [f"  n={n}: {r['control_latency_ms_p50']:.3f}/{r['control_latency_ms_p99']:.3f}"
               for n, r in results["sizes"].items()]
+    lines += ["", "CPU per tick [us] by the difference method (full length minus a quarter of it), medians; share: "
+              "summed CPU per tick x ticks/s over the cores (near 1: CPU-bound, well below: latency-bound):"]
+    for n, r in results["sizes"].items():
+        c, ratio, share = r["cpu_us_per_tick"], r["cpu_ratio_to_bare"], r["cpu_share"]
+        kinds = lambda d: ", ".join(f"{k} {v:.0f}" for k, v in d.items())  # noqa: E731
+        lines.append(f"  n={n}: full protocol {kinds(c['full'])}; bare barrier {kinds(c['bare'])}; "
+                     f"full / bare: agent {ratio['agent']:.2f}, plant {ratio['plant']:.2f}; recorded run "
+                     f"{kinds(c['recorded'])}; share of {share['cores']} cores: full {share['full']:.2f} "
+                     f"({_bound(share['full'])}), bare {share['bare']:.2f} ({_bound(share['bare'])}); "
+                     f"load average {r['load_average_before'][0]:.1f} -> {r['load_average_after'][0]:.1f}")
     k = results["kill"]
     lines.append("")
     lines.append(f"kill (n={k['robots']}): {k.get('ticks_per_s_before_faults')} ticks/s before, "
@@ -220,3 +300,7 @@ def table(results: dict[str, Any]) -> str:
                      f"{m['ticks_per_s_3_hosts']:.0f} ticks/s vs {m['ticks_per_s_1_host']:.0f} on one host "
                      f"(ratio {m['ratio']:.2f})")
     return "\n".join(lines)
+
+
+def _bound(share: float) -> str:
+    return "CPU-bound" if share >= CPU_BOUND_SHARE else "latency-bound"

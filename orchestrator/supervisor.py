@@ -349,6 +349,10 @@ class Supervisor:
         report = self.recording_report or {}
         summary["recording"] = {"missing_ticks": ranges(report["missing"]) if "missing" in report else None,
                                 "recorder_restarts": len(self.recorders_lost)}
+        recorders = {c.name: round(c.cpu_s, 3) for c in self.children.children.values()
+                     if c.name.split(".")[0] == "recorder" and c.cpu_s is not None}  # reaped only now
+        if recorders and "timing" in summary:
+            summary["timing"] = {**summary["timing"], "cpu_s": {**summary["timing"].get("cpu_s", {}), **recorders}}
         if warning is not None:
             ending = run_ending(signum=None, failure=None, warnings=[*summary.get("warnings", []), warning])
             summary.update(ending.to_dict())

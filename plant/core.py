@@ -86,11 +86,13 @@ class PlantCore:
 
     def on_control(self, msg: ControlMsg) -> bool:
         """Store a control for the current tick; True when the tick's barrier is complete."""
-        if msg.tick != self.tick or self.done or msg.index not in self.live:
+        k, i = self.tick, msg.index
+        if msg.tick != k or k >= self.ticks or i not in self.live:  # (not self.done: n calls a tick)
             return False
-        self.pending[msg.index - 1] = (msg.tau, msg.eps, msg.E)
-        self.received.add(msg.index)
-        return self.complete
+        self.pending[i - 1] = (msg.tau, msg.eps, msg.E)
+        received = self.received
+        received.add(i)
+        return len(received) == len(self.live)  # self.complete
 
     def _store_pending(self) -> None:
         """The controls received for this tick into tau, eps, E (one numpy assignment, not three per robot)."""

@@ -9,6 +9,7 @@ states and waits for the orchestrator's go (which says whom to wait for).
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
 from functools import partial
@@ -21,7 +22,8 @@ from plant.loops import BarrierWatch, realtime_loop
 from plant.pacing import ReleaseGate
 from swarmcore.atomic import write_atomic
 from swarmcore.batchcodec import StateBatch, encode_frame
-from swarmcore.codec import Go, Kind, decode, decode_go, decode_steer, encode_event, encode_progress, encode_tick, run_tag
+from swarmcore.codec import (DecodeError, Go, Kind, decode, decode_go, decode_steer, encode_event, encode_progress,
+                             encode_tick, run_tag)
 from swarmcore.errors import RunError
 from swarmcore.keys import Keys
 from swarmcore.liveliness import Member, Presence
@@ -36,6 +38,7 @@ TRACE_FILE = "trace.npz"
 RECORDER_ABSENT_S = 30.0  # [s] at the end, how long the recorder may be away (restarting) before the plant closes
 RECORDED_WAIT_S = 300.0  # [s] at the end, longest wait for the recorder's confirmation (it then reports what it lacks)
 RESEND_MAX_FRAMES = 500  # frames re-sent per query
+CONTROL = Kind.CONTROL  # looked up once, not per message
 
 
 def run_plant(*, run: str, transport: Transport, stop: threading.Event, seal: Seal, out: Path,
@@ -85,6 +88,7 @@ class PlantShell:
         self.batch: StateBatch | None = None  # the StateBatch of the current ring: rebuilt when the ring changes
         self.last_states: list[tuple[int, bytes]] = []  # (robot, payload) last published (a nudge re-sends them)
         self.tick_wall = np.full(self.core.ticks + 1, np.nan)  # wall time at which each tick's states went out
+        self.released_at = math.nan  # tick_wall of the current tick as a float (no numpy scalar per control)
         self.latencies: list[float] = []  # state of tick k out -> a control for tick k in [s]
         self.lateness: np.ndarray | None = None  # realtime: each step's lateness behind its deadline [s]
         self.rejects = RejectCounter(log, where="plant")
@@ -143,7 +147,7 @@ class PlantShell:
         if self.batch is None or self.batch.ring is not ring:
             self.batch = StateBatch(ring=ring, tag=self.tag)
         payloads = self.batch.encode(tick=k, q=core.q[k], v=core.v[k])
-        self.tick_wall[k] = time.time()
+        self.tick_wall[k] = self.released_at = time.time()
         self.last_states = list(zip(self.batch.index, payloads))
         return [(self.state_pubs[i], data) for i, data in self.last_states]
 
@@ -170,6 +174,7 @@ class PlantShell:
         core = self.core
         frame = core.frame() if self.frame_pub is not None else None
         core.step()
+        self.released_at = math.nan  # until the new tick's states go out (a held tick's wait on its go)
         items = self.hold_or_publish()
         if frame is not None:
             self.courier.put(self.frame_pub, encode_frame(frame, tag=self.tag))
@@ -190,8 +195,10 @@ class PlantShell:
     # ------------------------------------------------------------ Zenoh callbacks
 
     def on_control(self, sample, *, robot: int) -> None:
-        msg = self.rejects.decoded(decode, sample.payload.to_bytes(), kind=Kind.CONTROL, index=robot, tag=self.tag)
-        if msg is None:
+        try:  # not through RejectCounter.decoded: one Python call less on each of n messages a tick
+            msg = decode(sample.payload.to_bytes(), kind=CONTROL, index=robot, tag=self.tag)
+        except DecodeError as exc:
+            self.rejects.count(exc.reason)
             return
         arrived = time.time()
         core = self.core
@@ -203,8 +210,10 @@ class PlantShell:
             return
         with self.lock:
             if msg.tick == core.tick:
-                self.latencies.append(arrived - self.tick_wall[msg.tick])
-            items = self.advance() if core.on_control(msg) else []
+                self.latencies.append(arrived - self.released_at)
+            if not core.on_control(msg):
+                return  # the barrier is not complete: nothing to put
+            items = self.advance()
         self.send(items)
 
     def on_go(self, sample) -> None:

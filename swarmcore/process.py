@@ -137,7 +137,10 @@ class Sender:
     """
 
     def __init__(self) -> None:
-        self._changed = threading.Condition()
+        # a plain lock and an event, not a condition: send runs on every hot-path message, and a
+        # Condition's enter, exit and notify_all are Python code; only close waits, on the event
+        self._lock = threading.Lock()
+        self._idle = threading.Event()  # set once closed with no put in flight
         self._busy = 0
         self._closed = False
 
@@ -145,7 +148,7 @@ class Sender:
         """Put each ``(publisher, payload)``; nothing once closed."""
         if not items:
             return
-        with self._changed:
+        with self._lock:
             if self._closed:
                 return
             self._busy += 1
@@ -153,15 +156,18 @@ class Sender:
             for publisher, data in items:
                 publisher.put(data)
         finally:
-            with self._changed:
+            with self._lock:
                 self._busy -= 1
-                self._changed.notify_all()
+                if self._closed and not self._busy:
+                    self._idle.set()
 
     def close(self, timeout_s: float = 10.0) -> None:
         """No new puts; wait (bounded) for those in flight, so their publishers can be undeclared."""
-        with self._changed:
+        with self._lock:
             self._closed = True
-            self._changed.wait_for(lambda: self._busy == 0, timeout=timeout_s)
+            if not self._busy:
+                self._idle.set()
+        self._idle.wait(timeout_s)
 
 
 class Courier:
