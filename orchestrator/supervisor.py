@@ -277,7 +277,11 @@ class Supervisor:
             try:
                 self.steering.start()
                 keyboard.start()
-                write_ctl_file(ctl_file, run_id=self.run_id, connect=layout.hub.endpoint, secure=self.vault is not None)
+                try:
+                    write_ctl_file(ctl_file, run_id=self.run_id, connect=layout.hub.endpoint,
+                                   secure=self.vault is not None)
+                except OutputError as exc:  # e.g. a full disk: the run goes on, steerable from its terminal only
+                    log.warning("swarm ctl cannot reach this run: %s", exc)
                 self._spawn_all()
                 self.events.add("launch", processes=len(self.children.children))
                 self._announce_manual()

@@ -256,18 +256,31 @@ def pause_once_started(out, proc) -> int:
         assert time.monotonic() < deadline, got.stderr
 
 
-def raw_request(out, payload: bytes, *, wait_s: float = 2.0) -> list[bytes]:
-    """A request's bytes put to the run's ctl key by a plain Zenoh peer; the answers' bytes."""
+def raw_request(out, payload: bytes, *, wait_s: float = 2.0, overheard: list | None = None) -> list[bytes]:
+    """A request's bytes put to the run's ctl key by a plain Zenoh peer; the answers' bytes. With
+    ``overheard``: it also listens on the plant's steer key meanwhile, and puts what it heard there
+    again, and a command sealed with a guessed secret (both must change nothing)."""
     import zenoh
 
     doc = json.loads((out / "ctl.json").read_text())
     conf = zenoh.Config()
     conf.insert_json5("mode", '"client"')
     conf.insert_json5("connect/endpoints", json.dumps([doc["connect"]]))
+    steer = f"swarm/{doc['run_id']}/steer"
     with zenoh.open(conf) as session:
+        listener = session.declare_subscriber(steer, lambda s: overheard.append(s.payload.to_bytes())) \
+            if overheard is not None else None
         querier = session.declare_querier(f"swarm/{doc['run_id']}/ctl", timeout=wait_s)
         wait_until(lambda: querier.matching_status.matching, 10, "the orchestrator's ctl queryable")
-        return [r.ok.payload.to_bytes() for r in querier.get(payload=payload) if r.ok is not None]
+        answers = [r.ok.payload.to_bytes() for r in querier.get(payload=payload) if r.ok is not None]
+        if listener is not None:
+            wait_until(lambda: overheard, 10, "the orchestrator's command to the plant")
+            listener.undeclare()  # before it would hear its own puts
+            for data in list(overheard):
+                session.put(steer, data)  # the command again: the plant took it once already
+            session.put(steer, encode_steer(Steer(command="step", ticks=50, seq=99), to_plant=True,
+                                            seal=Seal(RunSecret(bytes(32))), key=steer))
+        return answers
 
 
 @pytest.mark.integration
@@ -293,7 +306,9 @@ def test_pause_step_resume_through_swarm_ctl_is_bit_identical_and_recorded(tmp_p
         assert raw_request(out, forged) == []
         seen = encode_steer(Steer(command="step", ticks=2, nonce="cd" * 16), to_plant=False, seal=Seal(secret),
                             key=f"swarm/{run_id}/ctl")
-        assert len(raw_request(out, seen, wait_s=30)) == 1  # taken: two more ticks
+        overheard: list[bytes] = []
+        assert len(raw_request(out, seen, wait_s=30, overheard=overheard)) == 1  # taken: two more ticks
+        assert len(overheard) == 1  # the orchestrator's command to the plant, replayed and forged: no steps
         assert raw_request(out, seen) == []  # the same bytes again: no answer, no step
         got = ctl(out, "resume")
         assert got.returncode == 0 and got.stdout.startswith(f"resumed at tick {k + 8} "), got
