@@ -5,10 +5,11 @@ recorder's report, the specs) goes out as ``payload | sequence u64 | tag 16 byte
 HMAC-SHA256, truncated to 128 bits, keyed with the run's secret, over the Zenoh key the message
 is put on, the sequence number and the payload: a peer without the secret can neither make a
 message nor alter one it saw, nor move a seen message to another key (a hold and a nudge are
-both one tick). The sequence number stops a replay: each sender counts up from the nanosecond
-clock at its start (a restarted process starts above everything its predecessor sent), and each
-receiver takes a sequence number once per key, within a window of the newest it took
-(messages a few threads of one sender put out of order still pass). See docs/security.md.
+both one tick). The sequence number stops a replay: it is the sender's nanosecond clock at the
+send (and always above the sender's previous one), so a restarted process starts above everything
+its predecessor sent; each receiver takes a sequence number once per key, and none more than
+REPLAY_WINDOW_NS below the newest it took on that key (messages a few threads of one sender, or
+two senders of one key, put out of order still pass). See docs/security.md.
 
 The secret is 32 bytes from ``os.urandom``, made by the orchestrator for one run and handed to
 its children in their environment (``SWARM_RUN_SECRET``, hex), never on a command line; a
@@ -21,7 +22,6 @@ stays as it was (their run tag is in :mod:`swarmcore.codec`).
 from __future__ import annotations
 
 import hmac
-import itertools
 import os
 import struct
 import threading
@@ -37,7 +37,7 @@ SECRET_FILE = "run.key"  # the same, in the run directory (0600), for processes 
 SECRET_BYTES = 32
 TAG_BYTES = 16
 TRAILER = struct.Struct("<Q16s")  # sequence number, tag
-REPLAY_WINDOW = 4096  # sequence numbers below a key's newest that may still arrive (out of order)
+REPLAY_WINDOW_NS = 10 * 10**9  # [ns] how far below a key's newest sequence number one may still arrive (out of order)
 
 
 @dataclass(frozen=True, slots=True)
@@ -87,25 +87,26 @@ def secret_from(*, secret_file: Path | None, environ: dict[str, str]) -> RunSecr
 
 
 class _Window:
-    """The sequence numbers one key has taken: the newest, and those within the window below it."""
+    """The sequence numbers one key has taken: the newest, and those within the window below it
+    (pruned when the set has doubled since the last prune: amortized constant time per message)."""
 
-    __slots__ = ("newest", "taken")
+    __slots__ = ("newest", "taken", "prune_at")
 
     def __init__(self) -> None:
         self.newest = -1
         self.taken: set[int] = set()
+        self.prune_at = 1024
 
     def take(self, sequence: int) -> bool:
-        if sequence > self.newest:
-            self.newest = sequence
-            self.taken.add(sequence)
-            if len(self.taken) > 2 * REPLAY_WINDOW:
-                floor = sequence - REPLAY_WINDOW
-                self.taken = {s for s in self.taken if s > floor}
-            return True
-        if sequence <= self.newest - REPLAY_WINDOW or sequence in self.taken:
+        if sequence <= self.newest - REPLAY_WINDOW_NS or sequence in self.taken:
             return False
         self.taken.add(sequence)
+        if sequence > self.newest:
+            self.newest = sequence
+            if len(self.taken) > self.prune_at:
+                floor = sequence - REPLAY_WINDOW_NS
+                self.taken = {s for s in self.taken if s > floor}
+                self.prune_at = max(1024, 2 * len(self.taken))
         return True
 
 
@@ -116,10 +117,18 @@ class Seal:
     """
 
     def __init__(self, secret: RunSecret, *, first_sequence: int | None = None) -> None:
+        """``first_sequence``: count up from there instead of following the clock (tests)."""
         self._key = secret.key
-        self._sequence = itertools.count(time.time_ns() if first_sequence is None else first_sequence)
+        self._clock = first_sequence is None
+        self._last = -1 if first_sequence is None else first_sequence - 1
         self._windows: dict[str, _Window] = {}
         self._lock = threading.Lock()
+        self._send_lock = threading.Lock()
+
+    def _next_sequence(self) -> int:
+        with self._send_lock:
+            self._last = max(time.time_ns(), self._last + 1) if self._clock else self._last + 1
+            return self._last
 
     def _tag(self, key: str, sequence: int, payload: bytes) -> bytes:
         message = b"".join((key.encode("utf-8"), b"\x00", sequence.to_bytes(8, "little"), payload))
@@ -127,7 +136,7 @@ class Seal:
 
     def seal(self, payload: bytes, *, key: str) -> bytes:
         """``payload`` as it goes out on ``key``: followed by the next sequence number and the tag."""
-        sequence = next(self._sequence)
+        sequence = self._next_sequence()
         return payload + TRAILER.pack(sequence, self._tag(key, sequence, payload))
 
     def open(self, data: bytes, *, key: str) -> bytes:

@@ -10,7 +10,7 @@ import pytest
 
 from swarmcore.codec import DecodeError
 from swarmcore.errors import ConfigError
-from swarmcore.seal import REPLAY_WINDOW, SECRET_ENV, RunSecret, Seal, secret_from
+from swarmcore.seal import REPLAY_WINDOW_NS, SECRET_ENV, RunSecret, Seal, secret_from
 
 SECRET = RunSecret(b"\x07" * 32)
 KEY = "swarm/run1/hold"
@@ -49,26 +49,40 @@ def test_without_the_secret_nothing_opens():
 
 
 def test_out_of_order_within_the_window_passes_once_and_older_is_refused():
-    sender, receiver = Seal(SECRET, first_sequence=10**6), Seal(SECRET)
+    sender, receiver = Seal(SECRET, first_sequence=10**11), Seal(SECRET)
     messages = [sender.seal(bytes([i]), key=KEY) for i in range(5)]
     for i in (2, 0, 4, 1, 3):  # two threads of one sender may put out of order
         assert receiver.open(messages[i], key=KEY) == bytes([i])
     assert [reason(receiver, m) for m in messages] == ["replay"] * 5
-    late = Seal(SECRET, first_sequence=10**6 + 4 - REPLAY_WINDOW).seal(b"old", key=KEY)  # as old as the window
+    inside = Seal(SECRET, first_sequence=10**11 + 5 - REPLAY_WINDOW_NS).seal(b"late", key=KEY)  # just inside
+    assert receiver.open(inside, key=KEY) == b"late"
+    late = Seal(SECRET, first_sequence=10**11 + 4 - REPLAY_WINDOW_NS).seal(b"old", key=KEY)  # as old as the window
     assert reason(receiver, late) == "replay"
-    # many newer ones later, every one of them passes once and the set of taken numbers stays bounded
-    for _ in range(3 * REPLAY_WINDOW):
-        receiver.open(sender.seal(b"n", key=KEY), key=KEY)
-    assert len(receiver._windows[KEY].taken) <= 2 * REPLAY_WINDOW + 1
 
 
-def test_a_restarted_sender_starts_above_its_predecessor():
-    """Sequence numbers start at the nanosecond clock: a restarted agent's events pass."""
+def test_the_taken_numbers_stay_bounded_and_none_passes_twice():
+    sender, receiver = Seal(SECRET, first_sequence=REPLAY_WINDOW_NS), Seal(SECRET)
+    step = Seal(SECRET, first_sequence=0)
+    first = sender.seal(b"0", key=KEY)
+    receiver.open(first, key=KEY)
+    for k in range(1, 5000):  # a message every 10 ms of sequence numbers: the window holds 1000 of them
+        step._last = REPLAY_WINDOW_NS + k * 10**7 - 1
+        receiver.open(step.seal(b"n", key=KEY), key=KEY)
+    assert len(receiver._windows[KEY].taken) <= 2 * 1000 + 1024
+    assert reason(receiver, first) == "replay"  # long pruned, still refused: below the window
+
+
+def test_a_restarted_sender_and_a_second_sender_pass():
+    """Sequence numbers follow the nanosecond clock: a restarted agent's events pass, and so do two
+    senders of one key (two ``swarm ctl``) whose messages arrive in either order."""
     receiver = Seal(SECRET)
     first = Seal(SECRET)
     for _ in range(100):
         receiver.open(first.seal(b"e", key=KEY), key=KEY)
     assert receiver.open(Seal(SECRET).seal(b"again", key=KEY), key=KEY) == b"again"
+    a, b = Seal(SECRET), Seal(SECRET)
+    early, later = a.seal(b"a", key=KEY), b.seal(b"b", key=KEY)
+    assert receiver.open(later, key=KEY) == b"b" and receiver.open(early, key=KEY) == b"a"
 
 
 def test_the_tag_covers_exactly_key_sequence_and_payload():
