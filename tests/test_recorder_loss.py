@@ -7,10 +7,12 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
+import sys
 import threading
 
 import pytest
 
+from tests.conftest import ROOT
 from tests.procs import children_of, cmdline, wait_until
 from tests.test_faults import assert_recording_complete
 
@@ -54,13 +56,16 @@ def test_a_killed_recorder_is_restarted_and_the_recording_is_complete(swarm):
     assert_recording_complete(result)
 
 
-@pytest.mark.open_bug  # hung once waiting for frames under stress-ng load (docs/testing.md)
+@pytest.mark.open_bug  # under tests/load.py frames went missing and a re-send query hung until the plant closed (docs/testing.md)
 def test_a_starved_machine_slows_the_run_but_every_frame_is_recorded(swarm):
     scenario = swarm.scenario({"swarm": {"robots": 5, "dt": 0.005, "duration": 2.0, "seed": 3},
                                "formation": {"angle_offset": 9.0}, "initial": {"position_noise": 0.05}})
     quiet = swarm.run(scenario, name="quiet")
-    load = subprocess.Popen(["stress-ng", "--pipe", "16", "--cpu", "4", "--timeout", "300s", "--quiet"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    # 16 pairs of processes ping-ponging over pipes and 4 busy loops (tests/load.py: stress-ng's
+    # --pipe 16 --cpu 4, with nothing to install)
+    load = subprocess.Popen([sys.executable, "-m", "tests.load", "--pairs", "16", "--cpu", "4"], cwd=ROOT,
+                            stdout=subprocess.PIPE, text=True, start_new_session=True)
+    assert load.stdout.readline().startswith("load:")
     try:
         loaded = swarm.run(scenario, name="loaded")
     finally:
