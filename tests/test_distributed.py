@@ -64,12 +64,13 @@ def test_no_orphans_after_a_normal_run(tmp_path):
 
 
 @contextlib.contextmanager
-def long_run(tmp_path, robots: int):
-    """A run far longer than the test, started through the CLI; yields (process, children) at tick 0.
+def long_run(tmp_path, robots: int, duration_s: float = 60.0):
+    """A run longer than the test (``duration_s`` simulated), started through the CLI; yields (process,
+    children) at tick 0.
 
     Always cleans up: whatever the test did, no process of the run survives it.
     """
-    path = write(tmp_path, "long", small_scenario_text(robots=robots, duration=60.0))
+    path = write(tmp_path, "long", small_scenario_text(robots=robots, duration=duration_s))
     proc = start_cli(tmp_path, path, tmp_path / "run")
     try:
         wait_until(lambda: started(tmp_path / "run"), 30, "tick 0")
@@ -100,8 +101,12 @@ def test_signal_to_orchestrator_stops_every_child(tmp_path, signum):
 
 
 def test_child_crash_is_a_lost_robot_and_the_run_ends_degraded(tmp_path):
-    """An agent SIGKILLed from outside, in a scenario with no faults: robot lost, the run goes on, exit 3."""
-    with long_run(tmp_path, robots=4) as (proc, kids):
+    """An agent SIGKILLed from outside, in a scenario with no faults: robot lost, the run goes on, exit 3.
+
+    The run goes to its end, so it is 8 s (1600 ticks, a few seconds of wall time after the kill at tick
+    0 or so), not the 60 s of the other long runs; a run over before the kill would end completed, exit 0.
+    """
+    with long_run(tmp_path, robots=4, duration_s=8.0) as (proc, kids):
         victim = next(k for k in kids if "--index 3" in cmdline(k))
         os.kill(victim, signal.SIGKILL)
         out, err = wait_exit(proc, timeout=600)
