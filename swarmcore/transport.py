@@ -140,6 +140,12 @@ def zenoh_config(transport: Transport):
     # the lease closes the stuck link while everything else is still alive (docs/protocol.md).
     conf.insert_json5("transport/link/tx/queue/congestion_control/block/wait_before_close",
                       str(transport.lease_ms * 1000 // STUCK_LINK_SHARE))  # [us]
+    if transport.lease_ms > LEASE_MS:
+        # multi-host: a link opened while its peer is cut off sits in the kernel's SYN retransmission
+        # backoff (1, 2, 4 s ...) for up to Zenoh's open timeout (10 s), so after the network is back it
+        # may come up only seconds later; give up on an attempt after a fifth of the lease, and the next
+        # one (100-200 ms later, connect/retry above) sends a fresh SYN (docs/multi-host.md)
+        conf.insert_json5("transport/unicast/open_timeout", str(transport.lease_ms // STUCK_LINK_SHARE))  # [ms]
     return conf
 
 
