@@ -90,3 +90,82 @@ def test_a_parameter_without_a_range_must_be_a_finite_number_above_zero(width):
 
 def test_a_parameter_without_a_range_may_be_small():
     allowed(Wobble(robot=1, at=0.5, width=0.5))
+
+
+# ---------------------------------------------------------------- [[faults]] and [policy] read from a file
+
+
+@pytest.mark.parametrize(("raw", "message"), [
+    ({"kind": "kill"}, "s.toml: faults must be an array of tables ([[faults]])"),
+    (["kill"], "s.toml: [[faults]] #1: must be a table"),
+    ([{"kind": "boom"}], "s.toml: [[faults]] #1 kind = 'boom': must be one of kill, freeze, restart, loss, delay, "
+                         "garbage"),
+    ([{"kind": "kill", "robot": 1, "at": 0.5, "zeta": 1, "alpha": 2}],
+     "s.toml: [[faults]] #1 (kill) unknown key 'alpha': allowed keys are kind, robot, at"),
+    ([{"kind": "freeze", "robot": 1, "at": 0.5}], "s.toml: [[faults]] #1 (freeze) duration is missing: it is required"),
+    ([{"kind": "kill", "robot": True, "at": 0.5}], "s.toml: [[faults]] #1 (kill) robot = True: must be an integer"),
+    ([{"kind": "kill", "robot": 1.0, "at": 0.5}], "s.toml: [[faults]] #1 (kill) robot = 1.0: must be an integer"),
+    ([{"kind": "kill", "robot": 1, "at": "1"}], "s.toml: [[faults]] #1 (kill) at = '1': must be a number"),
+    ([{"kind": "delay", "robot": 1, "at": 0.5, "duration": 0.1, "ticks": 2.5}],
+     "s.toml: [[faults]] #1 (delay) ticks = 2.5: must be an integer"),
+])
+def test_a_faults_table_that_cannot_be_read_is_one_line(raw, message):
+    from swarmcore.faults import parse_faults
+
+    with pytest.raises(ConfigError) as err:
+        parse_faults(raw, source="s.toml")
+    assert str(err.value) == message
+
+
+def test_fault_times_are_read_as_floats_and_ticks_as_integers():
+    from swarmcore.faults import parse_faults
+
+    (kill, delay) = parse_faults([{"kind": "kill", "robot": 2, "at": 1},
+                                  {"kind": "delay", "robot": 1, "at": 1, "duration": 2, "ticks": 3}], source="s")
+    assert kill == Kill(robot=2, at=1.0) and type(kill.at) is float
+    assert type(delay.duration) is float and type(delay.ticks) is int and delay.ticks == 3
+
+
+@pytest.mark.parametrize(("raw", "message"), [
+    ("stop", "s.toml: [policy] must be a table"),
+    ({"brakes": 1.0}, "s.toml: [policy] unknown key 'brakes': allowed keys are brake, neighbour, uncontrolled"),
+    ({"neighbour": "ignore"}, 's.toml: [policy] neighbour = \'ignore\': must be one of "rewire", "hold", "decouple"'),
+    ({"uncontrolled": "drift"}, 's.toml: [policy] uncontrolled = \'drift\': must be one of "stop", "coast"'),
+    ({"brake": True}, "s.toml: [policy] brake = True: must be"),
+    ({"brake": math.nan}, "s.toml: [policy] brake = nan: must be"),
+    ({"brake": math.inf}, "s.toml: [policy] brake = inf: must be"),
+    ({"brake": 1e9}, "s.toml: [policy] brake = 1000000000.0: must be"),
+    ({"brake": 0.0}, "s.toml: [policy] brake = 0.0: must be"),
+])
+def test_a_policy_table_that_cannot_be_read_is_one_line(raw, message):
+    from swarmcore.faults import parse_policy
+
+    with pytest.raises(ConfigError) as err:
+        parse_policy(raw, source="s.toml")
+    assert str(err.value).startswith(message), str(err.value)
+
+
+def test_a_policy_table_is_read_whole():
+    from swarmcore.faults import Policy, parse_policy
+
+    assert parse_policy({"neighbour": "hold", "uncontrolled": "coast", "brake": 4}, source="s") == \
+        Policy(neighbour="hold", uncontrolled="coast", brake=4.0)
+    assert parse_policy({}, source="s") == Policy(neighbour="rewire", uncontrolled="stop", brake=10.0)
+
+
+def test_a_process_fault_on_a_robot_killed_at_the_same_tick_is_refused_naming_the_kill():
+    with pytest.raises(ConfigError) as err:
+        validate_faults((Kill(robot=2, at=0.5), Freeze(robot=2, at=0.5, duration=0.1)), robots=5, duration=1.0,
+                        dt=0.01, source="s.toml")
+    assert str(err.value) == ("s.toml: [[faults]] #2 (freeze) robot 2 at 0.5 s: robot 2 is dead for good from 0.5 s "
+                              "(#1 kill); a process fault needs a live agent (use restart to bring it back)")
+
+
+def test_every_pair_of_process_faults_on_a_robot_is_checked_not_only_the_first():
+    faults = (Freeze(robot=2, at=0.1, duration=0.1), Freeze(robot=2, at=0.3, duration=0.2),
+              Restart(robot=2, at=0.4, after=0.1), Kill(robot=3, at=0.4))
+    with pytest.raises(ConfigError) as err:
+        validate_faults(faults, robots=5, duration=1.0, dt=0.01, source="s.toml")
+    assert str(err.value) == ("s.toml: [[faults]] #3 (restart) robot 2 at 0.4 s: overlaps #2 (freeze), which holds "
+                              "robot 2 stopped from 0.3 to 0.5 s; process faults on one robot must not overlap")
+    validate_faults(faults[:2] + faults[3:], robots=5, duration=1.0, dt=0.01, source="s.toml")
