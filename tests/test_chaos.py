@@ -25,7 +25,6 @@ CONVERGED_M = 1e-3  # [m] every robot alive at the end (faults over at 2 s; a re
 #                     of wall time to join, a few simulated seconds on a fast run)
 
 
-@pytest.mark.open_bug  # some seeds fail: a stall or restart blocks the plant's Zenoh thread (docs/testing.md)
 def test_ten_seeded_chaos_runs_end_with_their_data_and_converge(swarm):
     totals = {"runs": 0, "summaries": 0, "injected": 0, "stop": 0, "kill": 0, "restart": 0}
     for seed in SEEDS:
