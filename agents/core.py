@@ -180,7 +180,7 @@ class AgentCore:
             forward = side == NEXT
             farther = (ring_distance(frm=self.index, to=new, robots=self.robots, forward=forward)
                        > ring_distance(frm=self.index, to=old, robots=self.robots, forward=forward))
-            if farther or old in self.gone:
+            if old != self.index and (farther or old in self.gone):  # a link to itself closed over nobody
                 given, released = self._give_back(old), self.released.pop(old, self.zero)
                 taken = [tuple(x + y for x, y in zip(given[a], released[a])) for a in AXES]
                 self.events.append({"kind": "rewired", "robot": self.index, "lost": old, "to": new,

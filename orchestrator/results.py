@@ -156,6 +156,17 @@ def strict_summary(doc: dict[str, Any]) -> dict[str, Any]:
     return clean
 
 
+def summary_as_recorded(summary: dict[str, Any]) -> dict[str, Any]:
+    """summary.json as the recording holds it: without what the orchestrator adds once the recorder has
+    closed the file (the ``recording`` section, and the recorders' own CPU in ``timing.cpu_s``)."""
+    doc = {k: v for k, v in summary.items() if k != "recording"}
+    cpu_s = doc.get("timing", {}).get("cpu_s")
+    if cpu_s is not None:
+        kept = {name: s for name, s in cpu_s.items() if name.split(".")[0] != "recorder"}
+        doc["timing"] = {**doc["timing"], "cpu_s": kept}
+    return doc
+
+
 def write_json(path: Path, doc: dict[str, Any]) -> dict[str, Any]:
     """Write ``doc`` as strict JSON (see :func:`strict_summary`), atomically; the document written."""
     clean = strict_summary(doc)

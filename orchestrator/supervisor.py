@@ -225,8 +225,8 @@ class Supervisor:
             if not self.tick0_wall:
                 self.tick0_wall.append(wall)
                 self.events.tick = 0
+                self.steering.started()  # before the start event: a key pressed on seeing it finds the run started
                 self.events.add("start")
-                self.steering.started()
             self.events.tick = tick
             if tick >= self.scenario.swarm.ticks:
                 self.steering.ended(tick)

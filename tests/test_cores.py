@@ -511,3 +511,18 @@ def test_losing_a_robot_whose_control_is_in_leaves_the_tick_waiting_for_the_othe
     assert not p.lose(1)  # robots 2 and 3 still missing
     assert not p.on_control(control(2, 0)) and p.missing() == [3]
     assert p.on_control(control(3, 0))
+
+
+def test_a_robot_alone_in_its_ring_links_back_to_neighbours_without_a_rewire_over_itself():
+    """A robot stopped from outside comes back to find both neighbours' tokens gone: it closes its ring on
+    itself; when the plant's ring names its neighbours again those links rejoin, and no event says a
+    robot rewired over itself (a rewire's ``lost`` is always another robot)."""
+    core = agent(index=2, robots=4)
+    step(core, 0)
+    core.on_state(state(1))
+    core.neighbour_lost(1, {2})
+    core.neighbour_lost(3, {2})
+    assert core.links[:2] == (2, 2) and core.try_control().tick == 1  # on its own values
+    step(core, 2, prev=1, nxt=3)
+    assert [(e["kind"], e.get("lost"), e["to"]) for e in core.events if e["kind"] in ("rewired", "rejoined-link")
+            and e["tick"] == 2] == [("rejoined-link", None, 1), ("rejoined-link", None, 3)]

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from orchestrator import run
+from orchestrator.results import summary_as_recorded
 from recorder.inspect import TABLE1, inspect_recording
 from recorder.report import write_report
 from recorder import layout as L
@@ -52,8 +53,9 @@ def inspections(runs):
 def test_inspect_equals_summary(runs, inspections, mode):
     result, ins = runs[mode], inspections[mode]
     on_disk = json.loads(result.summary_path.read_text())
-    # all but the `recording` section, which the orchestrator adds once the recorder has closed the file
-    assert ins.summary == {k: v for k, v in on_disk.items() if k != "recording"}
+    # all but what the orchestrator adds once the recorder has closed the file
+    assert ins.summary == summary_as_recorded(on_disk)
+    assert summary_as_recorded(on_disk) != on_disk and "recorder" in on_disk["timing"]["cpu_s"]
     assert on_disk["recording"] == {"missing_ticks": "", "recorder_restarts": 0}
     assert ins.robots == on_disk["robots"] == ROBOTS
     assert ins.ticks == on_disk["ticks"] + 1  # ticks 0..K

@@ -205,9 +205,12 @@ def test_a_paced_run_takes_its_simulated_time_and_equals_the_unpaced_one(tmp_pat
     path = _scenario(tmp_path)
     fast = run(path, out=tmp_path / "fast", progress=False, record=False)
     paced = run(path, out=tmp_path / "paced", progress=False, record=False, pace=1.0)
-    tick_wall = np.load(tmp_path / "paced" / "trace.npz")["tick_wall"]
-    elapsed = tick_wall[-1] - tick_wall[0]  # tick 0's states out to tick K's
-    assert 2.0 - 0.005 <= elapsed <= 3.0, elapsed
+    def elapsed(name):  # tick 0's states out to tick K's [s]
+        tick_wall = np.load(tmp_path / name / "trace.npz")["tick_wall"]
+        return tick_wall[-1] - tick_wall[0]
+
+    # never ahead of real time; late by at most what the unpaced run took (a loaded machine), plus slack
+    assert 2.0 - 0.005 <= elapsed("paced") <= 2.0 + elapsed("fast") + 0.5, (elapsed("paced"), elapsed("fast"))
     assert _per_robot(tmp_path / "paced") == _per_robot(tmp_path / "fast")  # exactly, not to a tolerance
     assert np.array_equal(paced.trajectory.q, fast.trajectory.q)
     assert paced.summary["status"] == "completed"

@@ -17,6 +17,7 @@ import urllib.request
 import pytest
 
 from orchestrator import run
+from orchestrator.results import summary_as_recorded
 from orchestrator.deploy.layout import free_ports
 from recorder.binary import viewer_binary
 from recorder.inspect import inspect_recording
@@ -47,9 +48,9 @@ def assert_complete(out, *, recording=None):
     ins = inspect_recording(recording or out / "recording.rrd")
     assert ins.ticks == summary["ticks"] + 1 and ins.missing_ticks() == {}
     if recording is None:
-        # the recording holds summary.json as it was before its `recording` section (missing ticks,
-        # restarts), which the orchestrator adds once the recorder has closed the file
-        assert ins.summary == {k: v for k, v in summary.items() if k != "recording"}
+        # the recording holds summary.json as it was before the orchestrator added what it learns once
+        # the recorder has closed the file (missing ticks, restarts, the recorder's CPU)
+        assert ins.summary == summary_as_recorded(summary)
         assert ins.summary_difference() == 0.0 and summary["recording"]["missing_ticks"] == ""
         verify = subprocess.run([str(viewer_binary()), "rrd", "verify", str(out / "recording.rrd")],
                                 capture_output=True, text=True, timeout=120)
