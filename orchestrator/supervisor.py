@@ -74,6 +74,7 @@ class Supervisor:
     realtime_bounds: RealtimeBounds = RealtimeBounds()
     recorder_restarts: int = 10  # how often a lost recorder is started again (it continues the recording)
     recorder_finish_s: float = 300.0  # [s] longest wait for the recorder to close the recording after the summary
+    early_death_s: float = 2.0  # [s] an agent killed before tick 0 was seen here: how long tick 0 may still be on its way
     command: str = "swarm"  # how the user starts swarm, for the commands printed for processes started by hand
     events: EventLog = field(default_factory=EventLog)
     tick0_wall: list[float] = field(default_factory=list)
@@ -84,6 +85,7 @@ class Supervisor:
         self.children = ChildGroup(self.out_dir / "logs", env={SECRET_ENV: self.secret.to_hex()})
         self.holds: list[int] = []
         self.exits_seen: set[int] = set()  # pids of agents that died undeclared, already reported
+        self.early_deaths: dict[int, float] = {}  # pid -> when an agent killed before tick 0 was seen was reaped
         self.manual: list[str] = []  # commands of the processes started by hand (host file)
         self.rejects = RejectCounter(log, where="orchestrator")  # events, holds, progress
         self.hold_lock = threading.Lock()
@@ -421,6 +423,13 @@ class Supervisor:
                         self._agent_exited(child)
                     self.exits_seen.add(child.pid)
                     continue
+                if child.name.startswith("agent-") and (child.returncode or 0) < 0:
+                    # killed from outside before tick 0's progress got here: it may still be on its way
+                    # (the plant's own events may be ahead of it); a lost robot if it comes soon, else a
+                    # run that could not start
+                    first = self.early_deaths.setdefault(child.pid, time.monotonic())
+                    if time.monotonic() - first < self.early_death_s:
+                        continue
                 if child is plant or child.returncode != 0:
                     return _death_message(child)
             if self.chaos is not None and self.tick0_wall:
@@ -542,4 +551,7 @@ def _where(place: Place) -> str:
 
 def _death_message(child: Child) -> str:
     lines = " | ".join(child.last_log_lines(3))
-    return f"{child.name} (pid {child.pid}) exited with status {child.returncode}; last log lines: {lines}"
+    rc = child.returncode
+    how = f"was killed by {signal.Signals(-rc).name}" if rc is not None and rc < 0 and -rc in signal.valid_signals() \
+        else f"exited with status {rc}"
+    return f"{child.name} (pid {child.pid}) {how}; last log lines: {lines}"

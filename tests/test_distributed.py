@@ -118,6 +118,25 @@ def test_child_crash_is_a_lost_robot_and_the_run_ends_degraded(tmp_path):
         assert not summary["per_robot"][3 - 1]["alive"] and all(r["alive"] for r in summary["per_robot"] if r["index"] != 3)
 
 
+def test_an_agent_killed_before_tick_0_fails_the_run_naming_it(tmp_path):
+    """Killed before the swarm could start (the plant waits for every robot before tick 0): the run cannot
+    start, so it fails (exit 1) naming the agent and the signal, once tick 0 has had time to arrive."""
+    path = write(tmp_path, "early", small_scenario_text(robots=4, duration=2.0))
+    proc = start_cli(tmp_path, path, tmp_path / "run")
+    try:
+        def victim():
+            return next((k for k in children_of(proc.pid) if "--index 3" in cmdline(k)), None)
+
+        wait_until(lambda: victim() is not None, 30, "agent 3's process")
+        os.kill(victim(), signal.SIGKILL)
+        out, err = wait_exit(proc, timeout=120)
+    finally:
+        kill_all(children_of(proc.pid))
+    assert proc.returncode == 1, err
+    assert "agent-3" in err and "SIGKILL" in err and "Traceback" not in err
+    assert json.loads((tmp_path / "run" / "summary.json").read_text())["status"] == "failed"
+
+
 def test_orchestrator_killed_takes_children_with_it(tmp_path):
     with long_run(tmp_path, robots=3) as (proc, kids):
         proc.kill()
