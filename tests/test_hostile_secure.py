@@ -32,7 +32,6 @@ import pytest
 
 from experiments.reference import run_reference
 from orchestrator import run
-from orchestrator.deploy.layout import free_ports
 from swarmcore.codec import encode_event, encode_go, encode_tick, Go
 from swarmcore.keys import Keys
 from swarmcore.scenario import load_scenario
@@ -42,6 +41,27 @@ from tests.conftest import load_strict_json, small_scenario_text
 pytestmark = pytest.mark.integration
 ROBOTS = 5
 GUESS = Seal(RunSecret(bytes(32)))  # well-formed control-plane messages, sealed with the wrong secret
+
+
+def ports_outside_the_ephemeral_range(count: int) -> list[int]:
+    """``count`` consecutive free ports below the kernel's ephemeral range. The floods' own client sockets
+    take ephemeral ports, so a listener port picked from that range (``free_ports``) could be taken by an
+    attacker's socket before the run binds it ("Address already in use")."""
+    low = int(Path("/proc/sys/net/ipv4/ip_local_port_range").read_text().split()[0])
+    for start in range(low - count, 10_000, -count):
+        probes = []
+        try:
+            for port in range(start, start + count):
+                probe = socket.socket()
+                probes.append(probe)
+                probe.bind(("127.0.0.1", port))
+        except OSError:
+            continue
+        finally:
+            for probe in probes:
+                probe.close()
+        return list(range(start, start + count))
+    raise AssertionError(f"no {count} consecutive free ports below {low}")
 
 
 def wait_for(path: Path, done: threading.Event) -> bool:
@@ -147,7 +167,7 @@ class Attack:
 def test_unauthenticated_attempts_cost_a_secure_run_nothing(tmp_path, kind):
     scenario = tmp_path / "s.toml"
     scenario.write_text(small_scenario_text(robots=ROBOTS, duration=2.0))
-    hub, base = free_ports(2)
+    hub, base, *_ = ports_outside_the_ephemeral_range(ROBOTS + 3)  # hub; plant, recorder, agents from base
     hosts = tmp_path / "hosts.toml"
     hosts.write_text(f'[orchestrator]\naddress = "127.0.0.1"\nport = {hub}\n'
                      f'[[host]]\nname = "here"\naddress = "127.0.0.1"\nplant = true\nrobots = "1-{ROBOTS}"\n'
