@@ -80,7 +80,7 @@ def test_the_plant_killed_ends_failed_with_the_ticks_it_checkpointed(tmp_path):
         out, err = wait_exit(proc, timeout=60)
         summary = summary_of(tmp_path, proc, err)
         assert summary["status"] == "failed" and summary["reason"].startswith("plant (pid")
-        assert "-9" in summary["reason"] and "plant" in err and len(err.strip().splitlines()) <= 2
+        assert "was killed by SIGKILL" in summary["reason"] and "plant" in err and len(err.strip().splitlines()) <= 2
         assert_trace_is_the_reference(tmp_path, summary)
 
 
