@@ -194,7 +194,7 @@ class Loss(WindowedFault):
     probability: float
 
     def receive_window(self, dt: float) -> tuple[str, list]:
-        return "loss", [self.tick(dt), self.end_tick(dt), self.probability]
+        return self.kind, [self.tick(dt), self.end_tick(dt), self.probability]
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -205,7 +205,7 @@ class Delay(WindowedFault):
     ticks: int
 
     def receive_window(self, dt: float) -> tuple[str, list]:
-        return "delay", [self.tick(dt), self.end_tick(dt), self.ticks]
+        return self.kind, [self.tick(dt), self.end_tick(dt), self.ticks]
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

@@ -69,6 +69,13 @@ def swarm_cli(*args, env=None, **kw):
                             env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
 
 
+def ctrl_c(proc) -> int:
+    """SIGINT to a process that serves until Ctrl-C; its exit status (it must exit within 30 s)."""
+    proc.send_signal(signal.SIGINT)
+    proc.communicate(timeout=30)
+    return proc.returncode
+
+
 def read_until(stream, needle: str, *, seen: list[str]) -> str:
     """Lines of ``stream`` until one holds ``needle`` (the process prints it when it is there)."""
     for line in stream:
@@ -169,9 +176,7 @@ def test_web_serves_after_the_run_until_ctrl_c(scenario, tmp_path):
             summary = assert_complete(out)  # the run is over and complete ...
             assert http_status(f"http://127.0.0.1:{web_port}/") == 200  # ... and the web viewer is still up
             assert proc.poll() is None
-            proc.send_signal(signal.SIGINT)
-            proc.communicate(timeout=30)
-            assert proc.returncode == 0
+            assert ctrl_c(proc) == 0
         finally:
             if proc.poll() is None:
                 proc.kill()
@@ -186,9 +191,7 @@ def test_view_serves_finished_runs_on_the_web(scenario, tmp_path):
         try:
             read_until(proc.stdout, "Ctrl-C to stop", seen=[])
             assert http_status(f"http://127.0.0.1:{web_port}/") == 200
-            proc.send_signal(signal.SIGINT)
-            proc.communicate(timeout=30)
-            assert proc.returncode == 0
+            assert ctrl_c(proc) == 0
         finally:
             if proc.poll() is None:
                 proc.kill()
