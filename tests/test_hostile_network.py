@@ -89,11 +89,17 @@ class Hostile:
         self.flooded = 0
         self.replayed = 0
         self.seen: list[tuple[str, bytes]] = []  # the run's own control-plane messages, overheard
-        self.listeners = [self.session.declare_subscriber(f"{self.keys.root}/{k}", self.overhear) for k in CONTROL_KEYS]
+        # Only what other sessions put: this peer's own poison would otherwise fill `seen` when it starts
+        # flooding before the run speaks, and its "replays" would be of garbage (CI: no "replay" reason).
+        self.listeners = [self.session.declare_subscriber(f"{self.keys.root}/{k}", self.overhear,
+                                                          allowed_origin=zenoh.Locality.REMOTE)
+                          for k in CONTROL_KEYS]
 
     def overhear(self, sample) -> None:
-        if len(self.seen) < 200:
-            self.seen.append((str(sample.key_expr), sample.payload.to_bytes()))
+        key = str(sample.key_expr)
+        # a few of each key's: the event log alone would fill `seen` (its replays reach only the recorder)
+        if len(self.seen) < 200 and sum(seen == key for seen, _ in self.seen) < 5:
+            self.seen.append((key, sample.payload.to_bytes()))
 
     def flood_until(self, done: threading.Event) -> None:
         rng = random.Random(15)
@@ -103,7 +109,7 @@ class Hostile:
         while not done.is_set():
             for key, payload in poison(self.keys):
                 self.session.put(key, payload)
-            for key, payload in [t for seen in self.seen[-20:] for t in tampered(self.keys, *seen)]:
+            for key, payload in [t for seen in self.seen for t in tampered(self.keys, *seen)]:
                 self.session.put(key, payload)
                 self.replayed += 1
             for key in keys:
