@@ -33,6 +33,7 @@ from swarmcore.trajectory import Samples
 
 AXES = (0, 1)
 MAX_HELD = 16  # most messages kept per neighbour
+PRUNE_AT = 8  # messages held per neighbour that start a clean-up of the ones no longer used
 _isfinite = math.isfinite
 _add = operator.add
 
@@ -45,6 +46,7 @@ class AgentCore:
         self.index, self.robots = index, robots
         self.realtime = realtime  # act on the newest data: no waiting for this tick's neighbour messages
         self.samples = samples  # robot i's reference [tick][axis] (swarmcore.trajectory)
+        self.ticks = len(samples) - 1  # K: the run's last tick
         self.law, self.dt, self.policy = law, dt, policy
         self.absorb_lost_integral = absorb_lost_integral  # False only to show what a naive rewire does
         self.links = (*ring_neighbours(index, robots), 0)  # prev, next, flags
@@ -63,10 +65,6 @@ class AgentCore:
         self.released: dict[int, list[tuple]] = {}  # given back for a lost neighbour, until the rewire over it
         self.last_control_tick = -1
         self.events: list[dict] = []  # reactions worth an event, drained by the shell
-
-    @property
-    def ticks(self) -> int:
-        return len(self.samples) - 1
 
     @property
     def neighbours(self) -> set[int]:
@@ -129,8 +127,12 @@ class AgentCore:
         history = self.heard.setdefault(msg.index, {})
         history[msg.tick] = msg
         self.gone.discard(msg.index)  # heard from since its loss: back in the ring (restarted and joined)
-        if len(history) > MAX_HELD:  # before the first state (a fresh process) there is no window yet
-            del history[min(history)]
+        if len(history) > PRUNE_AT:  # now and then: entries before the last control's tick - 1 are never looked up
+            keep, newest = self.last_control_tick - 1, max(history)
+            for old in [t for t in history if t < keep and t != newest]:
+                del history[old]
+            if len(history) > MAX_HELD:  # before the first state (a fresh process) there is no window yet
+                del history[min(history)]
         return True
 
     def neighbour_lost(self, j: int, live: set[int]) -> None:
@@ -275,12 +277,6 @@ class AgentCore:
                 held, x, y = shares.get(prev), ox.link_prev or none, oy.link_prev or none
                 shares[prev] = [x, y] if held is None else [tuple(map(_add, held[0], x)), tuple(map(_add, held[1], y))]
         self.last_control_tick = k
-        keep = k - 1
-        for history in self.heard.values():
-            if len(history) > 4:  # now and then: the entries before ``keep`` are never looked up again
-                newest = max(history)
-                for old in [t for t in history if t < keep and t != newest]:
-                    del history[old]
         return ControlMsg(index=self.index, tick=k, tau=(ox.tau, oy.tau), eps=(ox.sync_error, oy.sync_error),
                           E=(ox.coupled_error, oy.coupled_error))
 

@@ -16,7 +16,7 @@ from functools import partial
 
 from agents.core import AgentCore
 from agents.receive import ReceiveFaults, ReceiveFilter
-from swarmcore.codec import DecodeError, Kind, decode, decode_tick, encode, encode_event, run_tag
+from swarmcore.codec import DecodeError, decode_coupled, decode_state, decode_tick, encode, encode_event, run_tag
 from swarmcore.keys import Keys, ring_neighbours
 from swarmcore.laws.base import LawError
 from swarmcore.liveliness import Member, Presence
@@ -31,7 +31,6 @@ log = logging.getLogger(__name__)
 AGENT_NICE_REALTIME = 10  # realtime clock: agents yield the CPU to the plant's timer
 STUCK_S = 1.0  # [s] waiting this long on a neighbour without a liveliness token: treat it as lost
 ORCHESTRATOR: Member = ("orchestrator", None)
-STATE, COUPLED = Kind.STATE, Kind.COUPLED  # looked up once, not per message
 
 
 def run_agent(*, index: int, run: str, transport: Transport, stop: threading.Event, seal: Seal,
@@ -145,7 +144,7 @@ class AgentShell:
     def on_state(self, sample) -> None:
         core = self.core
         try:  # not through RejectCounter.decoded: one Python call less on every message
-            msg = decode(sample.payload.to_bytes(), kind=STATE, index=self.index, tag=self.tag)
+            msg = decode_state(sample.payload.to_bytes(), index=self.index, tag=self.tag)
         except DecodeError as exc:
             self.rejects.count(exc.reason)
             return
@@ -170,7 +169,7 @@ class AgentShell:
 
     def on_coupled(self, sample, *, robot: int) -> None:
         try:
-            msg = decode(sample.payload.to_bytes(), kind=COUPLED, index=robot, tag=self.tag, width=self.width)
+            msg = decode_coupled(sample.payload.to_bytes(), index=robot, tag=self.tag, width=self.width)
         except DecodeError as exc:
             self.rejects.count(exc.reason)
             return
@@ -189,10 +188,13 @@ class AgentShell:
             if not taken:
                 return
             try:
-                items = self.outbox(None, self.core.try_control())
+                control = core.try_control()
             except LawError as exc:
                 self.fail(exc)
                 return
+            if control is None:  # still waiting (a coupled message changes neither the ring nor the events)
+                return
+            items = self.outbox(None, control)
         self.sender.send(items)
 
     def follow(self, *, fresh: bool = False) -> None:

@@ -19,7 +19,7 @@ import struct
 import zlib
 from dataclasses import dataclass
 from enum import IntEnum
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 if TYPE_CHECKING:
     from swarmcore.seal import Seal
@@ -44,13 +44,16 @@ class DecodeError(ValueError):
         self.reason = reason
 
 
-@dataclass(frozen=True, slots=True)
-class StateMsg:
+class StateMsg(NamedTuple):
     """Plant -> agent i: the robot's state at tick k, and its ring neighbours for tick k.
 
     ``prev``/``next`` are the robots whose coupled messages i uses at tick k;
     ``flags`` (:mod:`swarmcore.ring`) say whether a side is held or decoupled and
     whether i starts afresh (first tick after joining).
+
+    The three per-tick messages are named tuples rather than frozen dataclasses: immutable the same
+    way, and every agent decodes three and builds two per tick, where a frozen dataclass's
+    ``__init__`` (one ``object.__setattr__`` per field) costs about four times a tuple's.
     """
 
     index: int
@@ -62,8 +65,7 @@ class StateMsg:
     flags: int = 0
 
 
-@dataclass(frozen=True, slots=True)
-class CoupledMsg:
+class CoupledMsg(NamedTuple):
     """Agent i -> its neighbours: the values its control law publishes at tick k, per axis.
 
     ``values[a]`` holds the law's ``published`` numbers for axis a (x, y); the
@@ -76,8 +78,7 @@ class CoupledMsg:
     values: tuple[tuple[float, ...], tuple[float, ...]]
 
 
-@dataclass(frozen=True, slots=True)
-class ControlMsg:
+class ControlMsg(NamedTuple):
     """Agent i -> plant: tau_i of eq. (11) at tick k, the sync error eps_i and E_i it used."""
 
     index: int
@@ -91,7 +92,6 @@ _HEADER_FORMAT = "<2sBBHIIH"
 HEADER = struct.Struct(_HEADER_FORMAT)
 _WHOLE = {Kind.STATE: struct.Struct(_HEADER_FORMAT + "4dHHB3x"),  # q, v; then prev, next, flags, padding
           Kind.CONTROL: struct.Struct(_HEADER_FORMAT + "6d")}  # tau, eps, E
-_TYPES = {Kind.STATE: StateMsg, Kind.CONTROL: ControlMsg}
 SIZES = {k: s.size for k, s in _WHOLE.items()}
 MAX_WIDTH = 64  # most numbers per axis a law may publish
 _COUPLED: dict[int, struct.Struct] = {}  # published numbers per axis -> layout: header, x values, y values
@@ -161,7 +161,15 @@ def decode(data: bytes, *, kind: Kind, index: int, tag: int,
     A coupled message needs its law's ``width`` (numbers per axis). Raises
     :class:`DecodeError` with a reason: size, magic, version, kind, index, run, nonfinite.
     """
-    layout = coupled_layout(width) if kind == Kind.COUPLED else _WHOLE[kind]
+    if kind == Kind.STATE:
+        return decode_state(data, index=index, tag=tag)
+    if kind == Kind.COUPLED:
+        return decode_coupled(data, index=index, tag=tag, width=width)
+    return decode_control(data, index=index, tag=tag)
+
+
+def _fields(data: bytes, *, layout: struct.Struct, kind: Kind, index: int, tag: int) -> tuple:
+    """The unpacked fields of a message of ``layout`` whose header is ``kind``, ``index``, ``tag``."""
     if len(data) != layout.size:
         raise DecodeError("size", f"{len(data)} bytes, expected {layout.size}")
     f = layout.unpack(data)
@@ -169,18 +177,38 @@ def decode(data: bytes, *, kind: Kind, index: int, tag: int,
         check_header(data, size=layout.size, kind=kind, tag=tag)  # raises, with the reason
     if f[3] != index:
         raise DecodeError("index", f"{f[3]} on the key of robot {index}")
-    if kind == Kind.STATE:
-        if not (_isfinite(f[7]) and _isfinite(f[8]) and _isfinite(f[9]) and _isfinite(f[10])):
-            raise DecodeError("nonfinite")
-        return StateMsg(index, f[5], f[7:9], f[9:11], f[11], f[12], f[13])
-    if kind == Kind.COUPLED:
-        body = f[7:]
-        if not all(map(_isfinite, body)):
-            raise DecodeError("nonfinite")
-        return CoupledMsg(index, f[5], (body[:width], body[width:]))
+    return f
+
+
+# The per-kind decoders below build their named tuple with tuple.__new__ (one C call) rather than
+# through the class (a Python-level __new__): they run on every message of an agent's hot path.
+_new = tuple.__new__
+_STATE, _CONTROL = _WHOLE[Kind.STATE], _WHOLE[Kind.CONTROL]
+
+
+def decode_state(data: bytes, *, index: int, tag: int) -> StateMsg:
+    """:func:`decode` of a state message."""
+    f = _fields(data, layout=_STATE, kind=Kind.STATE, index=index, tag=tag)
+    if not (_isfinite(f[7]) and _isfinite(f[8]) and _isfinite(f[9]) and _isfinite(f[10])):
+        raise DecodeError("nonfinite")
+    return _new(StateMsg, (index, f[5], f[7:9], f[9:11], f[11], f[12], f[13]))
+
+
+def decode_coupled(data: bytes, *, index: int, tag: int, width: int) -> CoupledMsg:
+    """:func:`decode` of a coupled message of ``width`` numbers per axis."""
+    f = _fields(data, layout=_COUPLED.get(width) or coupled_layout(width), kind=Kind.COUPLED, index=index, tag=tag)
+    body = f[7:]
+    if not all(map(_isfinite, body)):
+        raise DecodeError("nonfinite")
+    return _new(CoupledMsg, (index, f[5], (body[:width], body[width:])))
+
+
+def decode_control(data: bytes, *, index: int, tag: int) -> ControlMsg:
+    """:func:`decode` of a control message."""
+    f = _fields(data, layout=_CONTROL, kind=Kind.CONTROL, index=index, tag=tag)
     if not all(map(_isfinite, f[7:13])):
         raise DecodeError("nonfinite")
-    return _TYPES[kind](index, f[5], f[7:9], f[9:11], f[11:13])
+    return _new(ControlMsg, (index, f[5], f[7:9], f[9:11], f[11:13]))
 
 
 # ---------------------------------------------------------------- the control plane

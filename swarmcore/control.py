@@ -5,6 +5,10 @@ in-process reference calls them with all robots at once, an agent process with
 its own robot only. The coupling coefficient ``c_i`` is diagonal, so every
 matrix product is an element-wise product (docs/paper.md).
 
+The intermediate results an agent builds per axis and per tick (:class:`NeighbourErrors`,
+:class:`LocalErrors`, :class:`ControlOutput`) are named tuples: immutable like the frozen
+dataclasses, and several times cheaper to build.
+
 Robot i needs only its own state and reference, and from its two ring
 neighbours j = i-1 and j = i+1 their weighted error ``w_j`` and its rate
 ``dw_j/dt`` (:class:`NeighbourErrors`); the signatures of
@@ -18,7 +22,7 @@ Paper, Sec. III; docs/paper.md (notation, and the corrections to the printed equ
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 if TYPE_CHECKING:  # the functions are element-wise: an agent calls them with floats, without numpy
     import numpy as np
@@ -54,16 +58,14 @@ class ReferenceSample:
     ddc: np.ndarray
 
 
-@dataclass(frozen=True, slots=True)
-class NeighbourErrors:
+class NeighbourErrors(NamedTuple):
     """What robot i receives from a neighbour j: w_j and dw_j/dt."""
 
     w: np.ndarray
     dw: np.ndarray
 
 
-@dataclass(frozen=True, slots=True)
-class LocalErrors:
+class LocalErrors(NamedTuple):
     """What robot i computes from its own state alone (and publishes w, dw, E)."""
 
     e: np.ndarray  # e_i = q_i^d - q_i [m]
@@ -73,8 +75,7 @@ class LocalErrors:
     E: np.ndarray  # coupled position error, eq. (7)
 
 
-@dataclass(frozen=True, slots=True)
-class ControlOutput:
+class ControlOutput(NamedTuple):
     """Robot i's control and the sync errors it used."""
 
     tau: np.ndarray  # eq. (11) [m/s^2]
@@ -197,7 +198,8 @@ def local_errors(
     de = position_error_rate(dq_d=ref.dq_d, v=v)
     w = weighted_error(c=ref.c, e=e)
     dw = weighted_error_rate(c=ref.c, dc=ref.dc, e=e, de=de)
-    return LocalErrors(e=e, de=de, w=w, dw=dw, E=coupled_error(w=w, integral=integral, beta=beta))
+    E = coupled_error(w=w, integral=integral, beta=beta)
+    return LocalErrors(e, de, w, dw, E)  # positional: a named tuple's keywords cost as much again
 
 
 def robot_control(
@@ -223,4 +225,4 @@ def robot_control(
         c=ref.c, dc=ref.dc, v=v, du=du, r=r, eps=eps, eps_prev=eps_prev,
         k_r=gains.k_r, k_eps=gains.k_eps,
     )
-    return ControlOutput(tau=tau, eps=eps, eps_prev=eps_prev)
+    return ControlOutput(tau, eps, eps_prev)

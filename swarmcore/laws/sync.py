@@ -41,10 +41,13 @@ class SyncLaw(Law):
     k_eps: float = 1.0  # K_eps [1/s^2]
     beta: float = 0.5  # beta [1/s]
     meaning: ControlLaw = field(init=False, repr=False, compare=False)  # what this law's name means (its gains, coupling)
+    gains: Gains = field(init=False, repr=False, compare=False)  # the gains the equations use (the baseline's
+    # beta = K_eps = 0): meaning.gains, one attribute away on every call
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "meaning", control_law(mode=self.name, lam=self.lam, k_r=self.k_r, k_eps=self.k_eps,
-                                                     beta=self.beta))
+        meaning = control_law(mode=self.name, lam=self.lam, k_r=self.k_r, k_eps=self.k_eps, beta=self.beta)
+        object.__setattr__(self, "meaning", meaning)
+        object.__setattr__(self, "gains", meaning.gains)
 
     @classmethod
     def from_table(cls, table: Table) -> Law:
@@ -53,11 +56,6 @@ class SyncLaw(Law):
 
     def parameters(self) -> dict[str, Any]:
         return {key: getattr(self, f) for key, f in _KEYS}
-
-    @property
-    def gains(self) -> Gains:
-        """The gains the equations use (the baseline's beta = K_eps = 0)."""
-        return self.meaning.gains
 
     def controller_reference(self, formation: Reference) -> Reference:
         from swarmcore.formation import identity_coupling
@@ -81,16 +79,17 @@ class SyncLaw(Law):
                 f"for robot {i + 1} at t = {float(times[k]):.3f} s (convergence is not guaranteed)")
 
     def publish(self, *, ref, q, v, state):
-        own = local_errors(ref=ref, q=q, v=v, integral=state[0], beta=self.meaning.gains.beta)
+        own = local_errors(ref=ref, q=q, v=v, integral=state[0], beta=self.gains.beta)
         return (own.w, own.dw, own.E), own
 
     def control(self, *, ref, q, v, local, prev, next, state, dt):
-        out = robot_control(ref=ref, v=v, own=local, prev=NeighbourErrors(w=prev[0], dw=prev[1]),
-                            next=NeighbourErrors(w=next[0], dw=next[1]), gains=self.meaning.gains)
+        # named tuples built positionally (w, dw) and (tau, state, sync_error, coupled_error, link_prev,
+        # link_next): keywords cost a named tuple's __new__ about twice as much, twice per tick
+        out = robot_control(ref=ref, v=v, own=local, prev=NeighbourErrors(prev[0], prev[1]),
+                            next=NeighbourErrors(next[0], next[1]), gains=self.gains)
         integral = integral_step(integral=state[0], eps=out.eps, eps_prev=out.eps_prev, dt=dt)
         via_next, via_prev = integral_link_shares(eps=out.eps, eps_prev=out.eps_prev, dt=dt)
-        return LawOutput(tau=out.tau, state=(integral,), sync_error=out.eps, coupled_error=local.E,
-                         link_prev=(via_prev,), link_next=(via_next,))
+        return LawOutput(out.tau, (integral,), out.eps, local.E, (via_prev,), (via_next,))
 
 
 @dataclass(frozen=True, slots=True)
