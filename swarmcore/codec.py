@@ -97,6 +97,8 @@ MAX_WIDTH = 64  # most numbers per axis a law may publish
 _COUPLED: dict[int, struct.Struct] = {}  # published numbers per axis -> layout: header, x values, y values
 MAX_TICK = 2**32 - 1
 _isfinite = math.isfinite
+# plain ints for decode's comparisons: an IntEnum operand makes each comparison several times slower
+_STATE_KIND, _COUPLED_KIND, _CONTROL_KIND = int(Kind.STATE), int(Kind.COUPLED), int(Kind.CONTROL)
 
 
 def run_tag(run: str) -> int:
@@ -160,15 +162,17 @@ def decode(data: bytes, *, kind: Kind, index: int, tag: int,
 
     A coupled message needs its law's ``width`` (numbers per axis). Raises
     :class:`DecodeError` with a reason: size, magic, version, kind, index, run, nonfinite.
+    On a hot path, call the kind's own decoder (:func:`decode_state`, :func:`decode_coupled`,
+    :func:`decode_control`).
     """
-    if kind == Kind.STATE:
+    if kind == _STATE_KIND:
         return decode_state(data, index=index, tag=tag)
-    if kind == Kind.COUPLED:
+    if kind == _COUPLED_KIND:
         return decode_coupled(data, index=index, tag=tag, width=width)
     return decode_control(data, index=index, tag=tag)
 
 
-def _fields(data: bytes, *, layout: struct.Struct, kind: Kind, index: int, tag: int) -> tuple:
+def _fields(data: bytes, *, layout: struct.Struct, kind: int, index: int, tag: int) -> tuple:
     """The unpacked fields of a message of ``layout`` whose header is ``kind``, ``index``, ``tag``."""
     if len(data) != layout.size:
         raise DecodeError("size", f"{len(data)} bytes, expected {layout.size}")
@@ -188,7 +192,7 @@ _STATE, _CONTROL = _WHOLE[Kind.STATE], _WHOLE[Kind.CONTROL]
 
 def decode_state(data: bytes, *, index: int, tag: int) -> StateMsg:
     """:func:`decode` of a state message."""
-    f = _fields(data, layout=_STATE, kind=Kind.STATE, index=index, tag=tag)
+    f = _fields(data, layout=_STATE, kind=_STATE_KIND, index=index, tag=tag)
     if not (_isfinite(f[7]) and _isfinite(f[8]) and _isfinite(f[9]) and _isfinite(f[10])):
         raise DecodeError("nonfinite")
     return _new(StateMsg, (index, f[5], f[7:9], f[9:11], f[11], f[12], f[13]))
@@ -196,7 +200,7 @@ def decode_state(data: bytes, *, index: int, tag: int) -> StateMsg:
 
 def decode_coupled(data: bytes, *, index: int, tag: int, width: int) -> CoupledMsg:
     """:func:`decode` of a coupled message of ``width`` numbers per axis."""
-    f = _fields(data, layout=_COUPLED.get(width) or coupled_layout(width), kind=Kind.COUPLED, index=index, tag=tag)
+    f = _fields(data, layout=_COUPLED.get(width) or coupled_layout(width), kind=_COUPLED_KIND, index=index, tag=tag)
     body = f[7:]
     if not all(map(_isfinite, body)):
         raise DecodeError("nonfinite")
@@ -205,8 +209,9 @@ def decode_coupled(data: bytes, *, index: int, tag: int, width: int) -> CoupledM
 
 def decode_control(data: bytes, *, index: int, tag: int) -> ControlMsg:
     """:func:`decode` of a control message."""
-    f = _fields(data, layout=_CONTROL, kind=Kind.CONTROL, index=index, tag=tag)
-    if not all(map(_isfinite, f[7:13])):
+    f = _fields(data, layout=_CONTROL, kind=_CONTROL_KIND, index=index, tag=tag)
+    if not (_isfinite(f[7]) and _isfinite(f[8]) and _isfinite(f[9]) and _isfinite(f[10]) and _isfinite(f[11])
+            and _isfinite(f[12])):
         raise DecodeError("nonfinite")
     return _new(ControlMsg, (index, f[5], f[7:9], f[9:11], f[11:13]))
 

@@ -137,36 +137,34 @@ class Sender:
     """
 
     def __init__(self) -> None:
-        # a plain lock and an event, not a condition: send runs on every hot-path message, and a
-        # Condition's enter, exit and notify_all are Python code; only close waits, on the event
-        self._lock = threading.Lock()
+        # no lock on the hot path: send runs on every hot-path message. A put in flight is an entry
+        # of ``_flying`` (list.append and list.pop are atomic under the GIL); send registers before it
+        # looks at ``_closed`` and close sets ``_closed`` before it looks at ``_flying``, so either
+        # send sees the close and puts nothing, or close sees the put and waits for its pop
+        self._flying: list[None] = []
         self._idle = threading.Event()  # set once closed with no put in flight
-        self._busy = 0
         self._closed = False
 
     def send(self, items) -> None:
         """Put each ``(publisher, payload)``; nothing once closed."""
         if not items:
             return
-        with self._lock:
-            if self._closed:
-                return
-            self._busy += 1
+        flying = self._flying
+        flying.append(None)
         try:
-            for publisher, data in items:
-                publisher.put(data)
+            if not self._closed:
+                for publisher, data in items:
+                    publisher.put(data)
         finally:
-            with self._lock:
-                self._busy -= 1
-                if self._closed and not self._busy:
-                    self._idle.set()
+            flying.pop()
+            if self._closed and not flying:
+                self._idle.set()
 
     def close(self, timeout_s: float = 10.0) -> None:
         """No new puts; wait (bounded) for those in flight, so their publishers can be undeclared."""
-        with self._lock:
-            self._closed = True
-            if not self._busy:
-                self._idle.set()
+        self._closed = True
+        if not self._flying:
+            self._idle.set()
         self._idle.wait(timeout_s)
 
 
