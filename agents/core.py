@@ -112,7 +112,7 @@ class AgentCore:
             raise LawError(f'law "{law.name}" published {len(x)} values per axis for robot {self.index} at tick '
                            f"{msg.tick}: it declares published = {law.published}")
         self.own = own
-        return CoupledMsg(index=self.index, tick=msg.tick, values=(x, y))
+        return CoupledMsg(self.index, msg.tick, (x, y))  # (index, tick, values), positional as below
 
     def on_coupled(self, msg: CoupledMsg) -> bool:
         """A neighbour's coupled message, kept while it may still be used; False if its tick is implausible."""
@@ -277,8 +277,9 @@ class AgentCore:
                 held, x, y = shares.get(prev), ox.link_prev or none, oy.link_prev or none
                 shares[prev] = [x, y] if held is None else [tuple(map(_add, held[0], x)), tuple(map(_add, held[1], y))]
         self.last_control_tick = k
-        return ControlMsg(index=self.index, tick=k, tau=(ox.tau, oy.tau), eps=(ox.sync_error, oy.sync_error),
-                          E=(ox.coupled_error, oy.coupled_error))
+        # positional (index, tick, tau, eps, E): a named tuple's keywords cost as much again
+        return ControlMsg(self.index, k, (ox.tau, oy.tau), (ox.sync_error, oy.sync_error),
+                          (ox.coupled_error, oy.coupled_error))
 
 
 def _flat(per_axis: list[tuple]) -> list[float]:

@@ -92,6 +92,7 @@ _HEADER_FORMAT = "<2sBBHIIH"
 HEADER = struct.Struct(_HEADER_FORMAT)
 _WHOLE = {Kind.STATE: struct.Struct(_HEADER_FORMAT + "4dHHB3x"),  # q, v; then prev, next, flags, padding
           Kind.CONTROL: struct.Struct(_HEADER_FORMAT + "6d")}  # tau, eps, E
+_STATE, _CONTROL = _WHOLE[Kind.STATE], _WHOLE[Kind.CONTROL]
 SIZES = {k: s.size for k, s in _WHOLE.items()}
 MAX_WIDTH = 64  # most numbers per axis a law may publish
 _COUPLED: dict[int, struct.Struct] = {}  # published numbers per axis -> layout: header, x values, y values
@@ -126,18 +127,17 @@ def encode(msg: StateMsg | CoupledMsg | ControlMsg, *, tag: int) -> bytes:
     t = type(msg)
     if t is StateMsg:
         (qx, qy), (vx, vy) = msg.q, msg.v
-        return _WHOLE[Kind.STATE].pack(MAGIC, VERSION, Kind.STATE, msg.index, tag, msg.tick, 0,
+        return _STATE.pack(MAGIC, VERSION, _STATE_KIND, msg.index, tag, msg.tick, 0,
                                        qx, qy, vx, vy, msg.prev, msg.next, msg.flags)
     if t is CoupledMsg:
         x, y = msg.values
         if len(x) != len(y):
             raise ValueError(f"coupled message of robot {msg.index}: {len(x)} x values but {len(y)} y values")
-        return coupled_layout(len(x)).pack(MAGIC, VERSION, Kind.COUPLED, msg.index, tag, msg.tick, 0, *x, *y)
-    if t is ControlMsg:
-        kind, ((a, b), (c, d), (e, f)) = Kind.CONTROL, (msg.tau, msg.eps, msg.E)
-    else:
+        return coupled_layout(len(x)).pack(MAGIC, VERSION, _COUPLED_KIND, msg.index, tag, msg.tick, 0, *x, *y)
+    if t is not ControlMsg:
         raise TypeError(f"cannot encode {t.__name__}")
-    return _WHOLE[kind].pack(MAGIC, VERSION, kind, msg.index, tag, msg.tick, 0, a, b, c, d, e, f)
+    (a, b), (c, d), (e, f) = msg.tau, msg.eps, msg.E
+    return _CONTROL.pack(MAGIC, VERSION, _CONTROL_KIND, msg.index, tag, msg.tick, 0, a, b, c, d, e, f)
 
 
 def check_header(data: bytes, *, size: int, kind: Kind, tag: int) -> tuple[int, int]:
@@ -187,7 +187,6 @@ def _fields(data: bytes, *, layout: struct.Struct, kind: int, index: int, tag: i
 # The per-kind decoders below build their named tuple with tuple.__new__ (one C call) rather than
 # through the class (a Python-level __new__): they run on every message of an agent's hot path.
 _new = tuple.__new__
-_STATE, _CONTROL = _WHOLE[Kind.STATE], _WHOLE[Kind.CONTROL]
 
 
 def decode_state(data: bytes, *, index: int, tag: int) -> StateMsg:
