@@ -291,7 +291,7 @@ def _json_object(data: bytes, *, limit: int) -> dict:
     if len(data) > limit:
         raise DecodeError("size", f"{len(data)} bytes, at most {limit}")
     try:
-        doc = json.loads(data, parse_constant=_refuse_constant)
+        doc = json.loads(data, parse_constant=_refuse_constant, parse_float=_finite_float)
     except (ValueError, UnicodeDecodeError, RecursionError):
         raise DecodeError("json") from None
     if not isinstance(doc, dict):
@@ -301,6 +301,14 @@ def _json_object(data: bytes, *, limit: int) -> dict:
 
 def _refuse_constant(name: str):
     raise ValueError(name)
+
+
+def _finite_float(text: str) -> float:
+    """A JSON number as a float, refused if it does not fit one (``1e999`` reads as inf)."""
+    x = float(text)
+    if not _isfinite(x):
+        raise ValueError(text)
+    return x
 
 
 def _is_int(x) -> bool:

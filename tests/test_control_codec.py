@@ -1,5 +1,5 @@
-"""The control plane's decoders (progress, hold, nudge, go, events, summary, the recorder's report): golden
-values, and whatever bytes or well-formed-but-wrong documents arrive, sealed with the run's secret or not, a
+"""The control plane's decoders (progress, hold, nudge, go, events, summary, the recorder's report, steering):
+golden values, and whatever bytes or well-formed-but-wrong documents arrive, sealed with the run's secret or not, a
 DecodeError with a reason, never anything else."""
 
 from __future__ import annotations
@@ -18,16 +18,22 @@ from swarmcore.codec import (
     Go,
     Progress,
     RecordingReport,
+    Steer,
+    SteerReply,
     decode_event,
     decode_go,
     decode_progress,
     decode_recording,
+    decode_steer,
+    decode_steer_reply,
     decode_summary,
     decode_tick,
     encode_event,
     encode_go,
     encode_progress,
     encode_recording,
+    encode_steer,
+    encode_steer_reply,
     encode_summary,
     encode_tick,
 )
@@ -207,3 +213,62 @@ def test_a_robot_speaks_only_for_itself_and_ticks_stay_in_the_run(tick, robot, s
     assert (result == {"kind": "lost", "robot": robot, "tick": tick}) == ok
     assert outcome(decoders(receiver)[1], encode_tick(tick, seal=SENDER, key=KEYS[1])) == (
         tick if tick <= TICKS else "tick")
+
+
+NONCE = "0123456789abcdef" * 2
+
+
+def test_golden_bytes_of_the_json_kinds():
+    """The payload (before the 24-byte seal) of every JSON kind, key order included, spelled out."""
+    seal = Seal(SECRET)
+    event = encode_event({"kind": "lost", "robot": 3, "tick": 10, "wall_s": 0.5}, seal=seal, key=KEYS[3])
+    assert event[:-24] == b'{"kind": "lost", "robot": 3, "tick": 10, "wall_s": 0.5}'
+    summary = encode_summary({"status": "completed", "events": []}, seal=seal, key=KEYS[5])
+    assert summary[:-24] == b'{"status": "completed", "events": []}'
+    report = encode_recording(RecordingReport(missing=(4, 7), path="r.rrd"), ticks=9, seal=seal, key=KEYS[6])
+    assert report[:-24] == b'{"missing": [4, 7], "ticks": 9, "path": "r.rrd"}'
+    request = encode_steer(Steer(command="step", ticks=5, nonce=NONCE), to_plant=False, seal=seal, key="c")
+    assert request[:-24] == b'{"command": "step", "ticks": 5, "nonce": "' + NONCE.encode() + b'"}'
+    command = encode_steer(Steer(command="pause", seq=3, nonce=NONCE), to_plant=True, seal=seal, key="s")
+    assert command[:-24] == b'{"command": "pause", "ticks": 0, "seq": 3}'
+    reply = encode_steer_reply(SteerReply(ok=False, message="ended", state="ended", tick=None, nonce=NONCE),
+                               seal=seal, key="c")
+    assert reply[:-24] == b'{"ok": false, "message": "ended", "state": "ended", "tick": null, "nonce": "' + (
+        NONCE.encode() + b'"}')
+
+
+NUMERIC_FIELDS = [  # (decoder index or steering kind, a document with a number field "@" to spoil)
+    (2, '{"tick": @}'), (2, '{"tick": 3, "gone": [@]}'), (2, '{"tick": 3, "ready": [@]}'),
+    (3, '{"kind": "lost", "robot": @}'), (3, '{"kind": "x", "tick": @}'), (3, '{"kind": "x", "wall_s": @}'),
+    (3, '{"kind": "x", "absorbed": [0.5, @]}'), (4, '{"kind": "x", "value": @}'),
+    (5, '{"events": [], "errors": {"final": @}}'), (5, '{"events": [{"kind": "x", "wall_s": @}]}'),
+    (6, '{"missing": [@], "path": ""}'),
+    ("request", '{"command": "step", "ticks": @, "nonce": "' + NONCE + '"}'),
+    ("command", '{"command": "step", "ticks": 1, "seq": @}'),
+    ("reply", '{"ok": true, "message": "", "state": "paused", "tick": @, "nonce": "' + NONCE + '"}'),
+]
+
+
+def steering(which: str, data: bytes):
+    seal = Seal(SECRET)
+    sealed_ = SENDER.seal(data, key="swarm/r/ctl")
+    if which == "request":
+        return decode_steer(sealed_, ticks=TICKS, to_plant=False, seal=seal, key="swarm/r/ctl")
+    if which == "command":
+        return decode_steer(sealed_, ticks=TICKS, to_plant=True, seal=seal, key="swarm/r/ctl")
+    return decode_steer_reply(sealed_, nonce=NONCE, seal=seal, key="swarm/r/ctl")
+
+
+@pytest.mark.parametrize("which,template", NUMERIC_FIELDS, ids=[t for _, t in NUMERIC_FIELDS])
+def test_a_non_finite_number_in_any_field_of_a_json_kind_is_refused(which, template):
+    """NaN, Infinity and -Infinity (not JSON, but json.dumps writes them) and 1e999 (JSON, but inf as a float):
+    in every numeric field of every JSON kind, refused as not strict JSON; the same document with a finite
+    number is not refused for that reason."""
+    def decode(data: bytes):
+        if isinstance(which, str):
+            return outcome(lambda b: steering(which, b), data)
+        return outcome(decoders()[which], sealed(data, which))
+
+    for bad in ("NaN", "Infinity", "-Infinity", "1e999", "-1e999"):
+        assert decode(template.replace("@", bad).encode()) == "json", bad
+    assert decode(template.replace("@", "1").encode()) != "json"
