@@ -158,7 +158,7 @@ WRONG += [
 ]
 
 
-@pytest.mark.parametrize("which,data,reason", WRONG, ids=[f"{w}-{d[:24]!r}" for w, d, _ in WRONG])
+@pytest.mark.parametrize("which,data,reason", WRONG, ids=[f"{k}-{reason}" for k, (_, _, reason) in enumerate(WRONG)])
 def test_wrong_messages_are_refused_with_a_reason(which, data, reason):
     """Sealed by the run's own sender (so the seal passes): the decoder's own check refuses them."""
     with pytest.raises(DecodeError) as info:
@@ -259,7 +259,7 @@ def steering(which: str, data: bytes):
     return decode_steer_reply(sealed_, nonce=NONCE, seal=seal, key="swarm/r/ctl")
 
 
-@pytest.mark.parametrize("which,template", NUMERIC_FIELDS, ids=[t for _, t in NUMERIC_FIELDS])
+@pytest.mark.parametrize("which,template", NUMERIC_FIELDS, ids=[f"{k}-{w}" for k, (w, _) in enumerate(NUMERIC_FIELDS)])
 def test_a_non_finite_number_in_any_field_of_a_json_kind_is_refused(which, template):
     """NaN, Infinity and -Infinity (not JSON, but json.dumps writes them) and 1e999 (JSON, but inf as a float):
     in every numeric field of every JSON kind, refused as not strict JSON; the same document with a finite

@@ -7,6 +7,7 @@ not taken from the dataclasses under test.
 
 from __future__ import annotations
 
+import re
 import tomllib
 
 import pytest
@@ -250,12 +251,17 @@ ERRORS = [
 FORCES = [[1], [1, 2, 3], [1, "2"], [True, 0], [1, float("nan")], [1, float("inf")], [1e4 + 1, 0], [0, -1e4 - 1]]
 
 
-@pytest.mark.parametrize("document,message", ERRORS, ids=[m[8:56] for _, m in ERRORS])
+def plain_id(text: str) -> str:
+    """A test id of letters, digits and dashes (mutmut passes test ids back to pytest)."""
+    return re.sub(r"[^A-Za-z0-9_.]+", "-", text).strip("-")
+
+
+@pytest.mark.parametrize("document,message", ERRORS, ids=[plain_id(m[8:56]) for _, m in ERRORS])
 def test_every_error_names_key_value_and_what_is_allowed(document, message):
     assert error(document) == message
 
 
-@pytest.mark.parametrize("force", FORCES, ids=str)
+@pytest.mark.parametrize("force", FORCES, ids=[plain_id(str(f)) for f in FORCES])
 def test_a_force_is_two_finite_numbers_in_range(force):
     assert error(doc(disturbances=[{"robot": 1, "start": 0.1, "duration": 0.1, "force": force}])) == (
         f"s.toml: [disturbances #1] force = {force!r}: must be two numbers [fx, fy], each a number in "
