@@ -129,7 +129,7 @@ class RecorderSpec:
 
     @staticmethod
     def from_json(data: bytes) -> RecorderSpec:
-        return RecorderSpec(**_load(data, "recorder"))
+        return _build(RecorderSpec, _load(data, "recorder"), "recorder")
 
     def model(self) -> Scenario:
         from swarmcore.scenario import parse_scenario  # not at the top: agents import this module, without numpy
