@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import re
 import tomllib
+from dataclasses import replace
 
 import pytest
 
@@ -374,3 +375,24 @@ def test_toml_values_are_written_as_toml():
     assert _toml_value('a "b" \\ c') == '"a \\"b\\" \\\\ c"'
     assert tomllib.loads("x = " + _toml_value('a "b" \\ c'))["x"] == 'a "b" \\ c'
     assert _toml_value(0.1) == "0.1" and _toml_value(3) == "3"
+
+
+def test_a_law_switch_checks_the_parameters_it_keeps_like_the_file():
+    """A sync law holding an out-of-range K_r (built in code, not read from a file) switched to nonsync."""
+    s = parse_scenario(doc())
+    bad = replace(s, control=ControlConfig(law="sync", model=SyncLaw(k_r=-1.0)))
+    with pytest.raises(ConfigError) as info:
+        bad.with_law("nonsync")
+    assert str(info.value) == "law 'nonsync': [control] k_r = -1.0: must be a number in (0, 10000]"
+
+
+def test_errors_name_their_source():
+    with pytest.raises(ConfigError) as info:
+        parse_scenario({})
+    assert str(info.value) == "scenario: [swarm] is missing: it is required (robots, dt, duration)"
+
+
+def test_a_directory_is_not_a_scenario_file(tmp_path):
+    with pytest.raises(ConfigError) as info:
+        load_scenario(tmp_path)
+    assert str(info.value) == f"{tmp_path}: cannot read the scenario file (IsADirectoryError)"
