@@ -47,7 +47,7 @@ class PlantCore:
         self._ring: dict[int, tuple[int, int, int]] | None = None  # links per live robot, until membership changes
         self.alive_row = np.ones(n, dtype=bool)
         self.received: set[int] = set()
-        self.pending: dict[int, tuple] = {}  # row -> (tau, eps, E) received this tick, not yet in the arrays
+        self.pending: dict[int, tuple] = {}  # row -> tau + eps + E (6 floats) received this tick, not yet in the arrays
         self.newest: dict[int, tuple] = {}  # realtime: robot -> (tick, tau, eps, E) of its newest control
 
     @property
@@ -89,7 +89,7 @@ class PlantCore:
         k, i = self.tick, msg.index
         if msg.tick != k or k >= self.ticks or i not in self.live:  # (not self.done: n calls a tick)
             return False
-        self.pending[i - 1] = (msg.tau, msg.eps, msg.E)
+        self.pending[i - 1] = (*msg.tau, *msg.eps, *msg.E)  # flat: one numpy pass over plain rows at the step
         received = self.received
         received.add(i)
         return len(received) == len(self.live)  # self.complete
@@ -98,7 +98,7 @@ class PlantCore:
         """The controls received for this tick into tau, eps, E (one numpy assignment, not three per robot)."""
         if self.pending:
             k, rows = self.tick, list(self.pending)
-            values = np.array(list(self.pending.values()))  # (robots, 3, 2)
+            values = np.array(list(self.pending.values())).reshape(-1, 3, 2)  # (robots, tau/eps/E, x/y)
             self.tau[k, rows], self.eps[k, rows], self.E[k, rows] = values[:, 0], values[:, 1], values[:, 2]
             self.pending = {}
 

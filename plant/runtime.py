@@ -22,7 +22,7 @@ from plant.loops import BarrierWatch, realtime_loop
 from plant.pacing import ReleaseGate
 from swarmcore.atomic import write_atomic
 from swarmcore.batchcodec import StateBatch, encode_frame
-from swarmcore.codec import (DecodeError, Go, Kind, decode, decode_go, decode_steer, encode_event, encode_progress,
+from swarmcore.codec import (DecodeError, Go, decode_control, decode_go, decode_steer, encode_event, encode_progress,
                              encode_tick, run_tag)
 from swarmcore.errors import RunError
 from swarmcore.keys import Keys
@@ -38,7 +38,6 @@ TRACE_FILE = "trace.npz"
 RECORDER_ABSENT_S = 30.0  # [s] at the end, how long the recorder may be away (restarting) before the plant closes
 RECORDED_WAIT_S = 300.0  # [s] at the end, longest wait for the recorder's confirmation (it then reports what it lacks)
 RESEND_MAX_FRAMES = 500  # frames re-sent per query
-CONTROL = Kind.CONTROL  # looked up once, not per message
 
 
 def run_plant(*, run: str, transport: Transport, stop: threading.Event, seal: Seal, out: Path,
@@ -196,7 +195,7 @@ class PlantShell:
 
     def on_control(self, sample, *, robot: int) -> None:
         try:  # not through RejectCounter.decoded: one Python call less on each of n messages a tick
-            msg = decode(sample.payload.to_bytes(), kind=CONTROL, index=robot, tag=self.tag)
+            msg = decode_control(sample.payload.to_bytes(), index=robot, tag=self.tag)
         except DecodeError as exc:
             self.rejects.count(exc.reason)
             return
