@@ -15,7 +15,7 @@ import os
 import statistics
 import tempfile
 import time
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -88,6 +88,35 @@ def cpu_share(per_tick_us: dict[str, float], *, robots: int, ticks_per_s: float,
     run is CPU-bound (less CPU per tick is a higher rate); well below, it is latency-bound (it waits on wake-ups)."""
     summed_us = robots * per_tick_us.get("agent", 0.0) + sum(v for k, v in per_tick_us.items() if k != "agent")
     return round(summed_us * 1e-6 * ticks_per_s / cores, 3)
+
+
+@dataclass(frozen=True, slots=True)
+class Target:
+    """One performance target of the runtime against its own floors (docs/scaling.md), per swarm size."""
+
+    name: str  # what is compared, as the bench prints it
+    path: tuple[str, ...]  # where its figure is in a size's row
+    bound: float
+    at_most: bool  # True: the figure must not exceed the bound; False: it must reach it
+
+
+#: The runtime's targets against the bare barrier and the plain run (docs/scaling.md).
+TARGETS = (Target("agent CPU per tick / bare", ("cpu_ratio_to_bare", "agent"), 1.3, at_most=True),
+           Target("plant CPU per tick / bare", ("cpu_ratio_to_bare", "plant"), 1.5, at_most=True),
+           Target("ticks/s without recorder / bare", ("ratio_to_bare",), 0.75, at_most=False),
+           Target("recording slowdown", ("recording_slowdown",), 0.05, at_most=True))
+
+
+def targets_met(row: dict[str, Any]) -> list[dict[str, Any]]:
+    """Each target's figure in one size's row, its bound and whether it is met."""
+    out = []
+    for t in TARGETS:
+        value = row
+        for part in t.path:
+            value = value[part]
+        out.append({"target": t.name, "value": value, "bound": t.bound, "at_most": t.at_most,
+                    "met": value <= t.bound if t.at_most else value >= t.bound})
+    return out
 
 
 def machine_cores() -> int:
@@ -239,6 +268,7 @@ def bench(*, scenario_path: Path, sizes: tuple[int, ...], duration: float, repea
                                   cores=cores),
                 "bare": cpu_share(row["cpu_us_per_tick"]["bare"], robots=n, ticks_per_s=row["bare_ticks_per_s"],
                                   cores=cores), "cores": cores}
+            row["targets"] = targets_met(row)
             row["load_average_after"] = [round(x, 2) for x in os.getloadavg()]
             results["sizes"][str(n)] = row
             log.info("n=%d: %s", n, row)
@@ -284,6 +314,11 @@ def table(results: dict[str, Any]) -> str:
                      f"{kinds(c['recorded'])}; share of {share['cores']} cores: full {share['full']:.2f} "
                      f"({_bound(share['full'])}), bare {share['bare']:.2f} ({_bound(share['bare'])}); "
                      f"load average {r['load_average_before'][0]:.1f} -> {r['load_average_after'][0]:.1f}")
+    lines += ["", "targets (docs/scaling.md), medians of the repeats:"]
+    for n, r in results["sizes"].items():
+        lines.append(f"  n={n}: " + "; ".join(
+            f"{t['target']} {t['value']:.3g} ({'<=' if t['at_most'] else '>='} {t['bound']:g}: "
+            f"{'met' if t['met'] else 'NOT met'})" for t in r["targets"]))
     k = results["kill"]
     lines.append("")
     lines.append(f"kill (n={k['robots']}): {k.get('ticks_per_s_before_faults')} ticks/s before, "

@@ -2,7 +2,7 @@
 
 import pytest
 
-from experiments.bench import cpu_by_kind, cpu_per_tick, cpu_share
+from experiments.bench import cpu_by_kind, cpu_per_tick, cpu_share, targets_met
 
 
 def test_cpu_by_kind_takes_the_median_agent_and_sums_restarted_recorders():
@@ -27,3 +27,10 @@ def test_cpu_share_sums_every_agent_and_the_rest_over_the_cores():
     # 1.65 s of CPU per second on 2 cores: 0.825
     per_tick = {"agent": 200.0, "plant": 1000.0, "orchestrator": 500.0}
     assert cpu_share(per_tick, robots=20, ticks_per_s=300.0, cores=2) == pytest.approx(0.825)
+
+
+def test_targets_are_checked_against_their_bounds_each_way():
+    # agent 1.29 <= 1.3: met; plant 1.6 > 1.5: not; ticks/s 0.75 >= 0.75: met; recording 5.1% > 5%: not
+    row = {"cpu_ratio_to_bare": {"agent": 1.29, "plant": 1.6}, "ratio_to_bare": 0.75, "recording_slowdown": 0.051}
+    assert [(t["value"], t["met"]) for t in targets_met(row)] == [(1.29, True), (1.6, False), (0.75, True),
+                                                                  (0.051, False)]
