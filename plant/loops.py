@@ -18,6 +18,9 @@ if TYPE_CHECKING:  # the shell imports this module: its type only, for the annot
 log = logging.getLogger(__name__)
 CLOCK_PRIORITY = 10  # SCHED_FIFO priority of the realtime clock's thread (1..99; low: kernel threads first)
 NUDGE_AFTER_S = 0.5  # [s] a tick this late gets its messages re-sent (a put can be lost before routes exist)
+# [s] the lock-step watch's period when nothing calls for it (holds, steer commands and the end wake it
+# at once): deadlines, nudges and progress need no finer grain; 10 wake-ups a second, not 50
+WATCH_PERIOD_S = 0.1
 
 
 class BarrierWatch:
@@ -41,7 +44,8 @@ class BarrierWatch:
                 if self.release_parked():
                     continue
             else:
-                plant.finished.wait(0.02)
+                plant.attention.wait(WATCH_PERIOD_S)  # a period, or a hold, a steer command or the end
+                plant.attention.clear()  # before the checks below: a later call wakes the next wait
             now = time.monotonic()
             if plant.holding:
                 failure = self.release_hold(plant.holding[0])

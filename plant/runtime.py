@@ -79,6 +79,8 @@ class PlantShell:
         self.gate = ReleaseGate(dt=spec.dt, pace=spec.pace)  # --pace, pause, step (lock-step only)
         self.lock = threading.Lock()
         self.finished = threading.Event()  # the last states are out
+        # the main thread's wake-up: a hold, a steer command or the end (it also wakes every WATCH_PERIOD_S)
+        self.attention = threading.Event()
         self.recorded = threading.Event()  # the recorder holds every frame: only then may the last ones' session close
         self.holding: list[int] = []  # ticks held for the orchestrator's go, oldest first
         self.gos: dict[int, Go] = {}  # the orchestrator's go per held tick
@@ -123,6 +125,7 @@ class PlantShell:
         self.sender.send(items)
         if self.core.done:
             self.finished.set()
+            self.attention.set()
 
     def put_progress(self, tick: int) -> None:
         self.progress_pub.put(encode_progress(tick=tick, wall=time.time(), seal=self.seal, key=self.keys.progress()))
@@ -161,6 +164,7 @@ class PlantShell:
         """At a fault tick, hold (ask the orchestrator for its go); else release the agents (lock held)."""
         if self.core.tick in self.hold_ticks and not self.core.done:
             self.holding.append(self.core.tick)
+            self.attention.set()
             self.courier.put(self.hold_pub, encode_tick(self.core.tick, seal=self.seal, key=self.keys.hold()))
             return []
         return self.publish_states()
@@ -242,6 +246,7 @@ class PlantShell:
             self.gate.resume(command=steer.seq)
         else:
             self.gate.step(ticks=steer.ticks, command=steer.seq)
+        self.attention.set()
 
     def on_resend(self, query) -> None:
         """Frames again for a recorder that missed them (restarted, say): ``from=a;to=b``, at most
