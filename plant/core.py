@@ -31,9 +31,10 @@ class PlantCore:
         self.robots, self.ticks, self.dt = n, K, spec.dt
         self.q = np.empty((K + 1, n, 2))
         self.v = np.empty((K + 1, n, 2))
-        self.tau = np.zeros((K, n, 2))
-        self.eps = np.zeros((K, n, 2))
-        self.E = np.zeros((K, n, 2))
+        # per tick and robot the 6 floats of its control message: tau, eps, E (x, y each); tau, eps and E
+        # are views of it, so a tick's controls go in with one assignment (see _store_pending)
+        self.controls = np.zeros((K, n, 6))
+        self.tau, self.eps, self.E = self.controls[..., 0:2], self.controls[..., 2:4], self.controls[..., 4:6]
         self.controlled = np.zeros((K + 1, n), dtype=bool)
         self.alive = np.zeros((K + 1, n), dtype=bool)
         self.frame_alive = np.zeros((K + 1, n), dtype=bool)  # each tick's frame's alive (a re-sent frame's too)
@@ -95,11 +96,9 @@ class PlantCore:
         return len(received) == len(self.live)  # self.complete
 
     def _store_pending(self) -> None:
-        """The controls received for this tick into tau, eps, E (one numpy assignment, not three per robot)."""
+        """The controls received for this tick into tau, eps, E (one numpy assignment for every robot)."""
         if self.pending:
-            k, rows = self.tick, list(self.pending)
-            values = np.array(list(self.pending.values())).reshape(-1, 3, 2)  # (robots, tau/eps/E, x/y)
-            self.tau[k, rows], self.eps[k, rows], self.E[k, rows] = values[:, 0], values[:, 1], values[:, 2]
+            self.controls[self.tick, list(self.pending)] = np.array(list(self.pending.values()))  # (robots, 6)
             self.pending = {}
 
     @property
