@@ -7,6 +7,7 @@ and turns the plant's trace into summary.json with the same metric functions as 
 from __future__ import annotations
 
 import logging
+import math
 import signal
 import sys
 import threading
@@ -50,6 +51,7 @@ log = logging.getLogger(__name__)
 # from one sender is a flood, dropped and counted (docs/security.md).
 EVENTS_PER_S = 50.0
 EVENT_BURST = 200
+REPORT_POLL_S = 0.05  # [s] at the end, how often the orchestrator looks for the recorder's report and exit
 
 
 @dataclass
@@ -74,6 +76,7 @@ class Supervisor:
     realtime_bounds: RealtimeBounds = RealtimeBounds()
     recorder_restarts: int = 10  # how often a lost recorder is started again (it continues the recording)
     recorder_finish_s: float = 300.0  # [s] longest wait for the recorder to close the recording after the summary
+    summary_repeat_s: float = 1.0  # [s] the summary is put again this often until the recorder closes the recording
     early_death_s: float = 2.0  # [s] an agent killed before tick 0 was seen here: how long tick 0 may still be on its way
     command: str = "swarm"  # how the user starts swarm, for the commands printed for processes started by hand
     events: EventLog = field(default_factory=EventLog)
@@ -172,7 +175,8 @@ class Supervisor:
                                       sender="recording", ticks=self.scenario.swarm.ticks, seal=self.seal,
                                       key=self.keys.recording())
         if report is not None:
-            self.recording_report = {"missing": list(report.missing), "path": report.path}
+            self.recording_report = {"missing": list(report.missing), "path": report.path,
+                                     "resent": list(report.resent)}
 
     def _recorder_lost(self, child: Child) -> None:
         """The recorder died before the end: the run goes on; start it again (it continues the same
@@ -332,13 +336,34 @@ class Supervisor:
         return result
 
     def _close_recording(self, session, result: RunResult) -> str | None:
-        """Send the summary to the recorder, wait for it to close the recording; what it lacks, if anything."""
-        session.put(self.keys.summary(), encode_summary(result.summary, seal=self.seal, key=self.keys.summary()))
+        """Send the summary to the recorder, wait for it to close the recording; what it lacks, if anything.
+
+        The summary is put again every ``summary_repeat_s`` until the recorder exits: a put made while
+        the recorder's link is down (a starved recorder misses its lease, and its links come back a
+        moment later) reaches nobody, and the recorder closes the recording only once it has the summary.
+        """
         recorder = self.children.latest("recorder")
-        if recorder is None:  # started by hand: its report is all there is
-            return None
-        if not self.children.wait(self.recorder_finish_s, only=lambda c: c is recorder):
-            return f"the recorder did not close recording.rrd within {self.recorder_finish_s:g} s; it may lack ticks"
+        deadline = time.monotonic() + self.recorder_finish_s
+        taken = None  # token: the recorder's report is here (the recorder puts it again until it sees this)
+        put_at = -math.inf
+        try:
+            while True:
+                if time.monotonic() - put_at >= self.summary_repeat_s:
+                    session.put(self.keys.summary(),
+                                encode_summary(result.summary, seal=self.seal, key=self.keys.summary()))
+                    put_at = time.monotonic()
+                if recorder is None:  # started by hand: its report is all there is
+                    return None
+                if self.children.wait(REPORT_POLL_S, only=lambda c: c is recorder):
+                    break
+                if taken is None and self.recording_report is not None:
+                    taken = session.liveliness().declare_token(self.keys.report_taken())
+                if time.monotonic() >= deadline:
+                    return (f"the recorder did not close recording.rrd within {self.recorder_finish_s:g} s; "
+                            "it may lack ticks")
+        finally:
+            if taken is not None:
+                taken.undeclare()
         report = self.recording_report
         if report is None and recorder.returncode == 0:  # it exits 0 only with every tick (the report got lost)
             return None
@@ -354,6 +379,7 @@ class Supervisor:
         summary = dict(result.summary)
         report = self.recording_report or {}
         summary["recording"] = {"missing_ticks": ranges(report["missing"]) if "missing" in report else None,
+                                "resent_ticks": ranges(report["resent"]) if "resent" in report else None,
                                 "recorder_restarts": len(self.recorders_lost)}
         recorders = {c.name: round(c.cpu_s, 3) for c in self.children.children.values()
                      if c.name.split(".")[0] == "recorder" and c.cpu_s is not None}  # reaped only now

@@ -335,7 +335,8 @@ class PlantShell:
         self.put_progress(core.tick)
         if self.spec.record and core.done:
             wait_recorded(self.recorded, presence=self.presence, stop=stop, absent_s=RECORDER_ABSENT_S,
-                          timeout_s=RECORDED_WAIT_S)
+                          timeout_s=RECORDED_WAIT_S, remind=partial(self.put_progress, core.tick),
+                          remind_period_s=progress_period_s)
         return failure
 
     def close(self, *, watchers: list) -> None:
@@ -361,15 +362,22 @@ class PlantShell:
 
 
 def wait_recorded(recorded: threading.Event, *, presence: Presence, stop: threading.Event, absent_s: float,
-                  timeout_s: float) -> None:
+                  timeout_s: float, remind=None, remind_period_s: float = 0.2) -> None:
     """Wait until the recorder holds every frame (the last ones may still be queued in Zenoh, and a
     session closed on them drops them; a restarted recorder asks for the frames it missed).
 
     At most ``timeout_s`` (long: a starved recorder is slow), and ``absent_s`` while it is away
-    (a restart takes less). The recorder reports whatever it still lacks then."""
+    (a restart takes less). The recorder reports whatever it still lacks then. Meanwhile
+    ``remind()`` every ``remind_period_s``: the plant's last progress report again, since a
+    starved recorder that missed its lease lost the one put while its link was down, and with it
+    the news that the last frames (lost the same way) were sent."""
     away_since: float | None = None
     deadline = time.monotonic() + timeout_s
+    reminded = time.monotonic()
     while not recorded.wait(0.1):  # the event is the synchronization; the timeout re-checks the bounds
+        if remind is not None and time.monotonic() - reminded >= remind_period_s:
+            remind()
+            reminded = time.monotonic()
         if presence.has(("recorder", None)):
             away_since = None
         elif away_since is None:

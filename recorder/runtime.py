@@ -27,6 +27,8 @@ VIEWER_FLUSH_TIMEOUT_S = 10.0  # [s] at the end, for a live viewer to take the r
 DRAIN_TIMEOUT_S = 5.0  # [s] after the summary, with the plant gone, how long to wait for frames still in flight
 RESEND_CHUNK = 500  # frames asked of the plant per query (its limit)
 RESEND_TIMEOUT_S = 60.0  # [s] one re-send query; a starved plant may be slow, and a gap is asked again
+REPORT_REPEAT_S = 1.0  # [s] the report is put again this often until the orchestrator says it has it
+REPORT_WAIT_S = 60.0  # [s] longest wait for that word (the recording is closed already)
 
 
 def spans(ticks: list[int], *, limit: int) -> list[tuple[int, int]]:
@@ -58,6 +60,25 @@ def close_recording(rec, *, viewer_url: str | None) -> None:
         log.warning("recorder: the live viewer at %s did not take the whole run (%s); the file is complete",
                     viewer_url, str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
     rec.disconnect()
+
+
+def deliver_report(session, *, keys: Keys, report: RecordingReport, ticks: int, seal: Seal, taken: threading.Event,
+                   presence: Presence, stop: threading.Event) -> bool:
+    """Put the report until the orchestrator's ``report-taken`` token shows (``taken``); True if it did.
+
+    One put is lost if this recorder's link to the orchestrator is down at that moment (a starved
+    recorder misses its lease, and its links come back a moment later). After ``stop`` (SIGTERM:
+    the orchestrator is stopping everything) one put and no wait; none once the orchestrator is gone.
+    """
+    deadline = time.monotonic() + REPORT_WAIT_S
+    while True:
+        session.put(keys.recording(), encode_recording(report, ticks=ticks, seal=seal, key=keys.recording()))
+        if stop.is_set():
+            return taken.is_set()
+        if taken.wait(REPORT_REPEAT_S):  # the event is the synchronization; the timeout repeats the put
+            return True
+        if not presence.has(("orchestrator", None)) or time.monotonic() >= deadline:
+            return False
 
 
 def run_recorder(*, run: str, transport: Transport, stop: threading.Event, seal: Seal,
@@ -115,7 +136,14 @@ def run_recorder(*, run: str, transport: Transport, stop: threading.Event, seal:
             if progress is not None:
                 sent[0] = max(sent[0], progress.tick)
 
-        subs = [session.declare_subscriber(keys.frame(), direct(on_frame)),
+        taken = threading.Event()  # the orchestrator has this recorder's report
+
+        def on_taken(sample) -> None:
+            if sample.kind == zenoh.SampleKind.PUT:
+                taken.set()
+
+        subs = [session.liveliness().declare_subscriber(keys.report_taken(), on_taken, history=True),
+                session.declare_subscriber(keys.frame(), direct(on_frame)),
                 session.declare_subscriber(keys.progress(), on_progress),
                 session.declare_subscriber(keys.eventlog(), on_event),
                 session.declare_subscriber(keys.summary(), on_summary)]
@@ -133,6 +161,8 @@ def run_recorder(*, run: str, transport: Transport, stop: threading.Event, seal:
             for event in new_events:
                 writer.write_event(event)
 
+        resent: set[int] = set()  # ticks missing from the stream, recorded from the plant's re-sent frames
+
         def ask_again(ticks: list[int]) -> None:
             """Frames the plant sent while this recorder was not there (a restart), or lost: ask for them."""
             for first, last in spans(ticks, limit=RESEND_CHUNK):
@@ -144,6 +174,7 @@ def run_recorder(*, run: str, transport: Transport, stop: threading.Event, seal:
                     if stop.is_set():
                         return
                 drain()
+                resent.update(k for k in range(first, last + 1) if writer.seen[k])  # every k was missing
 
         frame_at = time.monotonic()  # when a new tick last came in
         recorded = None  # token: every frame is in, the plant may close (its last frames were in flight)
@@ -157,8 +188,10 @@ def run_recorder(*, run: str, transport: Transport, stop: threading.Event, seal:
             plant_here = presence.has(("plant", None))
             newest = int(np.flatnonzero(writer.seen)[-1]) if writer.seen.any() else -1
             # in-order delivery: a tick below the newest frame is lost; one the plant's progress passed
-            # long ago (a second of progress reports) should be in by now
-            complete = max(newest, sent[0] - 1 if time.monotonic() - frame_at > 2.0 else -1)
+            # long ago (a second of progress reports) should be in by now, and once the plant reports
+            # the last tick K (it repeats that until this recorder has every frame) all of 0..K are out
+            passed = scenario.swarm.ticks + 1 if sent[0] == scenario.swarm.ticks else sent[0] - 1
+            complete = max(newest, passed if time.monotonic() - frame_at > 2.0 else -1)
             gaps = [k for k in missing if k < complete or (summary and sent[0] >= 0)]
             if gaps and plant_here:
                 ask_again(gaps)
@@ -173,8 +206,10 @@ def run_recorder(*, run: str, transport: Transport, stop: threading.Event, seal:
             for event in summary[-1].get("events", []):  # events from before the recorder subscribed
                 writer.write_event(event)  # (launch, early joins) are in the summary
         missing = writer.ticks_missing()
-        session.put(keys.recording(), encode_recording(RecordingReport(missing=tuple(missing), path=spec.path),
-                                                       ticks=scenario.swarm.ticks, seal=seal, key=keys.recording()))
+        report = RecordingReport(missing=tuple(missing), path=spec.path, resent=tuple(sorted(resent)))
+        if not deliver_report(session, keys=keys, report=report, ticks=scenario.swarm.ticks, seal=seal, taken=taken,
+                              presence=presence, stop=stop) and not stop.is_set():
+            log.warning("recorder: the orchestrator did not confirm this recorder's report")
         for handle in [alive, recorded, *subs, watcher]:
             if handle is not None:
                 handle.undeclare()
@@ -183,5 +218,6 @@ def run_recorder(*, run: str, transport: Transport, stop: threading.Event, seal:
     if missing:
         log.warning("recorder: %d ticks never arrived (first: %s)", len(missing), missing[:5])
     else:
-        log.info("recorder: all %d ticks recorded in %s", scenario.swarm.ticks + 1, spec.path)
+        log.info("recorder: all %d ticks recorded in %s (%d of them re-sent by the plant)", scenario.swarm.ticks + 1,
+                 spec.path, len(report.resent))
     return 0 if not missing or stop.is_set() else 1

@@ -409,26 +409,30 @@ def decode_summary(data: bytes, *, robots: int, ticks: int, seal: Seal, key: str
 
 @dataclass(frozen=True, slots=True)
 class RecordingReport:
-    """Recorder -> orchestrator, its last word: the ticks its recording lacks, and where it is."""
+    """Recorder -> orchestrator, its last word: the ticks its recording lacks, where it is, and the
+    ticks it lacked and got by asking the plant again (``resend``)."""
 
     missing: tuple[int, ...]
     path: str
+    resent: tuple[int, ...] = ()
 
 
 def encode_recording(report: RecordingReport, *, ticks: int, seal: Seal, key: str) -> bytes:
-    return seal.seal(json.dumps({"missing": list(report.missing), "ticks": ticks, "path": report.path}).encode(),
-                     key=key)
+    return seal.seal(json.dumps({"missing": list(report.missing), "ticks": ticks, "path": report.path,
+                                 "resent": list(report.resent)}).encode(), key=key)
 
 
 def decode_recording(data: bytes, *, ticks: int, seal: Seal, key: str) -> RecordingReport:
-    """The recorder's report on a run of ``ticks`` ticks: ``missing`` ticks in 0..ticks, a string ``path``."""
+    """The recorder's report on a run of ``ticks`` ticks: ``missing`` and ``resent`` ticks in 0..ticks
+    (``resent`` may be absent: none), a string ``path``."""
     doc = _json_object(_opened(data, seal=seal, key=key, limit=MAX_RECORDING_BYTES), limit=MAX_RECORDING_BYTES)
-    missing, path = doc.get("missing"), doc.get("path", "")
-    if not isinstance(missing, list) or not all(_is_int(k) for k in missing) or not isinstance(path, str):
-        raise DecodeError("schema", "missing must be a list of ticks and path a string")
-    if not all(0 <= k <= ticks for k in missing):
-        raise DecodeError("tick", f"a missing tick outside 0..{ticks}")
-    return RecordingReport(missing=tuple(missing), path=path)
+    missing, path, resent = doc.get("missing"), doc.get("path", ""), doc.get("resent", [])
+    if (not isinstance(missing, list) or not all(_is_int(k) for k in missing) or not isinstance(path, str)
+            or not isinstance(resent, list) or not all(_is_int(k) for k in resent)):
+        raise DecodeError("schema", "missing and resent must be lists of ticks and path a string")
+    if not all(0 <= k <= ticks for k in [*missing, *resent]):
+        raise DecodeError("tick", f"a missing or resent tick outside 0..{ticks}")
+    return RecordingReport(missing=tuple(missing), path=path, resent=tuple(resent))
 
 
 # ---------------------------------------------------------------- steering: swarm ctl pause|resume|step

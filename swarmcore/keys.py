@@ -15,6 +15,8 @@
 ``swarm/<run>/nudge``               plant -> agents: a tick is overdue, re-send what you sent for it
 ``swarm/<run>/summary``             orchestrator -> recorder: summary.json at the end (JSON)
 ``swarm/<run>/recorded``            liveliness: the recorder holds every frame 0..K (the plant may close)
+``swarm/<run>/recording``           recorder -> orchestrator: its report, put again until ``report-taken``
+``swarm/<run>/report-taken``        liveliness: the orchestrator has the recorder's report (it may exit)
 ``swarm/<run>/ctl``                 queryable at the orchestrator: ``swarm ctl`` pause, resume, step (sealed)
 ``swarm/<run>/steer``               orchestrator -> plant: pause, resume, step (sealed)
 """
@@ -103,6 +105,10 @@ class Keys:
     def recording(self) -> str:
         """The recorder's last word: which ticks its recording lacks (JSON)."""
         return f"{self.root}/recording"
+
+    def report_taken(self) -> str:
+        """Liveliness token of the orchestrator: it has the recorder's report."""
+        return f"{self.root}/report-taken"
 
     def eventlog(self) -> str:
         return f"{self.root}/eventlog"

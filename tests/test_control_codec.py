@@ -95,8 +95,14 @@ def test_round_trips():
     assert agent_event(encode_event(event, seal=SENDER, key=KEYS[3])) == event
     summary = {"robots": ROBOTS, "events": [{"kind": "launch", "tick": None, "wall_s": 0.1, "source": "x"}]}
     assert summary_of(encode_summary(summary, seal=SENDER, key=KEYS[5])) == summary
-    report = RecordingReport(missing=(3, 4, TICKS), path="run/recording.rrd")
+    report = RecordingReport(missing=(3, 4, TICKS), path="run/recording.rrd", resent=(0, 7, 8))
     assert recording(encode_recording(report, ticks=TICKS, seal=SENDER, key=KEYS[6])) == report
+    # a report without "resent" (what a recorder before that field sent) names none
+    old = SENDER.seal(b'{"missing": [3], "ticks": %d, "path": "r.rrd"}' % TICKS, key=KEYS[6])
+    assert recording(old) == RecordingReport(missing=(3,), path="r.rrd", resent=())
+    for bad in ([-1], [TICKS + 1], ["3"], 3):
+        with pytest.raises(DecodeError):
+            recording(SENDER.seal(json.dumps({"missing": [], "path": "r.rrd", "resent": bad}).encode(), key=KEYS[6]))
 
 
 def test_unsealed_altered_moved_or_replayed_messages_are_refused():

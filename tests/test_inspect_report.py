@@ -56,7 +56,7 @@ def test_inspect_equals_summary(runs, inspections, mode):
     # all but what the orchestrator adds once the recorder has closed the file
     assert ins.summary == summary_as_recorded(on_disk)
     assert summary_as_recorded(on_disk) != on_disk and "recorder" in on_disk["timing"]["cpu_s"]
-    assert on_disk["recording"] == {"missing_ticks": "", "recorder_restarts": 0}
+    assert on_disk["recording"] == {"missing_ticks": "", "resent_ticks": "", "recorder_restarts": 0}
     assert ins.robots == on_disk["robots"] == ROBOTS
     assert ins.ticks == on_disk["ticks"] + 1  # ticks 0..K
     assert ins.mode == mode and ins.dt == on_disk["dt"]

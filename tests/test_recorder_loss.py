@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import threading
+import time
 
 import pytest
 
@@ -56,7 +57,35 @@ def test_a_killed_recorder_is_restarted_and_the_recording_is_complete(swarm):
     assert_recording_complete(result)
 
 
-@pytest.mark.open_bug  # under tests/load.py frames went missing and a re-send query hung until the plant closed (docs/testing.md)
+def test_a_recorder_stopped_past_its_lease_gets_the_frames_it_missed_again(swarm):
+    """SIGSTOP the recorder for twice the lease: its links lapse, the frames put meanwhile reach nobody,
+    and it asks the plant for them again; the summary names them, the recording holds every tick."""
+    scenario = swarm.scenario({"swarm": {"robots": 4, "dt": 0.005, "duration": 8.0, "seed": 3},
+                               "formation": {"angle_offset": 9.0}, "initial": {"position_noise": 0.05}})
+    out = swarm.directory / "run-1"
+
+    def work() -> None:
+        wait_until(lambda: checkpointed(out) and [p for p in children_of(os.getpid()) if " recorder " in cmdline(p)],
+                   60, "a recorder to stop")
+        (victim,) = [p for p in children_of(os.getpid()) if " recorder " in cmdline(p)]
+        os.kill(victim, signal.SIGSTOP)
+        try:
+            time.sleep(2.0)  # the fault's length (two leases), not a synchronization
+        finally:
+            os.kill(victim, signal.SIGCONT)
+
+    stopper = threading.Thread(target=work, daemon=True)
+    stopper.start()
+    result = swarm.run(scenario)
+    stopper.join(timeout=5)
+    assert not stopper.is_alive()
+    assert result.summary["status"] == "completed", result.summary["warnings"]
+    assert [e for e in result.events if e["kind"].startswith("recorder-")] == []  # stopped, never lost
+    recording = result.summary["recording"]
+    assert recording["missing_ticks"] == "" and recording["resent_ticks"] != "", recording
+    assert_recording_complete(result)
+
+
 def test_a_starved_machine_slows_the_run_but_every_frame_is_recorded(swarm):
     scenario = swarm.scenario({"swarm": {"robots": 5, "dt": 0.005, "duration": 2.0, "seed": 3},
                                "formation": {"angle_offset": 9.0}, "initial": {"position_noise": 0.05}})
@@ -74,6 +103,9 @@ def test_a_starved_machine_slows_the_run_but_every_frame_is_recorded(swarm):
     assert loaded.summary["status"] == "completed", loaded.summary["warnings"]
     assert loaded.summary["timing"]["ticks_per_s"] < quiet.summary["timing"]["ticks_per_s"]
     assert_recording_complete(loaded)
+    # frames a starved recorder missed (its links lapse) were re-sent, and the summary names them
+    recording = loaded.summary["recording"]
+    assert recording["missing_ticks"] == "" and isinstance(recording["resent_ticks"], str), recording
     losses = [(e["kind"], e.get("robot"), e.get("tick")) for e in loaded.events if e["kind"] in ("lost", "rejoined")]
     if not losses:  # lock-step: the same run, only slower
         assert loaded.summary["per_robot"] == quiet.summary["per_robot"]
