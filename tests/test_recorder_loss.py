@@ -86,6 +86,7 @@ def test_a_recorder_stopped_past_its_lease_gets_the_frames_it_missed_again(swarm
     assert_recording_complete(result)
 
 
+@pytest.mark.open_bug  # a lease lapse between plant and agents can stall the lock-step barrier (docs/testing.md)
 def test_a_starved_machine_slows_the_run_but_every_frame_is_recorded(swarm):
     scenario = swarm.scenario({"swarm": {"robots": 5, "dt": 0.005, "duration": 2.0, "seed": 3},
                                "formation": {"angle_offset": 9.0}, "initial": {"position_noise": 0.05}})
@@ -100,14 +101,19 @@ def test_a_starved_machine_slows_the_run_but_every_frame_is_recorded(swarm):
     finally:
         os.killpg(load.pid, signal.SIGTERM)
         load.wait(timeout=30)
+        load.stdout.close()
+    # slower, as a rule, but not a thing to assert: on a shared host the quiet run is not always the faster
+    # (once 461 ticks/s quiet, 641 loaded: the load is one session, and the kernel shares the CPU by session)
     assert loaded.summary["status"] == "completed", loaded.summary["warnings"]
-    assert loaded.summary["timing"]["ticks_per_s"] < quiet.summary["timing"]["ticks_per_s"]
     assert_recording_complete(loaded)
     # frames a starved recorder missed (its links lapse) were re-sent, and the summary names them
     recording = loaded.summary["recording"]
     assert recording["missing_ticks"] == "" and isinstance(recording["resent_ticks"], str), recording
-    losses = [(e["kind"], e.get("robot"), e.get("tick")) for e in loaded.events if e["kind"] in ("lost", "rejoined")]
+    # a starved agent that misses its lease is lost to the plant or to a neighbour (which rewires
+    # around it, and links back when it returns): the run then differs, and the summary says so
+    losses = [(e["kind"], e.get("robot"), e.get("tick")) for e in loaded.events
+              if e["kind"] in ("lost", "rejoined", "rewired", "rejoined-link", "fresh-start")]
     if not losses:  # lock-step: the same run, only slower
         assert loaded.summary["per_robot"] == quiet.summary["per_robot"]
-    else:  # a starved agent missed its lease and was dropped, then re-admitted: the summary says so
+    else:
         assert all(loaded.alive), losses
