@@ -418,8 +418,10 @@ class RecordingReport:
 
 
 def encode_recording(report: RecordingReport, *, ticks: int, seal: Seal, key: str) -> bytes:
-    return seal.seal(json.dumps({"missing": list(report.missing), "ticks": ticks, "path": report.path,
-                                 "resent": list(report.resent)}).encode(), key=key)
+    doc = {"missing": list(report.missing), "ticks": ticks, "path": report.path}
+    if report.resent:  # absent: none (the report as it was before the field)
+        doc["resent"] = list(report.resent)
+    return seal.seal(json.dumps(doc).encode(), key=key)
 
 
 def decode_recording(data: bytes, *, ticks: int, seal: Seal, key: str) -> RecordingReport:

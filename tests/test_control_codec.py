@@ -233,6 +233,9 @@ def test_golden_bytes_of_the_json_kinds():
     assert summary[:-24] == b'{"status": "completed", "events": []}'
     report = encode_recording(RecordingReport(missing=(4, 7), path="r.rrd"), ticks=9, seal=seal, key=KEYS[6])
     assert report[:-24] == b'{"missing": [4, 7], "ticks": 9, "path": "r.rrd"}'
+    report = encode_recording(RecordingReport(missing=(), path="r.rrd", resent=(2, 3)), ticks=9, seal=seal,
+                              key=KEYS[6])
+    assert report[:-24] == b'{"missing": [], "ticks": 9, "path": "r.rrd", "resent": [2, 3]}'
     request = encode_steer(Steer(command="step", ticks=5, nonce=NONCE), to_plant=False, seal=seal, key="c")
     assert request[:-24] == b'{"command": "step", "ticks": 5, "nonce": "' + NONCE.encode() + b'"}'
     command = encode_steer(Steer(command="pause", seq=3, nonce=NONCE), to_plant=True, seal=seal, key="s")
