@@ -118,3 +118,10 @@ def test_a_policy_table_may_give_any_of_its_keys():
     with pytest.raises(ConfigError) as err:
         parse_policy({"brake": "x"}, source="s")
     assert str(err.value) == "s: [policy] brake = 'x': must be a number in (0, 10000] [1/s]"
+
+
+def test_a_parameter_that_is_not_a_number_is_refused_naming_its_range():
+    """As a fault built in Python may hold it (a file's is refused by type first)."""
+    with pytest.raises(ConfigError) as err:
+        check(Loss(robot=2, at=0.5, duration=0.1, probability="high"))
+    assert str(err.value) == "s.toml: [[faults]] #1 (loss) probability = 'high': must be a number in [0, 1]"

@@ -74,3 +74,32 @@ def test_a_spec_with_the_version_field_only_names_what_is_missing():
     with pytest.raises(ConfigError) as err:
         RecorderSpec.from_json(json.dumps({"version": SPEC_VERSION}).encode())
     assert str(err.value).startswith("recorder spec: ") and "scenario_toml" in str(err.value)
+
+
+def test_a_reference_with_a_character_outside_base64_is_refused():
+    """Strict base64: a stray character is an error, not skipped (the spec came from another build or was cut)."""
+    import base64
+
+    from swarmcore.scenario import parse_scenario
+    from swarmcore.simulation import controller_references, formation_references
+    from swarmcore.trajectory import pack_reference
+
+    scenario = parse_scenario({"swarm": {"robots": 3, "dt": 0.01, "duration": 0.03}})
+    packed = base64.b64encode(pack_reference(controller_references(scenario, formation_references(scenario)),
+                                             row=0)).decode()
+    spec = AgentSpec(index=1, robots=3, dt=0.01, ticks=3, seed=0, clock="lockstep", law="sync", law_parameters={},
+                     reference=packed)
+    assert len(spec.samples()) == 4
+    for stray in (packed[:8] + "*" + packed[8:], packed[:8] + "\n" + packed[8:]):
+        with pytest.raises(ConfigError) as err:
+            AgentSpec(index=1, robots=3, dt=0.01, ticks=3, seed=0, clock="lockstep", law="sync", law_parameters={},
+                      reference=stray).samples()
+        assert str(err.value).startswith("agent 1 spec: bad reference (")
+
+
+def test_a_recorder_spec_names_itself_in_the_scenarios_errors():
+    spec = RecorderSpec(scenario_toml="", scenario={"swarm": {"robots": 2, "dt": 0.01, "duration": 1.0}},
+                        recording_id="id", application_id="app", path="r.rrd")
+    with pytest.raises(ConfigError) as err:
+        spec.model()
+    assert str(err.value) == "recorder spec: [swarm] robots = 2: must be an integer in 3..1000"
