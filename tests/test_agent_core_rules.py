@@ -1,0 +1,82 @@
+"""The agent core's bookkeeping around lost neighbours and broken laws, rule by rule (agents.core).
+
+Robot 2 of 5 under the paper's law with a reference at rest (q^d = 1, c = 1) at q = 0.5: its own error
+and its neighbours' differ, so the integral steps through both links and a lost link has shares to give
+back. What the numbers are is not the point here; which events the core reports, and when, is.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import pytest
+
+from agents.core import AgentCore, _flat
+from swarmcore.codec import CoupledMsg, StateMsg
+from swarmcore.control import ReferenceSample
+from swarmcore.laws.base import LawError
+from swarmcore.laws.sync import SyncLaw
+
+SAMPLE = ReferenceSample(q_d=1.0, dq_d=0.0, ddq_d=0.0, c=1.0, dc=0.0, ddc=0.0)
+
+
+def agent(law=None) -> AgentCore:
+    return AgentCore(index=2, robots=5, samples=[(SAMPLE, SAMPLE)] * 11,
+                     law=law or SyncLaw(lam=20.0, k_r=100.0, k_eps=1.0, beta=0.5), dt=0.01)
+
+
+def state(k: int, prev: int = 1, nxt: int = 3) -> StateMsg:
+    return StateMsg(index=2, tick=k, q=(0.5, 0.5), v=(0.0, 0.0), prev=prev, next=nxt)
+
+
+def coupled(j: int, k: int, w: float) -> CoupledMsg:
+    return CoupledMsg(index=j, tick=k, values=((w, 0.0, 0.0), (w, 0.0, 0.0)))
+
+
+def controlled_tick(core: AgentCore, k: int, *, prev: int = 1, nxt: int = 3) -> None:
+    assert core.on_state(state(k, prev, nxt)) is not None
+    core.on_coupled(coupled(prev, k, 0.25))
+    core.on_coupled(coupled(nxt, k, -0.75))
+    assert core.try_control() is not None
+
+
+def test_a_lost_neighbours_shares_are_reported_with_the_rewire_not_on_their_own():
+    core = agent()
+    controlled_tick(core, 0)
+    controlled_tick(core, 1)
+    core.neighbour_lost(3, {1, 2, 4, 5})  # between ticks: not waiting on 3, the plant's next state rewires
+    assert core.events == []
+    controlled_tick(core, 2, nxt=4)
+    (rewired,) = core.events
+    assert (rewired["kind"], rewired["lost"], rewired["to"], rewired["tick"]) == ("rewired", 3, 4, 2)
+    assert any(rewired["absorbed"]) and len(rewired["absorbed"]) == 2  # one integral per axis, given back
+
+
+def test_losing_a_robot_that_was_never_linked_reports_nothing():
+    core = agent()
+    controlled_tick(core, 0)
+    core.neighbour_lost(5, {1, 2, 3, 4})
+    assert core.events == [] and core.links == (1, 3, 0)
+
+
+def test_event_values_are_rounded_to_twelve_digits():
+    assert _flat([(0.1234567890123456, 1.0), (-2.0000000000004, 3.0)]) == [0.123456789012, 1.0, -2.0, 3.0]
+
+
+@dataclass(frozen=True, slots=True)
+class TupleLaw(SyncLaw):
+    """The paper's law (its name kept: the name picks its gains) returning a plain tuple from control()."""
+
+    def control(self, *, ref, q, v, local, prev, next, state, dt):
+        return (0.0, (0.0,))
+
+
+def test_a_control_that_is_not_a_law_output_is_named_by_its_type():
+    core = agent(TupleLaw())
+    core.on_state(state(0))
+    core.on_coupled(coupled(1, 0, 0.25))
+    core.on_coupled(coupled(3, 0, -0.75))
+    with pytest.raises(LawError) as err:
+        core.try_control()
+    assert str(err.value) == ('law "sync" returned tuple for robot 2 at tick 0: control() must return a '
+                              "LawOutput")
