@@ -41,6 +41,26 @@ position_noise = 0.05
 """
 
 
+SMALL_MODES = ("sync", "nonsync")
+SMALL_ROBOTS = 5
+
+
+@pytest.fixture(scope="session")
+def small_runs(tmp_path_factory) -> dict:
+    """One recorded distributed run of ``small_scenario_text(robots=5, duration=0.5, mode=mode)`` per mode
+    (``small-<mode>.toml``, run directory ``<mode>``), made once for the session and shared by the tests
+    that only read them (tests/test_distributed.py, tests/test_inspect_report.py)."""
+    from orchestrator import run
+
+    base = tmp_path_factory.mktemp("small-runs")
+    results = {}
+    for mode in SMALL_MODES:
+        path = base / f"small-{mode}.toml"
+        path.write_text(small_scenario_text(robots=SMALL_ROBOTS, duration=0.5, mode=mode))
+        results[mode] = run(path, out=base / mode, progress=False)
+    return results
+
+
 def _refuse_constant(name: str):
     raise ValueError(f"not strict JSON: {name}")
 

@@ -10,10 +10,9 @@ import signal
 import numpy as np
 import pytest
 
-from orchestrator import run
 from experiments.reference import run_reference
 from swarmcore.scenario import load_scenario
-from tests.conftest import small_scenario_text
+from tests.conftest import SMALL_MODES, load_strict_json, small_scenario_text
 from tests.procs import children_of, cmdline, is_running, kill_all, start_cli, wait_exit, wait_until
 
 pytestmark = pytest.mark.integration
@@ -31,11 +30,11 @@ def assert_same_metrics(a: dict, b: dict) -> None:
             assert np.allclose(ra[key], value, rtol=0, atol=1e-9), (rb["index"], key)
 
 
-@pytest.mark.parametrize("mode", ["sync", "nonsync"])
-def test_distributed_equals_reference(tmp_path, mode):
-    path = write(tmp_path, f"small-{mode}", small_scenario_text(robots=5, duration=0.5, mode=mode))
-    result = run(path, out=tmp_path / "run", progress=False)
-    ref = run_reference(load_scenario(path))
+@pytest.mark.parametrize("mode", SMALL_MODES)
+def test_distributed_equals_reference(small_runs, mode):
+    result = small_runs[mode]  # 5 robots, 0.5 s (conftest; tests/test_inspect_report.py reads the same runs)
+    ref = run_reference(load_scenario(result.out.parent / f"small-{mode}.toml"))
+    load_strict_json(result.summary_path)
     assert np.allclose(result.trajectory.q, ref.trajectory.q, rtol=0, atol=1e-9)
     assert np.allclose(result.trajectory.v, ref.trajectory.v, rtol=0, atol=1e-9)
     assert_same_metrics(result.summary, ref.summary)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import subprocess
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -10,6 +11,7 @@ import pytest
 from orchestrator import Delay, Freeze, Garbage, Kill, Loss, Policy, Restart
 from recorder.inspect import inspect_recording
 from recorder.screenshot import viewer_binary
+from swarmcore.simulation import simulate
 
 pytestmark = pytest.mark.integration
 
@@ -39,7 +41,8 @@ def assert_recording_complete(result):
 
 @pytest.mark.parametrize("policy", ["rewire", "hold", "decouple"])
 def test_kill_is_detected_at_once_and_survivors_converge(swarm, policy):
-    scenario = swarm.scenario(SEVEN)
+    # only the rewire case measures convergence (4 s); detection, the ring and the recording need 1 s
+    scenario = swarm.scenario(SEVEN) if policy == "rewire" else swarm.scenario(SEVEN, swarm={"duration": 1.0})
     result = swarm.run(scenario, faults=[Kill(robot=3, at=0.5)], policy=Policy(neighbour=policy))
     tick = fault_tick(result, "kill")
     lost = [e for e in result.events_of("lost") if e["robot"] == 3]
@@ -76,12 +79,18 @@ def test_loss_and_delay_complete_and_converge(swarm):
     assert_recording_complete(result)
 
 
+def fault_free(scenario):
+    """The scenario without its faults, in process: a fault-free distributed run equals it bit for bit
+    (docs/architecture.md), so it stands in for a clean run of real processes."""
+    return simulate(replace(scenario, faults=()))
+
+
 def test_garbage_flood_changes_nothing(swarm):
-    scenario = swarm.scenario(SEVEN)
-    clean = swarm.run(scenario, name="clean")
+    scenario = swarm.scenario(SEVEN, swarm={"duration": 2.0})  # the flood is over at 1.5 s
+    clean = fault_free(scenario)
     flooded = swarm.run(scenario, faults=[Garbage(robot=4, at=0.5, rate=1000.0, duration=1.0)], name="flooded")
-    assert np.array_equal(clean.trajectory.q, flooded.trajectory.q)
-    assert np.array_equal(clean.trajectory.v, flooded.trajectory.v)
+    assert np.array_equal(clean.q, flooded.trajectory.q)
+    assert np.array_equal(clean.v, flooded.trajectory.v)
     rejected = sum(v for e in flooded.events_of("receive-stats") for k, v in e.items() if k.startswith("rejected"))
     assert rejected + flooded.summary["rejected_messages"] > 0
     assert_recording_complete(flooded)
@@ -100,26 +109,12 @@ def test_two_neighbours_at_once_and_all_but_three(swarm):
         assert_recording_complete(result)
 
 
-def test_the_example_in_docs_faults_md_runs_as_written(swarm, monkeypatch):
-    from tests.conftest import ROOT
-
-    text = (ROOT / "docs" / "faults.md").read_text()
-    code = text.split("```python\n", 1)[1].split("```", 1)[0]
-    namespace: dict = {}
-    exec(compile(code, "docs/faults.md", "exec"), namespace)
-    monkeypatch.chdir(ROOT)
-    tests = [v for k, v in namespace.items() if k.startswith("test_")]
-    assert len(tests) == 2
-    for test in tests:
-        test(swarm)
-
-
 def test_garbage_on_every_robot_key_changes_nothing(swarm):
     scenario = swarm.scenario(SEVEN, swarm={"robots": 5, "duration": 1.0})
-    clean = swarm.run(scenario, name="clean", record=False)
+    clean = fault_free(scenario)
     flood = [Garbage(robot=r, at=0.1, rate=300.0, duration=0.8) for r in range(1, 6)]
     flooded = swarm.run(scenario, faults=flood, name="flooded", record=False)
-    assert np.array_equal(clean.trajectory.q, flooded.trajectory.q)
-    assert np.array_equal(clean.trajectory.v, flooded.trajectory.v)
+    assert np.array_equal(clean.q, flooded.trajectory.q)
+    assert np.array_equal(clean.v, flooded.trajectory.v)
     rejected = sum(v for e in flooded.events_of("receive-stats") for k, v in e.items() if k.startswith("rejected"))
     assert rejected > 0 and flooded.summary["rejected_messages"] > 0

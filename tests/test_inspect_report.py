@@ -11,19 +11,18 @@ import sys
 import numpy as np
 import pytest
 
-from orchestrator import run
 from orchestrator.results import summary_as_recorded
 from recorder.inspect import TABLE1, inspect_recording
 from recorder.report import write_report
 from recorder import layout as L
 from swarmcore.errors import ConfigError
 from swarmcore.overrides import parse_override
-from tests.conftest import ROOT, small_scenario_text
+from tests.conftest import ROOT, SMALL_MODES, SMALL_ROBOTS
 from tests.procs import children_of, cmdline
 
 pytestmark = pytest.mark.integration
-MODES = ("sync", "nonsync")
-ROBOTS = 5
+MODES = SMALL_MODES
+ROBOTS = SMALL_ROBOTS
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
@@ -33,15 +32,9 @@ def swarm(*args):
 
 
 @pytest.fixture(scope="module")
-def runs(tmp_path_factory):
-    """One small distributed run per mode, recorded; made once for the module."""
-    base = tmp_path_factory.mktemp("recordings")
-    results = {}
-    for mode in MODES:
-        path = base / f"small-{mode}.toml"
-        path.write_text(small_scenario_text(robots=ROBOTS, duration=0.5, mode=mode))
-        results[mode] = run(path, out=base / mode, progress=False)
-    return results
+def runs(small_runs):
+    """One small distributed run per mode, recorded (conftest: made once, shared with test_distributed)."""
+    return small_runs
 
 
 @pytest.fixture(scope="module")

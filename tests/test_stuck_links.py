@@ -4,8 +4,8 @@ reader must never stall the lock-step).
 Two plain Zenoh peers dial every endpoint the run's processes show on their command lines (the
 orchestrator's hub included) while a run goes on, each subscribing to ``**``: one never reads its
 channel (Zenoh's queue towards it fills and stays full), the other sleeps in its callback. The run
-must complete with every frame recorded, and its per-robot results must be bit-identical to those
-of the same run without them.
+must complete with every frame recorded, and its trajectory and per-robot results must be bit-identical
+to those of the same scenario without them (the in-process reference, which a distributed run equals).
 """
 
 from __future__ import annotations
@@ -15,8 +15,10 @@ import subprocess
 import sys
 import threading
 
+import numpy as np
 import pytest
 
+from experiments.reference import run_reference
 from tests.conftest import ROOT
 from tests.procs import children_of, cmdline, wait_until
 from tests.test_faults import assert_recording_complete
@@ -55,7 +57,7 @@ def stop_reader(proc: subprocess.Popen) -> int:
 def test_a_passive_and_a_slow_subscriber_on_every_endpoint_change_nothing(swarm):
     scenario = swarm.scenario({"swarm": {"robots": 5, "dt": 0.005, "duration": 4.0, "seed": 3},
                                "formation": {"angle_offset": 9.0}, "initial": {"position_noise": 0.05}})
-    clean = swarm.run(scenario, name="clean")
+    clean = run_reference(scenario)  # a run without them: a distributed run equals it bit for bit
     box: dict = {}
 
     def target() -> None:
@@ -82,5 +84,9 @@ def test_a_passive_and_a_slow_subscriber_on_every_endpoint_change_nothing(swarm)
     assert received[1] > 0, received  # the slow reader was connected and got data
     assert watched.summary["status"] == "completed", (watched.summary["reason"], watched.summary["warnings"])
     assert not [e for e in watched.events if e["kind"] in ("lost", "rejoined")]
-    assert watched.summary["per_robot"] == clean.summary["per_robot"]
+    assert np.array_equal(watched.trajectory.q, clean.trajectory.q)
+    assert [{key: row[key] for key in ref} for row, ref in zip(watched.summary["per_robot"],
+                                                           clean.summary["per_robot"], strict=True)] \
+        == clean.summary["per_robot"]  # exactly, not to a tolerance
+    assert all(row["alive"] for row in watched.summary["per_robot"])
     assert_recording_complete(watched)

@@ -21,7 +21,7 @@ from orchestrator.results import summary_as_recorded
 from orchestrator.deploy.layout import free_ports
 from recorder.binary import viewer_binary
 from recorder.inspect import inspect_recording
-from tests.conftest import ROOT, small_scenario_text
+from tests.conftest import ROOT, load_strict_json, small_scenario_text
 from tests.procs import wait_until
 
 pytestmark = pytest.mark.integration
@@ -36,6 +36,15 @@ def scenario(tmp_path):
     path = tmp_path / "small.toml"
     path.write_text(small_scenario_text(robots=ROBOTS, duration=0.3))
     return path
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory):
+    """Two recorded runs of the small scenario without a viewer ("a" and "b"), made once for the module."""
+    base = tmp_path_factory.mktemp("finished")
+    path = base / "small.toml"
+    path.write_text(small_scenario_text(robots=ROBOTS, duration=0.3))
+    return {name: run(path, out=base / name, progress=False, viewer="none") for name in ("a", "b")}
 
 
 def headless_env() -> dict[str, str]:
@@ -105,10 +114,11 @@ def xvfb():
     proc.wait(timeout=10)
 
 
-def test_none(scenario, tmp_path):
-    result = run(scenario, out=tmp_path / "run", progress=False, viewer="none")
+def test_none(finished):
+    result = finished["a"]
     assert result.viewer is None
     assert_complete(result.out)
+    load_strict_json(result.summary_path)
 
 
 def test_spawn_without_display_warns_and_records(scenario, tmp_path):
@@ -184,8 +194,8 @@ def test_web_serves_after_the_run_until_ctrl_c(scenario, tmp_path):
     assert summary["ticks"] == 60
 
 
-def test_view_serves_finished_runs_on_the_web(scenario, tmp_path):
-    runs = [run(scenario, out=tmp_path / name, progress=False).out for name in ("a", "b")]
+def test_view_serves_finished_runs_on_the_web(finished):
+    runs = [finished[name].out for name in ("a", "b")]
     (web_port,) = free_ports(1)
     with swarm_cli("view", *runs, "--web", "--web-port", web_port) as proc:
         try:
@@ -199,9 +209,8 @@ def test_view_serves_finished_runs_on_the_web(scenario, tmp_path):
     assert names == {"a (small, sync)", "b (small, sync)"}  # told apart in one viewer
 
 
-def test_view_without_display_is_one_line(tmp_path, scenario):
-    result = run(scenario, out=tmp_path / "run", progress=False, record=True)
-    with swarm_cli("view", result.out, env=headless_env()) as proc:
+def test_view_without_display_is_one_line(finished):
+    with swarm_cli("view", finished["a"].out, env=headless_env()) as proc:
         _, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 2 and len(stderr.strip().splitlines()) == 1 and "use --web" in stderr, stderr
 
