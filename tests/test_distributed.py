@@ -87,18 +87,6 @@ def all_stopped(kids, timeout_s: float, what: str) -> None:
         raise AssertionError(f"{exc}: still running {[cmdline(k) for k in kids if is_running(k)]}") from None
 
 
-@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
-def test_signal_to_orchestrator_stops_every_child(tmp_path, signum):
-    with long_run(tmp_path, robots=4) as (proc, kids):
-        assert len(kids) == 6  # plant, recorder, 4 agents
-        proc.send_signal(signum)
-        out, err = wait_exit(proc, timeout=60)
-        assert proc.returncode == 130, err
-        all_stopped(kids, 20.0, "children to stop")
-        assert "interrupted" in err and "Traceback" not in err
-        assert json.loads((tmp_path / "run" / "summary.json").read_text())["status"] == "interrupted"
-
-
 def test_child_crash_is_a_lost_robot_and_the_run_ends_degraded(tmp_path):
     """An agent SIGKILLed from outside, in a scenario with no faults: robot lost, the run goes on, exit 3.
 

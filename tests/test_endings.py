@@ -64,11 +64,13 @@ def assert_trace_is_the_reference(tmp_path, summary) -> None:
 
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
 def test_a_signal_to_the_orchestrator_ends_interrupted_with_a_summary(tmp_path, signum):
+    """SIGINT or SIGTERM to the orchestrator: it stops every child and ends interrupted with a summary."""
     with long_run(tmp_path) as (proc, kids):
+        assert len(kids) == 6  # plant, recorder, 4 agents
         proc.send_signal(signum)
         out, err = wait_exit(proc, timeout=60)
         summary = summary_of(tmp_path, proc, err)
-        assert proc.returncode == 130 and summary["status"] == "interrupted"
+        assert proc.returncode == 130 and summary["status"] == "interrupted" and "interrupted" in err
         assert summary["reason"] == f"interrupted by {signal.Signals(signum).name}"
         assert_trace_is_the_reference(tmp_path, summary)
         wait_until(lambda: not [k for k in kids if is_running(k)], 3, "every child to stop")
