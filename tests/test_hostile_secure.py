@@ -80,6 +80,7 @@ class Attack:
         self.kind, self.keys, self.ports, self.run_dir = kind, keys, ports, run_dir
         self.attempts = 0  # connection attempts (raw) or forged puts (Zenoh) made
         self.sealed = 0  # the insider's sealed events
+        self.raw = 0  # connection-flood: plain-bytes connections the listeners accepted (then refused as no TLS)
         self.peers = 0  # the most Zenoh links the attacker's session ever had
         self.threads: list[threading.Thread] = []
 
@@ -136,6 +137,7 @@ class Attack:
                     with socket.create_connection(("127.0.0.1", port), timeout=0.2) as s:
                         s.sendall(b"\x00" * 64)  # not TLS at all
                     self.attempts += 1
+                    self.raw += 1
                     with socket.create_connection(("127.0.0.1", port), timeout=0.2) as s, \
                             context.wrap_socket(s) as t:
                         t.sendall(b"hello")
@@ -193,8 +195,10 @@ def test_unauthenticated_attempts_cost_a_secure_run_nothing(tmp_path, kind):
     assert not [name for name, text in logs.items() if "Traceback" in text]
     refused = sum(text.count("InvalidContentType") + text.count("peer sent no certificates") for text in logs.values())
     rejected = summary["rejected_by_reason"]
-    seen = f"attempts {attack.attempts}, peers {attack.peers}, refused {refused}, rejected {rejected}"
+    seen = f"attempts {attack.attempts}, raw {attack.raw}, peers {attack.peers}, refused {refused}, rejected {rejected}"
     assert attack.attempts > 20, seen
+    if kind == "connection-flood":
+        assert attack.raw > 20 and attack.attempts - attack.raw > 20, seen  # both kinds, again and again
     if kind == "event-flood":
         assert attack.peers >= 1, seen  # the stolen certificate does get a link ...
         assert rejected.get("tag", 0) > 0 and rejected.get("rate", 0) > 0, seen  # ... its flood is refused, limited
