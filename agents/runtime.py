@@ -159,7 +159,7 @@ class AgentShell:
                 return
             try:
                 coupled = core.on_state(msg)
-                if coupled is not None:
+                if coupled is not None and not self.filter.idle:  # an idle filter holds nothing back
                     self.follow(fresh=bool(msg.flags & FRESH))
                 items = self.outbox(coupled, core.try_control() if coupled is not None else None)
             except LawError as exc:

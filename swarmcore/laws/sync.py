@@ -24,6 +24,7 @@ if TYPE_CHECKING:
     from swarmcore.tomltable import Table
 
 _KEYS = (("lambda", "lam"), ("k_r", "k_r"), ("k_eps", "k_eps"), ("beta", "beta"))  # [control] key, field
+_new = tuple.__new__  # builds a named tuple from its fields in order, in one C call (its class's __new__ is Python)
 _GAIN = Range(low=0.0, high=1e4, low_open=True)
 
 
@@ -83,13 +84,13 @@ class SyncLaw(Law):
         return (own.w, own.dw, own.E), own
 
     def control(self, *, ref, q, v, local, prev, next, state, dt):
-        # named tuples built positionally (w, dw) and (tau, state, sync_error, coupled_error, link_prev,
-        # link_next): keywords cost a named tuple's __new__ about twice as much, twice per tick
-        out = robot_control(ref=ref, v=v, own=local, prev=NeighbourErrors(prev[0], prev[1]),
-                            next=NeighbourErrors(next[0], next[1]), gains=self.gains)
+        # the named tuples NeighbourErrors (w, dw: the first two published values) and LawOutput (tau, state,
+        # sync_error, coupled_error, link_prev, link_next) built by _new: this runs twice per agent tick
+        out = robot_control(ref=ref, v=v, own=local, prev=_new(NeighbourErrors, prev[:2]),
+                            next=_new(NeighbourErrors, next[:2]), gains=self.gains)
         integral = integral_step(integral=state[0], eps=out.eps, eps_prev=out.eps_prev, dt=dt)
         via_next, via_prev = integral_link_shares(eps=out.eps, eps_prev=out.eps_prev, dt=dt)
-        return LawOutput(out.tau, (integral,), out.eps, local.E, (via_prev,), (via_next,))
+        return _new(LawOutput, (out.tau, (integral,), out.eps, local.E, (via_prev,), (via_next,)))
 
 
 @dataclass(frozen=True, slots=True)
