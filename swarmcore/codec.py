@@ -128,7 +128,7 @@ def encode(msg: StateMsg | CoupledMsg | ControlMsg, *, tag: int) -> bytes:
     if t is StateMsg:
         (qx, qy), (vx, vy) = msg.q, msg.v
         return _STATE.pack(MAGIC, VERSION, _STATE_KIND, msg.index, tag, msg.tick, 0,
-                                       qx, qy, vx, vy, msg.prev, msg.next, msg.flags)
+                           qx, qy, vx, vy, msg.prev, msg.next, msg.flags)
     if t is CoupledMsg:
         x, y = msg.values
         if len(x) != len(y):
@@ -169,7 +169,9 @@ def decode(data: bytes, *, kind: Kind, index: int, tag: int,
         return decode_state(data, index=index, tag=tag)
     if kind == _COUPLED_KIND:
         return decode_coupled(data, index=index, tag=tag, width=width)
-    return decode_control(data, index=index, tag=tag)
+    if kind == _CONTROL_KIND:
+        return decode_control(data, index=index, tag=tag)
+    raise ValueError(f"no decoder for message kind {kind!r} here (frames: swarmcore.batchcodec)")
 
 
 def _fields(data: bytes, *, layout: struct.Struct, kind: int, index: int, tag: int) -> tuple:
