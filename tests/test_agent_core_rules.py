@@ -16,6 +16,7 @@ from swarmcore.codec import CoupledMsg, StateMsg
 from swarmcore.control import ReferenceSample
 from swarmcore.laws.base import LawError
 from swarmcore.laws.sync import SyncLaw
+from swarmcore.ring import PREV_DECOUPLE, PREV_HOLD
 
 SAMPLE = ReferenceSample(q_d=1.0, dq_d=0.0, ddq_d=0.0, c=1.0, dc=0.0, ddc=0.0)
 
@@ -80,3 +81,17 @@ def test_a_control_that_is_not_a_law_output_is_named_by_its_type():
         core.try_control()
     assert str(err.value) == ('law "sync" returned tuple for robot 2 at tick 0: control() must return a '
                               "LawOutput")
+
+
+def test_a_held_side_never_heard_from_uses_the_robots_own_values_as_a_decoupled_side_does():
+    """c_i = 2, so the published w_i = c_i e_i differs from e_i (the law's local data starts with e_i)."""
+    sample = ReferenceSample(q_d=1.0, dq_d=0.5, ddq_d=0.0, c=2.0, dc=0.0, ddc=0.0)
+    controls = []
+    for flags in (PREV_HOLD, PREV_DECOUPLE):
+        core = AgentCore(index=2, robots=5, samples=[(sample, sample)] * 11, dt=0.01, policy="hold",
+                         law=SyncLaw(lam=20.0, k_r=100.0, k_eps=1.0, beta=0.5))
+        core.on_state(StateMsg(index=2, tick=0, q=(0.5, -0.25), v=(0.0, 0.125), prev=1, next=3, flags=flags))
+        core.on_coupled(coupled(3, 0, -0.75))
+        controls.append(core.try_control())
+    held, decoupled = controls
+    assert held is not None and held == decoupled
