@@ -27,6 +27,7 @@ def test_every_key_of_a_run():
         "swarm/r1/progress", "swarm/r1/frame", "swarm/r1/event/agent/2", "swarm/r1/event/plant", "swarm/r1/event/**"]
     assert [KEYS.recorded(), KEYS.resend(), KEYS.recording(), KEYS.eventlog(), KEYS.nudge()] == [
         "swarm/r1/recorded", "swarm/r1/resend", "swarm/r1/recording", "swarm/r1/eventlog", "swarm/r1/nudge"]
+    assert KEYS.report_taken() == "swarm/r1/report-taken"
     assert [KEYS.hold(), KEYS.go(), KEYS.summary(), KEYS.ctl(), KEYS.steer()] == [
         "swarm/r1/hold", "swarm/r1/go", "swarm/r1/summary", "swarm/r1/ctl", "swarm/r1/steer"]
     assert [KEYS.link(2, 3), KEYS.links_to(2)] == ["swarm/r1/link/2/3", "swarm/r1/link/2/*"]
