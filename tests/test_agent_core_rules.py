@@ -95,3 +95,60 @@ def test_a_held_side_never_heard_from_uses_the_robots_own_values_as_a_decoupled_
         controls.append(core.try_control())
     held, decoupled = controls
     assert held is not None and held == decoupled
+
+
+def test_a_rewire_by_the_plant_before_the_loss_is_heard_gives_the_shares_back_then():
+    """The plant's state closes the ring over 3 before this agent's liveliness saw 3 go."""
+    core = agent()
+    controlled_tick(core, 0)
+    controlled_tick(core, 1)
+    controlled_tick(core, 2, nxt=4)
+    (rewired,) = core.events
+    assert {k: v for k, v in rewired.items() if k != "absorbed"} == {"kind": "rewired", "robot": 2, "lost": 3,
+                                                                     "to": 4, "tick": 2}
+    assert any(rewired["absorbed"])
+    core.events.clear()
+    core.neighbour_lost(3, {1, 2, 4, 5})  # heard late: nothing of 3 is left to give back
+    assert core.events == []
+
+
+def test_a_rewire_on_the_previous_side_alone_is_a_rewire():
+    core = agent()
+    controlled_tick(core, 0)
+    controlled_tick(core, 1, prev=5)  # robot 1 lost: the ring closes backwards over it
+    (rewired,) = core.events
+    assert {k: v for k, v in rewired.items() if k != "absorbed"} == {"kind": "rewired", "robot": 2, "lost": 1,
+                                                                     "to": 5, "tick": 1}
+    assert any(rewired["absorbed"]) and core.links == (5, 3, 0)
+
+
+def test_a_link_back_to_a_nearer_robot_is_a_rejoin():
+    core = agent()
+    controlled_tick(core, 0, nxt=4)  # 3 was already out at the start: nothing went through a link with it
+    core.events.clear()
+    controlled_tick(core, 1)  # 3 is back
+    assert core.events == [{"kind": "rejoined-link", "robot": 2, "to": 3, "tick": 1}]
+
+
+def test_a_realtime_agent_waits_while_it_has_nothing_from_a_neighbour():
+    core = AgentCore(index=2, robots=5, samples=[(SAMPLE, SAMPLE)] * 11, dt=0.01, realtime=True,
+                     law=SyncLaw(lam=20.0, k_r=100.0, k_eps=1.0, beta=0.5))
+    core.on_state(state(0))
+    assert core.try_control() is None and core.waiting_on() == {1, 3}
+    core.on_coupled(coupled(1, 0, 0.25))
+    assert core.try_control() is None and core.waiting_on() == {3}
+
+
+@dataclass(frozen=True, slots=True)
+class RaisingLaw(SyncLaw):
+    """The paper's law whose publish() raises: a broken plugin."""
+
+    def publish(self, *, ref, q, v, state):
+        raise ZeroDivisionError("boom")
+
+
+def test_a_publish_that_raises_names_the_law_robot_and_tick():
+    core = agent(RaisingLaw())
+    with pytest.raises(LawError) as err:
+        core.on_state(state(0))
+    assert str(err.value) == 'law "sync" raised ZeroDivisionError for robot 2 at tick 0: boom'
