@@ -31,6 +31,13 @@ LEAN_RUNTIME = "(rx: (handover: app), tx: (handover: app), net: (handover: app),
 OPEN_WAIT_MS = 50  # [ms] see zenoh_config
 LEASE_MS = 1000  # a silent (e.g. SIGSTOPped) peer is dropped after about this long
 STUCK_LINK_SHARE = 5  # a link that takes no message for lease / this is closed (see zenoh_config)
+#: Keepalives a link sends per lease when it carries nothing else (Zenoh's default: 4). Every agent
+#: pair is linked (orchestrator.deploy.layout), and most of those links are idle: with 4, each idle
+#: link woke both ends 4 times a second. Measured on 2 cores, 22 idle sessions in that mesh: 7.1-7.8 ms
+#: of CPU a second each (150 wake-ups) with 4, 4.6-4.7 ms (100) with 2; with 1 the links lapse (a
+#: keepalive a lease apart arrives just too late) and reconnect, 16.8 ms. With 2 a link still takes
+#: half a lease of silence from a starved peer before it lapses.
+KEEP_ALIVES_PER_LEASE = 2
 
 
 @dataclass(frozen=True, slots=True)
@@ -128,6 +135,7 @@ def zenoh_config(transport: Transport):
     # together are often not listening yet, and the links come up in the background anyway
     conf.insert_json5("scouting/delay", str(OPEN_WAIT_MS))
     conf.insert_json5("transport/link/tx/lease", str(transport.lease_ms))
+    conf.insert_json5("transport/link/tx/keep_alive", str(KEEP_ALIVES_PER_LEASE))
     # no shared memory: our messages are small, and with it on (Zenoh's default) every run left a
     # segment in /dev/shm, and a big message (an agent's spec) went through the sender's 16 MB pool,
     # which then counted in the memory of every process that mapped it
