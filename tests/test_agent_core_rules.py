@@ -152,3 +152,37 @@ def test_a_publish_that_raises_names_the_law_robot_and_tick():
     with pytest.raises(LawError) as err:
         core.on_state(state(0))
     assert str(err.value) == 'law "sync" raised ZeroDivisionError for robot 2 at tick 0: boom'
+
+
+def test_the_shares_reported_are_the_same_whether_the_loss_or_the_rewire_comes_first():
+    heard_first, rewired_first = agent(), agent()
+    for core in (heard_first, rewired_first):
+        controlled_tick(core, 0)
+        controlled_tick(core, 1)
+    heard_first.neighbour_lost(3, {1, 2, 4, 5})
+    controlled_tick(heard_first, 2, nxt=4)
+    controlled_tick(rewired_first, 2, nxt=4)
+    assert heard_first.events == rewired_first.events and any(heard_first.events[0]["absorbed"])
+
+
+def test_a_realtime_agent_at_its_first_tick_stores_neighbour_ticks_up_to_three():
+    core = AgentCore(index=2, robots=5, samples=[(SAMPLE, SAMPLE)] * 11, dt=0.01, realtime=True,
+                     law=SyncLaw(lam=20.0, k_r=100.0, k_eps=1.0, beta=0.5))
+    core.on_state(state(0))
+    assert core.on_coupled(coupled(1, 3, 0.25)) and not core.on_coupled(coupled(1, 4, 0.25))
+
+
+@dataclass(frozen=True, slots=True)
+class ShortLaw(SyncLaw):
+    """The paper's law publishing two values per axis where it declares three: a broken plugin."""
+
+    def publish(self, *, ref, q, v, state):
+        values, local = SyncLaw.publish(self, ref=ref, q=q, v=v, state=state)
+        return values[:2], local
+
+
+def test_a_publish_of_the_wrong_length_names_both_lengths():
+    with pytest.raises(LawError) as err:
+        agent(ShortLaw()).on_state(state(0))
+    assert str(err.value) == ('law "sync" published 2 values per axis for robot 2 at tick 0: it declares '
+                              "published = 3")
