@@ -174,8 +174,11 @@ def test_the_study_in_docs_experiments_md_is_what_its_commands_print(tmp_path):
 
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
 def test_an_interrupted_sweep_keeps_its_finished_cells_and_resumes(tmp_path, signum):
-    args = ["sweep", "paper", "--set", "swarm.seed=0:12", "--set", "initial.position_noise=0.01",
-            "--set", "swarm.duration=0.5", "--jobs", "1", "--no-progress", "--out", tmp_path / "s"]
+    # 40 cells of about 50 ms each: after the second row the signal has about 2 s to land before the
+    # sweep could finish by itself (with 12 cells of 35 ms it once came after the last one, exit 0)
+    cells = 40
+    args = ["sweep", "paper", "--set", f"swarm.seed=0:{cells}", "--set", "initial.position_noise=0.01",
+            "--set", "swarm.duration=1.0", "--jobs", "1", "--no-progress", "--out", tmp_path / "s"]
     proc = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", *map(str, args)], cwd=tmp_path,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     wait_until(lambda: len(list((tmp_path / "s").glob("cells/*/row.json"))) >= 2 or proc.poll() is not None,
@@ -186,10 +189,10 @@ def test_an_interrupted_sweep_keeps_its_finished_cells_and_resumes(tmp_path, sig
     assert "run the same command to resume" in err and "Traceback" not in err
     with (tmp_path / "s" / "results.csv").open() as f:
         kept = len(list(csv.DictReader(f)))
-    assert 2 <= kept < 12
+    assert 2 <= kept < cells
     again = swarm(*args, cwd=tmp_path)
     assert again.returncode == 0, again.stderr
-    assert f"12 cells ({12 - kept} run now): 12 completed" in again.stdout
+    assert f"{cells} cells ({cells - kept} run now): {cells} completed" in again.stdout
 
 
 def test_a_diverging_cell_is_a_row_that_says_so(tmp_path):
