@@ -161,7 +161,7 @@ def test_connect_streams_everything_to_a_running_viewer(scenario, tmp_path):
         assert VIEWER_WARNING not in recorder_log(result.out)
     finally:
         sink.send_signal(signal.SIGINT)
-        sink.wait(timeout=15)
+        sink.wait(timeout=60)  # a generous deadline: on a loaded machine `rerun --save` once took over 15 s
     assert_complete(result.out)
     assert_complete(result.out, recording=received)
 
