@@ -11,12 +11,12 @@ from dataclasses import dataclass
 
 import pytest
 
-from agents.core import AgentCore, _flat
+from agents.core import PRUNE_AT, AgentCore, _flat
 from swarmcore.codec import CoupledMsg, StateMsg
 from swarmcore.control import ReferenceSample
 from swarmcore.laws.base import LawError
 from swarmcore.laws.sync import SyncLaw
-from swarmcore.ring import PREV_DECOUPLE, PREV_HOLD
+from swarmcore.ring import FRESH, NEXT_DECOUPLE, PREV_DECOUPLE, PREV_HOLD
 
 SAMPLE = ReferenceSample(q_d=1.0, dq_d=0.0, ddq_d=0.0, c=1.0, dc=0.0, ddc=0.0)
 
@@ -186,3 +186,65 @@ def test_a_publish_of_the_wrong_length_names_both_lengths():
         agent(ShortLaw()).on_state(state(0))
     assert str(err.value) == ('law "sync" published 2 values per axis for robot 2 at tick 0: it declares '
                               "published = 3")
+
+
+def realtime_agent() -> AgentCore:
+    return AgentCore(index=2, robots=5, samples=[(SAMPLE, SAMPLE)] * 21, dt=0.01, realtime=True,
+                     law=SyncLaw(lam=20.0, k_r=100.0, k_eps=1.0, beta=0.5))
+
+
+def test_a_robot_heard_again_after_its_loss_is_no_longer_gone():
+    core = agent()
+    controlled_tick(core, 0, nxt=4)  # 3 out from the start: the ring goes 1 - 2 - 4
+    controlled_tick(core, 1, nxt=4)
+    core.neighbour_lost(4, {1, 2, 5})  # between ticks
+    controlled_tick(core, 2, nxt=4)  # 4 restarted at once: the plant keeps the link, 4 is heard again
+    core.events.clear()
+    controlled_tick(core, 3)  # 3 is back: the link moves from 4 to the nearer 3, nobody was lost
+    assert core.events == [{"kind": "rejoined-link", "robot": 2, "to": 3, "tick": 3}]
+    assert core.absorb is None
+
+
+def test_a_robot_linked_to_again_is_no_longer_gone_before_it_is_heard():
+    core = agent()
+    controlled_tick(core, 0)
+    core.neighbour_lost(4, {1, 2, 3, 5})  # never linked: nothing to give back
+    core.neighbour_lost(3, {1, 2, 4, 5})
+    # the plant closes the ring over 3 to 4, which has rejoined meanwhile: a fresh side, decoupled
+    assert core.on_state(StateMsg(index=2, tick=1, q=(0.5, 0.5), v=(0.0, 0.0), prev=1, next=4,
+                                  flags=NEXT_DECOUPLE)) is not None
+    core.on_coupled(coupled(1, 1, 0.25))
+    assert core.try_control() is not None
+    core.events.clear()
+    # 3 is back before 4 was ever heard: the link moves to the nearer 3, and 4 was not lost
+    assert core.on_state(StateMsg(index=2, tick=2, q=(0.5, 0.5), v=(0.0, 0.0), prev=1, next=3,
+                                  flags=NEXT_DECOUPLE)) is not None
+    assert core.events == [{"kind": "rejoined-link", "robot": 2, "to": 3, "tick": 2}]
+
+
+def test_a_realtime_agent_keeps_the_newest_message_it_may_still_use_when_it_prunes():
+    core = realtime_agent()
+    for k in range(11):  # this agent controls ticks 0..10; neighbour 3 was heard at ticks 0 and 3..9
+        core.on_state(state(k))
+        core.on_coupled(coupled(1, k, 0.25))
+        if k == 0 or 3 <= k <= 9:
+            core.on_coupled(coupled(3, k, -0.75))
+        assert core.try_control() is not None
+    assert len(core.heard[3]) == PRUNE_AT  # no clean-up yet
+    core.on_coupled(coupled(3, 13, -0.5))  # 3 jumps ahead (it skipped ticks): the clean-up runs
+    core.on_state(state(11))
+    core.on_coupled(coupled(1, 11, 0.25))
+    # at tick 11 the newest of 3's messages up to 11 is still tick 9's, the one before the last control
+    assert core.waiting_on() == set() and core.try_control() is not None
+    assert sorted(core.heard[3]) == [9, 13]
+
+
+@pytest.mark.parametrize("realtime", [False, True], ids=["lockstep", "realtime"])
+def test_the_state_of_the_tick_just_controlled_is_not_expected_again_not_even_as_a_fresh_start(realtime):
+    core = realtime_agent() if realtime else agent()
+    controlled_tick(core, 0)
+    controlled_tick(core, 1)
+    again = state(1)
+    assert not core.expects_state(again)
+    assert not core.expects_state(again._replace(flags=FRESH))
+    assert core.expects_state(state(2)) and core.expects_state(state(2)._replace(flags=FRESH))
