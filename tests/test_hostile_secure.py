@@ -32,6 +32,7 @@ import pytest
 
 from experiments.reference import run_reference
 from orchestrator import run
+from orchestrator.supervisor import EVENT_BURST, EVENTS_PER_S
 from swarmcore.codec import encode_event, encode_go, encode_tick, Go
 from swarmcore.keys import Keys
 from swarmcore.scenario import load_scenario
@@ -206,7 +207,10 @@ def test_unauthenticated_attempts_cost_a_secure_run_nothing(tmp_path, kind):
         assert "event/agent/3" not in summary["rejected_by_sender"], seen  # robot 3's key: never arrived (policy)
         flood = [e for e in result.events if e["kind"] == "flood"]
         assert flood and all(e["source"] == "agent/2" for e in flood), seen
-        assert len(flood) <= 200 + 50 * 60, len(flood)  # the burst, then 50 a second for the run at most
+        # the token bucket: the burst, then EVENTS_PER_S a second over the time the flood was admitted (plus
+        # a second of slack between admitting an event and stamping it); the run's length varies with the load
+        span_s = flood[-1]["wall_s"] - flood[0]["wall_s"]
+        assert len(flood) <= EVENT_BURST + EVENTS_PER_S * (span_s + 1.0), (len(flood), span_s)
     else:
         assert attack.peers == 0, seen  # no link at all without a certificate
         assert refused > 0, seen  # the listeners logged the refusals
