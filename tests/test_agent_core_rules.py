@@ -248,3 +248,11 @@ def test_the_state_of_the_tick_just_controlled_is_not_expected_again_not_even_as
     assert not core.expects_state(again)
     assert not core.expects_state(again._replace(flags=FRESH))
     assert core.expects_state(state(2)) and core.expects_state(state(2)._replace(flags=FRESH))
+
+
+def test_an_agent_is_on_the_lock_step_clock_unless_told_otherwise():
+    core = agent()  # no realtime= given
+    controlled_tick(core, 0)
+    core.on_state(state(1))
+    core.on_coupled(coupled(1, 1, 0.25))  # robot 3's message of tick 1 is not in: its tick 0 one does not stand in
+    assert core.try_control() is None and core.waiting_on() == {3}
