@@ -29,6 +29,7 @@ import numpy as np
 
 from orchestrator.children import ONE_BLAS_THREAD
 from orchestrator.deploy.layout import Layout
+from orchestrator.deploy.ports import reserve_ports
 from swarmcore.keys import Keys, ring_neighbours
 from swarmcore.liveliness import Presence
 from swarmcore.transport import add_transport_args, direct, open_session, transport_from_args, use_lean_runtime
@@ -41,12 +42,13 @@ def run_bare(*, robots: int, ticks: int, work: Path, timeout_s: float = 120.0) -
     """Launch the bare layout, run ``ticks`` ticks; ticks/s and per-hop latencies [ms]."""
     import secrets
 
-    layout = Layout.local(robots)
     run_id = "bare-" + secrets.token_hex(3)
     common = ["--robots", str(robots), "--run", run_id]
     work.mkdir(parents=True, exist_ok=True)
     env = {**ONE_BLAS_THREAD, **os.environ}
     logs = [open(work / f"bare-{k}.log", "wb") for k in range(robots + 1)]  # noqa: SIM115 (closed below)
+    reserved = reserve_ports(robots + 5)  # held until the processes are gone
+    layout = Layout.local(robots, ports=reserved.ports)
     procs = []
     try:
         for i in range(1, robots + 1):
@@ -80,6 +82,7 @@ def run_bare(*, robots: int, ticks: int, work: Path, timeout_s: float = 120.0) -
                 p.wait()
         for f in logs:
             f.close()
+        reserved.close()
 
 
 def _without_hub(transport, layout: Layout):

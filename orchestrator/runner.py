@@ -19,6 +19,7 @@ from pathlib import Path
 from orchestrator.capacity import check_capacity, check_output_space, output_bytes
 from orchestrator.deploy.hosts import HostPlan, load_hosts
 from orchestrator.deploy.layout import Layout, check_port_free
+from orchestrator.deploy.ports import PortReservation, reserve_ports
 from orchestrator.deploy.secure import RunSecrets
 from orchestrator.ending import RealtimeBounds
 from orchestrator.interrupt import RunInterrupted, StopSignals
@@ -116,57 +117,59 @@ def run(scenario: Scenario | str | Path, *, out: Path | str | None = None, force
         raise ConfigError('--pace paces the lock-step clock; this scenario has clock = "realtime", which '
                           "steps at real time already")
     n = scenario.swarm.robots
-    layout = Layout.local(n, hub=port) if hosts is None else Layout.from_hosts(hosts, n)
-    if hosts is not None:
-        _check_manual_faults(scenario, layout)
-    check_capacity(scenario, source=source)
-    stability = preflight(scenario)  # a broken law fails here, before any process starts
-    if tick_deadline_s is None:  # a cut-off host is noticed only after the lease: wait longer than that
-        tick_deadline_s = max(5.0, 2 * layout.lease_ms / 1000 + 1.0)
-    check_output_space(Path(out) if out is not None else Path("runs"), need_bytes=output_bytes(scenario))
-    made = out is None or not Path(out).exists()
-    out_dir = prepare_out_dir(Path(out) if out is not None else default_out_dir(scenario.name), force=force)
-    secret = RunSecret.generate()  # seals the control plane (docs/security.md); the children get it in their environment
-    try:
-        write_text_atomic(out_dir / "scenario.toml", scenario_to_toml(scenario))
-        (out_dir / "logs").mkdir(exist_ok=True)
-        (out_dir / SECRET_FILE).unlink(missing_ok=True)  # --force: a previous run's
-        secret.write(out_dir / SECRET_FILE)  # 0600, for a process started by hand
-    except (OutputError, OSError) as exc:
-        if made:  # leave no half-made run directory behind
-            shutil.rmtree(out_dir, ignore_errors=True)
-        raise ConfigError(f"--out {out_dir}: {exc if isinstance(exc, OutputError) else exc.strerror}") from None
-    live: ViewerProcess | None = None
-    if viewer in ("spawn", "web"):
-        live = start_viewer(watch, grpc_port=layout.viewer, web_port=layout.web, log_dir=out_dir / "logs")
-        if live is not None and live.web_url is not None:
-            log.info("web viewer: %s", live.web_url)
-    url = live.grpc_url if live is not None else (watch.url or DEFAULT_URL) if viewer == "connect" else None
-    if viewer == "connect":
-        warn_if_unreachable(url)
-    stop = threading.Event()
-    signals = StopSignals(stop=stop)
-    restore = signals.install()
-    try:
-        run_id = run_id or secrets.token_hex(4)
-        vault = None
-        if secure:
-            layout = layout.secured()
-            vault = RunSecrets(out_dir / "secrets", root=Keys(run_id).root, robots=n)
-        job = Supervisor(run_id=run_id, vault=vault, secret=secret, scenario=scenario, stability=stability, out_dir=out_dir,
-                   layout=layout, record=record, viewer_url=url, show_progress=progress,
-                   tick_deadline_s=tick_deadline_s, pace=pace, startup_timeout_s=startup_timeout_s, stop=stop,
-                   command=command or shlex.join([sys.executable, "-m", "orchestrator"]), signals=signals,
-                   realtime_bounds=realtime_bounds)
-        return replace(job.execute(), viewer=live)
-    except BaseException as exc:
-        if live is not None and live.mode == "web":
-            live.stop()  # nothing to serve for a run that did not finish; the .rrd holds what was recorded
-        if isinstance(exc, RunError) and signals.signum is not None:
-            raise RunInterrupted(signals.signum) from None
-        raise
-    finally:
-        restore()
+    # the ports stay held until the run is over: no other run picks them, even while an agent restarts
+    with reserve_ports(n + 5) if hosts is None else PortReservation([]) as reserved:
+        layout = Layout.local(n, ports=reserved.ports, hub=port) if hosts is None else Layout.from_hosts(hosts, n)
+        if hosts is not None:
+            _check_manual_faults(scenario, layout)
+        check_capacity(scenario, source=source)
+        stability = preflight(scenario)  # a broken law fails here, before any process starts
+        if tick_deadline_s is None:  # a cut-off host is noticed only after the lease: wait longer than that
+            tick_deadline_s = max(5.0, 2 * layout.lease_ms / 1000 + 1.0)
+        check_output_space(Path(out) if out is not None else Path("runs"), need_bytes=output_bytes(scenario))
+        made = out is None or not Path(out).exists()
+        out_dir = prepare_out_dir(Path(out) if out is not None else default_out_dir(scenario.name), force=force)
+        secret = RunSecret.generate()  # seals the control plane (docs/security.md); the children get it in their environment
+        try:
+            write_text_atomic(out_dir / "scenario.toml", scenario_to_toml(scenario))
+            (out_dir / "logs").mkdir(exist_ok=True)
+            (out_dir / SECRET_FILE).unlink(missing_ok=True)  # --force: a previous run's
+            secret.write(out_dir / SECRET_FILE)  # 0600, for a process started by hand
+        except (OutputError, OSError) as exc:
+            if made:  # leave no half-made run directory behind
+                shutil.rmtree(out_dir, ignore_errors=True)
+            raise ConfigError(f"--out {out_dir}: {exc if isinstance(exc, OutputError) else exc.strerror}") from None
+        live: ViewerProcess | None = None
+        if viewer in ("spawn", "web"):
+            live = start_viewer(watch, grpc_port=layout.viewer, web_port=layout.web, log_dir=out_dir / "logs")
+            if live is not None and live.web_url is not None:
+                log.info("web viewer: %s", live.web_url)
+        url = live.grpc_url if live is not None else (watch.url or DEFAULT_URL) if viewer == "connect" else None
+        if viewer == "connect":
+            warn_if_unreachable(url)
+        stop = threading.Event()
+        signals = StopSignals(stop=stop)
+        restore = signals.install()
+        try:
+            run_id = run_id or secrets.token_hex(4)
+            vault = None
+            if secure:
+                layout = layout.secured()
+                vault = RunSecrets(out_dir / "secrets", root=Keys(run_id).root, robots=n)
+            job = Supervisor(run_id=run_id, vault=vault, secret=secret, scenario=scenario, stability=stability, out_dir=out_dir,
+                       layout=layout, record=record, viewer_url=url, show_progress=progress,
+                       tick_deadline_s=tick_deadline_s, pace=pace, startup_timeout_s=startup_timeout_s, stop=stop,
+                       command=command or shlex.join([sys.executable, "-m", "orchestrator"]), signals=signals,
+                       realtime_bounds=realtime_bounds)
+            return replace(job.execute(), viewer=live)
+        except BaseException as exc:
+            if live is not None and live.mode == "web":
+                live.stop()  # nothing to serve for a run that did not finish; the .rrd holds what was recorded
+            if isinstance(exc, RunError) and signals.signum is not None:
+                raise RunInterrupted(signals.signum) from None
+            raise
+        finally:
+            restore()
 
 
 def _check_manual_faults(scenario: Scenario, layout: Layout) -> None:

@@ -218,10 +218,11 @@ def view_recordings(recordings: list[Path], *, options: ViewerOptions) -> int:
 
     options.check()
     if options.mode == "web":
-        from orchestrator.deploy.layout import free_ports
+        from orchestrator.deploy.ports import reserve_ports
 
-        grpc_port, web_port = free_ports(2)
-        with tempfile.TemporaryDirectory(prefix="swarm-view-") as tmp:
+        # held while the viewer serves: no run started meanwhile picks them (the viewer can bind them)
+        with reserve_ports(2) as reserved, tempfile.TemporaryDirectory(prefix="swarm-view-") as tmp:
+            grpc_port, web_port = reserved.ports
             viewer = start_viewer(options, grpc_port=grpc_port, web_port=web_port, log_dir=Path(tmp),
                                   recordings=tuple(recordings))
             print(f"web viewer: {viewer.web_url} (Ctrl-C to stop)", flush=True)

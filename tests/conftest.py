@@ -1,5 +1,7 @@
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import ExitStack
 from pathlib import Path
 
 import pytest
@@ -39,6 +41,38 @@ mode = "{mode}"
 position_noise = 0.05
 {extra}
 """
+
+
+class OneHostFiles:
+    """Host files placing the orchestrator and every process of a run on loopback, on consecutive ports held
+    (``reserve_ports``: below the ephemeral range, and no other test's run picks them) until :meth:`close`."""
+
+    def __init__(self) -> None:
+        self.held = ExitStack()
+
+    def write(self, path: Path, *, robots: int):
+        """The host file for a ``robots``-robot run at ``path``; the run's :class:`Layout` (who listens where)."""
+        from orchestrator.deploy.hosts import load_hosts
+        from orchestrator.deploy.layout import Layout
+        from orchestrator.deploy.ports import reserve_ports
+
+        reserved = self.held.enter_context(reserve_ports(robots + 5, consecutive=True))  # hub, plant, recorder,
+        hub, base = reserved.ports[:2]                                                   # 2 viewer ports, agents
+        path.write_text(f'[orchestrator]\naddress = "127.0.0.1"\nport = {hub}\n'
+                        f'[[host]]\nname = "here"\naddress = "127.0.0.1"\nplant = true\nrobots = "1-{robots}"\n'
+                        f"base_port = {base}\n")
+        return Layout.from_hosts(load_hosts(path), robots)
+
+    def close(self) -> None:
+        self.held.close()
+
+
+@pytest.fixture
+def one_host() -> Iterator[OneHostFiles]:
+    """Host files on held loopback ports (:class:`OneHostFiles`), freed when the test ends."""
+    files = OneHostFiles()
+    yield files
+    files.close()
 
 
 SMALL_MODES = ("sync", "nonsync")

@@ -24,7 +24,6 @@ import pytest
 
 from experiments.reference import run_reference
 from orchestrator import run
-from orchestrator.deploy.layout import free_ports
 from swarmcore.codec import TICK, encode_event, encode_tick
 from swarmcore.keys import Keys
 from swarmcore.seal import SECRET_FILE, RunSecret, Seal, secret_from
@@ -150,15 +149,12 @@ class Hostile:
         self.session.close()
 
 
-def test_a_hostile_peer_on_the_control_plane_changes_nothing(tmp_path: Path):
+def test_a_hostile_peer_on_the_control_plane_changes_nothing(tmp_path: Path, one_host):
     scenario = tmp_path / "s.toml"
     scenario.write_text(small_scenario_text(robots=ROBOTS, duration=2.0))
-    hub, base = free_ports(2)
     hosts = tmp_path / "hosts.toml"
-    hosts.write_text(f'[orchestrator]\naddress = "127.0.0.1"\nport = {hub}\n'
-                     f'[[host]]\nname = "here"\naddress = "127.0.0.1"\nplant = true\nrobots = "1-{ROBOTS}"\n'
-                     f"base_port = {base}\n")
-    endpoints = [f"tcp/127.0.0.1:{p}" for p in (hub, base, base + 1, *(base + 1 + i for i in range(1, ROBOTS + 1)))]
+    layout = one_host.write(hosts, robots=ROBOTS)
+    endpoints = [p.endpoint for p in (layout.hub, layout.plant, layout.recorder, *layout.agents)]
     run_id = "hostile-open"
     box: dict = {}
 

@@ -44,27 +44,6 @@ ROBOTS = 5
 GUESS = Seal(RunSecret(bytes(32)))  # well-formed control-plane messages, sealed with the wrong secret
 
 
-def ports_outside_the_ephemeral_range(count: int) -> list[int]:
-    """``count`` consecutive free ports below the kernel's ephemeral range. The floods' own client sockets
-    take ephemeral ports, so a listener port picked from that range (``free_ports``) could be taken by an
-    attacker's socket before the run binds it ("Address already in use")."""
-    low = int(Path("/proc/sys/net/ipv4/ip_local_port_range").read_text().split()[0])
-    for start in range(low - count, 10_000, -count):
-        probes = []
-        try:
-            for port in range(start, start + count):
-                probe = socket.socket()
-                probes.append(probe)
-                probe.bind(("127.0.0.1", port))
-        except OSError:
-            continue
-        finally:
-            for probe in probes:
-                probe.close()
-        return list(range(start, start + count))
-    raise AssertionError(f"no {count} consecutive free ports below {low}")
-
-
 def wait_for(path: Path, done: threading.Event) -> bool:
     """True once ``path`` exists (the orchestrator writes the credentials and run.key before it starts
     anything); False if the run ended first."""
@@ -167,16 +146,15 @@ class Attack:
 
 
 @pytest.mark.parametrize("kind", ["plain-tcp", "tls-no-cert", "connection-flood", "event-flood"])
-def test_unauthenticated_attempts_cost_a_secure_run_nothing(tmp_path, kind):
+def test_unauthenticated_attempts_cost_a_secure_run_nothing(tmp_path, kind, one_host):
     scenario = tmp_path / "s.toml"
     scenario.write_text(small_scenario_text(robots=ROBOTS, duration=2.0))
-    hub, base, *_ = ports_outside_the_ephemeral_range(ROBOTS + 3)  # hub; plant, recorder, agents from base
     hosts = tmp_path / "hosts.toml"
-    hosts.write_text(f'[orchestrator]\naddress = "127.0.0.1"\nport = {hub}\n'
-                     f'[[host]]\nname = "here"\naddress = "127.0.0.1"\nplant = true\nrobots = "1-{ROBOTS}"\n'
-                     f"base_port = {base}\n")
-    ports = {"orchestrator": hub, "plant": base, "recorder": base + 1,
-             **{f"agent-{i}": base + 1 + i for i in range(1, ROBOTS + 1)}}
+    # below the ephemeral range: the floods' own client sockets take ephemeral ports, and could take a
+    # listener's port before the run binds it ("Address already in use")
+    layout = one_host.write(hosts, robots=ROBOTS)
+    ports = {"orchestrator": layout.hub.port, "plant": layout.plant.port, "recorder": layout.recorder.port,
+             **{f"agent-{i}": p.port for i, p in enumerate(layout.agents, start=1)}}
     run_id = f"secure-{kind}"
     attack = Attack(kind=kind, keys=Keys(run_id), ports=ports, run_dir=tmp_path / "run")
     done = threading.Event()

@@ -16,7 +16,8 @@ import pytest
 
 from orchestrator import run
 from orchestrator.deploy.hosts import parse_hosts
-from orchestrator.deploy.layout import Layout, free_ports
+from orchestrator.deploy.layout import Layout
+from orchestrator.deploy.ports import reserve_ports
 from orchestrator.deploy.netns import NetnsLab, unavailable
 from swarmcore.errors import ConfigError, RunError
 from tests.conftest import ROOT, small_scenario_text
@@ -64,9 +65,11 @@ def test_multihost_missing_robots_are_named(tmp_path):
     """Robots placed on a host started by hand that never joins: the run ends naming them."""
     scenario = tmp_path / "s.toml"
     scenario.write_text(small_scenario_text(robots=4, duration=0.1))
-    hub, here, far = free_ports(3)
     hosts = tmp_path / "hosts.toml"
-    hosts.write_text(f"""
+    # held for the run: the hub; here: plant, recorder, two viewer ports, robots 1-2; faraway: robots 3-4
+    with reserve_ports(9, consecutive=True) as reserved:
+        hub, here, far = reserved.ports[0], reserved.ports[1], reserved.ports[7]
+        hosts.write_text(f"""
 [orchestrator]
 address = "127.0.0.1"
 port = {hub}
@@ -83,8 +86,8 @@ start = "manual"
 robots = "3-4"
 base_port = {far}
 """)
-    with pytest.raises(RunError) as err:
-        run(scenario, out=tmp_path / "run", progress=False, record=False, hosts=hosts, startup_timeout_s=4.0)
+        with pytest.raises(RunError) as err:
+            run(scenario, out=tmp_path / "run", progress=False, record=False, hosts=hosts, startup_timeout_s=4.0)
     message = str(err.value)
     assert "agent-3 (host faraway)" in message and "agent-4 (host faraway)" in message
     assert "agent-1" not in message and "\n" not in message

@@ -18,7 +18,6 @@ import numpy as np
 import pytest
 
 from orchestrator import run
-from orchestrator.deploy.layout import free_ports
 from experiments.reference import run_reference
 from orchestrator.deploy.secure import access_policy
 from swarmcore.codec import ControlMsg, CoupledMsg, Kind, decode, encode, run_tag
@@ -31,15 +30,12 @@ ROBOTS = 5
 HUGE = (500.0, -500.0)  # [m/s^2] a forged control this large would throw the robot off its ellipse
 
 
-def setup_run(tmp_path: Path, run_id: str):
+def setup_run(tmp_path: Path, run_id: str, one_host):
     scenario = tmp_path / "s.toml"
     scenario.write_text(small_scenario_text(robots=ROBOTS, duration=10.0))  # long enough for a late rogue
-    hub, base = free_ports(2)
     hosts = tmp_path / "hosts.toml"
-    hosts.write_text(f'[orchestrator]\naddress = "127.0.0.1"\nport = {hub}\n'
-                     f'[[host]]\nname = "here"\naddress = "127.0.0.1"\nplant = true\nrobots = "1-{ROBOTS}"\n'
-                     f"base_port = {base}\n")
-    ports = {"plant": base, **{f"agent-{i}": base + 1 + i for i in range(1, ROBOTS + 1)}}  # recorder: base + 1
+    layout = one_host.write(hosts, robots=ROBOTS)
+    ports = {"plant": layout.plant.port, **{f"agent-{i}": p.port for i, p in enumerate(layout.agents, start=1)}}
     return scenario, hosts, ports
 
 
@@ -93,9 +89,9 @@ class Rogue:
         self.session.close()
 
 
-def attack(tmp_path: Path, *, secure: bool, rogues) -> tuple:
+def attack(tmp_path: Path, one_host, *, secure: bool, rogues) -> tuple:
     run_id = f"rogue-{'secure' if secure else 'open'}"
-    scenario, hosts, ports = setup_run(tmp_path, run_id)
+    scenario, hosts, ports = setup_run(tmp_path, run_id, one_host)
     box: dict = {}
     started = threading.Event()
 
@@ -142,7 +138,7 @@ def wait_for_file(path: Path, done_after_s: float = 30.0) -> None:
         time.sleep(0.01)
 
 
-def test_secure_run_shuts_out_rogues_with_and_without_stolen_credentials(tmp_path):
+def test_secure_run_shuts_out_rogues_with_and_without_stolen_credentials(tmp_path, one_host):
     secrets = tmp_path / "run" / "secrets"
 
     def nobody(run_id, ports):  # TLS, trusting the run's (public) CA, but no certificate of its own
@@ -157,7 +153,7 @@ def test_secure_run_shuts_out_rogues_with_and_without_stolen_credentials(tmp_pat
                           "connect_certificate": str(secrets / "robot-3.pem"),
                           "connect_private_key": str(secrets / "robot-3.key"), "enable_mtls": True})
 
-    outcome, (anonymous, stolen), scenario = attack(tmp_path, secure=True, rogues=[nobody, robot3])
+    outcome, (anonymous, stolen), scenario = attack(tmp_path, one_host, secure=True, rogues=[nobody, robot3])
     if "error" in outcome:
         raise outcome["error"]
     result = outcome["result"]
@@ -179,7 +175,7 @@ def test_secure_run_shuts_out_rogues_with_and_without_stolen_credentials(tmp_pat
     assert (secrets.stat().st_mode & 0o777) == 0o700
 
 
-def test_open_run_lets_the_same_rogue_in(tmp_path):
+def test_open_run_lets_the_same_rogue_in(tmp_path, one_host):
     """The control experiment: without --secure the forged messages for robot 4 get in.
 
     They are used (the trajectory leaves the reference) or they wreck the run (robot 4's neighbours
@@ -188,7 +184,7 @@ def test_open_run_lets_the_same_rogue_in(tmp_path):
     def plain(run_id, ports):
         return Rogue(run_id=run_id, endpoints=endpoints(ports, "tcp"), tls=None)
 
-    outcome, (rogue,), scenario = attack(tmp_path, secure=False, rogues=[plain])
+    outcome, (rogue,), scenario = attack(tmp_path, one_host, secure=False, rogues=[plain])
     # it got in (no credentials needed); whether it also overheard a state depends on how soon its
     # blind forgeries stalled the run, so only the links are asserted
     assert rogue.most_peers >= 1 and rogue.forged > 0, (rogue.heard, rogue.forged, rogue.most_peers)

@@ -18,7 +18,7 @@ import pytest
 
 from orchestrator import run
 from orchestrator.results import summary_as_recorded
-from orchestrator.deploy.layout import free_ports
+from orchestrator.deploy.ports import reserve_ports
 from recorder.binary import viewer_binary
 from recorder.inspect import inspect_recording
 from tests.conftest import ROOT, load_strict_json, small_scenario_text
@@ -36,6 +36,13 @@ def scenario(tmp_path):
     path = tmp_path / "small.toml"
     path.write_text(small_scenario_text(robots=ROBOTS, duration=0.3))
     return path
+
+
+@pytest.fixture
+def port():
+    """A loopback port held for the test (``reserve_ports``): no other test's run picks it; a viewer can bind it."""
+    with reserve_ports(1) as reserved:
+        yield reserved.ports[0]
 
 
 @pytest.fixture(scope="module")
@@ -147,9 +154,8 @@ def test_spawn_opens_a_viewer_that_takes_the_whole_run(scenario, tmp_path, xvfb,
 
 
 @pytest.mark.filterwarnings("ignore:RRD file has no footer")  # `rerun --save` writes none
-def test_connect_streams_everything_to_a_running_viewer(scenario, tmp_path):
+def test_connect_streams_everything_to_a_running_viewer(scenario, tmp_path, port):
     """`rerun --save` stands in for a viewer someone started: what it received is the whole run."""
-    (port,) = free_ports(1)
     received = tmp_path / "received.rrd"
     sink = subprocess.Popen([str(viewer_binary()), "--port", str(port), "--bind", "127.0.0.1", "--save",
                              str(received)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
@@ -166,8 +172,7 @@ def test_connect_streams_everything_to_a_running_viewer(scenario, tmp_path):
     assert_complete(result.out, recording=received)
 
 
-def test_connect_to_nothing_warns_and_records(scenario, tmp_path, caplog):
-    (port,) = free_ports(1)
+def test_connect_to_nothing_warns_and_records(scenario, tmp_path, caplog, port):
     url = f"rerun+http://127.0.0.1:{port}/proxy"
     with caplog.at_level("WARNING", logger="orchestrator.viewer"):
         result = run(scenario, out=tmp_path / "run", progress=False, viewer="connect", viewer_url=url)
@@ -176,9 +181,9 @@ def test_connect_to_nothing_warns_and_records(scenario, tmp_path, caplog):
     assert_complete(result.out)
 
 
-def test_web_serves_after_the_run_until_ctrl_c(scenario, tmp_path):
+def test_web_serves_after_the_run_until_ctrl_c(scenario, tmp_path, port):
     out = tmp_path / "run"
-    (web_port,) = free_ports(1)
+    web_port = port
     with swarm_cli("run", scenario, "--out", out, "--no-progress", "--viewer", "web", "--web-port", web_port) as proc:
         try:
             line = read_until(proc.stdout, "serving until Ctrl-C", seen=[])
@@ -194,9 +199,9 @@ def test_web_serves_after_the_run_until_ctrl_c(scenario, tmp_path):
     assert summary["ticks"] == 60
 
 
-def test_view_serves_finished_runs_on_the_web(finished):
+def test_view_serves_finished_runs_on_the_web(finished, port):
     runs = [finished[name].out for name in ("a", "b")]
-    (web_port,) = free_ports(1)
+    web_port = port
     with swarm_cli("view", *runs, "--web", "--web-port", web_port) as proc:
         try:
             read_until(proc.stdout, "Ctrl-C to stop", seen=[])

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import socket
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 from swarmcore.errors import ConfigError
@@ -19,20 +20,6 @@ def check_port_free(port: int) -> None:
         except OSError as exc:
             raise ConfigError(f"--port {port}: cannot listen there ({exc.strerror}); choose another or omit --port") \
                 from None
-
-
-def free_ports(count: int) -> list[int]:
-    """``count`` distinct TCP ports on loopback that are free right now."""
-    sockets = []
-    try:
-        for _ in range(count):
-            s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-            sockets.append(s)
-            s.bind(("127.0.0.1", 0))
-        return [s.getsockname()[1] for s in sockets]
-    finally:
-        for s in sockets:
-            s.close()
 
 
 def endpoint(address: str, port: int, scheme: str = "tcp") -> str:
@@ -76,9 +63,11 @@ class Layout:
     lease_ms: int = LEASE_MS  # [ms] Zenoh lease of every session
 
     @staticmethod
-    def local(robots: int, hub: int | None = None) -> Layout:
-        """Everything on this machine, on free loopback ports."""
-        ports = free_ports(robots + 5)
+    def local(robots: int, *, ports: Sequence[int], hub: int | None = None) -> Layout:
+        """Everything on this machine, on loopback ``ports`` (``robots + 5`` of them, from
+        :func:`~orchestrator.deploy.ports.reserve_ports`); the orchestrator on ``hub`` if given."""
+        if len(ports) != robots + 5:
+            raise ValueError(f"Layout.local: {len(ports)} ports for {robots} robots; needs {robots + 5}")
         here = "127.0.0.1"
         return Layout(hub=Place(here, hub or ports[0]), plant=Place(here, ports[1]),
                       recorder=Place(here, ports[2]), viewer=ports[3], web=ports[4],
