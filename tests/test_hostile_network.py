@@ -165,6 +165,7 @@ def test_a_hostile_peer_on_the_control_plane_changes_nothing(tmp_path: Path, one
             box["error"] = exc
 
     thread = threading.Thread(target=target)
+    started = time.monotonic()
     thread.start()
     done = threading.Event()
     hostile = Hostile(run_id=run_id, endpoints=endpoints)
@@ -182,6 +183,7 @@ def test_a_hostile_peer_on_the_control_plane_changes_nothing(tmp_path: Path, one
             flood.join()
         hostile.close()
         thread.join(timeout=60)
+    run_s = time.monotonic() - started  # [s] the run's wall time, every event it took included
     assert "error" not in box, box.get("error")
     result = box["result"]
     assert hostile.sent > 10 and hostile.replayed > 100, (hostile.sent, hostile.replayed)
@@ -201,7 +203,8 @@ def test_a_hostile_peer_on_the_control_plane_changes_nothing(tmp_path: Path, one
     assert reasons.get("rate", 0) > 0, reasons  # the insider's sealed flood: limited
     assert result.summary["rejected_by_sender"].get("event/agent/3", 0) > 0
     flood_events = [e for e in result.events if e["kind"] == "y"]
-    assert 0 < len(flood_events) <= 200 + 50 * 60, len(flood_events)  # the burst, and 50/s for the run at most
+    # the burst, and 50/s for as long as the run lasted at most (a loaded machine stretches it: 155 s once)
+    assert 0 < len(flood_events) <= 200 + 50 * run_s, (len(flood_events), run_s)
     assert result.recording_path is not None
     load_strict_json(result.summary_path)
     for log in result.log_dir.iterdir():
