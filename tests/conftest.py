@@ -114,3 +114,22 @@ def _summaries_are_strict_json(request):
         return
     for path in Path(tmp).rglob("summary.json"):
         load_strict_json(path)
+
+
+#: The test files that take longest, slowest first (their serial wall times on the shared 2-core machine,
+#: loaded: sweep 130 s, hostile_secure 119, viewer 92, faults 63, ring 58, pacing 54, undeclared 52,
+#: stuck_links 51, inspect_report 46, misuse 43, chaos 43, recorder_loss 37, multihost 29, endings 29,
+#: security 24; the rest under 20 s each). `bin/test`'s two workers take whole files in collection order,
+#: so these go first and the short files fill the end: no long file is left running alone while the
+#: other worker idles (docs/testing.md, "Suite time"). Only the order changes, never what runs.
+SLOWEST_FIRST = ("test_sweep.py", "test_hostile_secure.py", "test_viewer.py", "test_faults.py", "test_ring.py",
+                 "test_pacing.py", "test_undeclared.py", "test_stuck_links.py", "test_inspect_report.py",
+                 "test_misuse.py", "test_chaos.py", "test_recorder_loss.py", "test_multihost.py", "test_endings.py",
+                 "test_security.py", "test_distributed.py", "test_laws_distributed.py", "test_docs_examples.py")
+
+
+def pytest_collection_modifyitems(items: list) -> None:
+    """The files of SLOWEST_FIRST first, in that order; every other file after them, and every file's own
+    tests, in the order collected (a stable sort)."""
+    rank = {name: k for k, name in enumerate(SLOWEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
