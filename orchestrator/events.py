@@ -35,7 +35,16 @@ class EventLog:
         event = {**event, "wall_s": round(time.monotonic() - self.t0, 6)}
         with self.lock:
             self.items.append(event)
+            if self.publish is not None and self.seal is not None:  # under the lock: see stop_publishing
+                self.publish(encode_event(event, seal=self.seal, key=self.key))
         if self.echo and event.get("tick") is not None:  # after tick 0: worth a line of its own
             log.info("event %s", " ".join(f"{k}={v}" for k, v in event.items() if k != "wall_s"))
-        if self.publish is not None and self.seal is not None:
-            self.publish(encode_event(event, seal=self.seal, key=self.key))
+
+    def stop_publishing(self) -> None:
+        """No more puts; once this returns none is in flight either, so the publisher can be undeclared.
+
+        Events are recorded from Zenoh's callback threads too; a publisher undeclared while one of them
+        is putting raises ``RuntimeError: Already borrowed`` (it ended a run under an event flood).
+        """
+        with self.lock:
+            self.publish = None

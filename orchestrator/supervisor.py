@@ -310,7 +310,7 @@ class Supervisor:
                 self.steering.close()
                 keyboard.close()
                 ctl_file.unlink(missing_ok=True)
-                self.events.publish = None
+                self.events.stop_publishing()  # before event_pub is undeclared below
                 for child in self.children.all():
                     child.signal(signal.SIGCONT)  # a frozen agent must be able to hear SIGTERM
                 self.children.stop_all(first=("plant",))  # no steps after the agents go: the trace ends clean
