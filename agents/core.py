@@ -28,7 +28,8 @@ import operator
 from swarmcore.codec import ControlMsg, CoupledMsg, StateMsg
 from swarmcore.keys import ring_neighbours
 from swarmcore.laws.base import NEXT, PREV, Law, LawError, LawOutput
-from swarmcore.ring import FRESH, NEXT_DECOUPLE, NEXT_HOLD, PREV_DECOUPLE, PREV_HOLD, ring_distance, ring_links
+from swarmcore.ring import (FRESH, NEXT_DECOUPLE, NEXT_HOLD, PREV_DECOUPLE, PREV_HOLD, REWIRED, ring_distance,
+                           ring_links)
 from swarmcore.trajectory import Samples
 
 AXES = (0, 1)
@@ -98,7 +99,7 @@ class AgentCore:
         if msg.flags & FRESH:
             self._restart(msg.tick)
         self.tick, self.q, self.v = msg.tick, msg.q, msg.v
-        self.set_links(msg.prev, msg.next, msg.flags & ~FRESH)
+        self.set_links(msg.prev, msg.next, msg.flags & ~(FRESH | REWIRED))
         refs, law, state = self.samples[msg.tick], self.law, self.state
         try:
             own = (law.publish(ref=refs[0], q=msg.q[0], v=msg.v[0], state=state[0]),
@@ -113,6 +114,22 @@ class AgentCore:
                            f"{msg.tick}: it declares published = {law.published}")
         self.own = own
         return CoupledMsg(self.index, msg.tick, (x, y))  # (index, tick, values), positional as below
+
+    def on_revision(self, msg: StateMsg) -> bool:
+        """The plant's state of the current tick again (``REWIRED``), with new neighbours: it closed the
+        ring over robots it lost in the middle of the tick. Taken while this tick's control is still to
+        come (the plant's ring is the one its barrier waits on, whatever this agent hears of the lost
+        robots); True if the links changed. A revision of a tick whose first state never arrived is
+        that tick's state: :meth:`on_state` takes it.
+        """
+        if (self.realtime or not msg.flags & REWIRED or msg.tick != self.tick or self.own is None
+                or msg.tick <= self.last_control_tick):
+            return False
+        links = (msg.prev, msg.next, msg.flags & ~(FRESH | REWIRED))
+        if links == self.links:
+            return False
+        self.set_links(*links)
+        return True
 
     def on_coupled(self, msg: CoupledMsg) -> bool:
         """A neighbour's coupled message, kept while it may still be used; False if its tick is implausible."""

@@ -158,10 +158,16 @@ class AgentShell:
                     self.rejects.count("tick")
                 return
             try:
-                coupled = core.on_state(msg)
-                if coupled is not None and not self.filter.idle:  # an idle filter holds nothing back
-                    self.follow(fresh=bool(msg.flags & FRESH))
-                items = self.outbox(coupled, core.try_control() if coupled is not None else None)
+                if msg.tick == core.tick:  # this tick's state again: taken only as the plant's revision of the ring
+                    if not core.on_revision(msg):
+                        return
+                    self.follow()
+                    items = self.outbox(None, core.try_control())
+                else:
+                    coupled = core.on_state(msg)
+                    if coupled is not None and not self.filter.idle:  # an idle filter holds nothing back
+                        self.follow(fresh=bool(msg.flags & FRESH))
+                    items = self.outbox(coupled, core.try_control() if coupled is not None else None)
             except LawError as exc:
                 self.fail(exc)
                 return

@@ -12,7 +12,7 @@ import numpy as np
 from swarmcore.batchcodec import Frame
 from swarmcore.codec import ControlMsg, StateMsg
 from swarmcore.dynamics import disturbance_acceleration, zoh_step
-from swarmcore.ring import FRESH, ring_links
+from swarmcore.ring import FRESH, NEXT_DECOUPLE, PREV_DECOUPLE, REWIRED, ring_links
 from swarmcore.scenario import Disturbance
 from swarmcore.specs import PlantSpec
 
@@ -46,6 +46,8 @@ class PlantCore:
         self.fresh: set[int] = set()  # robots (re)joining at the current tick
         self.lost_now: set[int] = set()  # robots lost since the last states were published
         self._ring: dict[int, tuple[int, int, int]] | None = None  # links per live robot, until membership changes
+        # links per robot as this tick's states carried them ({} until they are out)
+        self.sent: dict[int, tuple[int, int, int]] = {}
         self.alive_row = np.ones(n, dtype=bool)
         self.received: set[int] = set()
         self.pending: dict[int, tuple] = {}  # row -> tau + eps + E (6 floats) received this tick, not yet in the arrays
@@ -76,7 +78,45 @@ class PlantCore:
         if self.lost_now or self.fresh:
             self._ring = None  # next tick: same members, but no longer fresh or just lost
         self.lost_now = set()
+        self.sent = ring
         return ring
+
+    def revise(self) -> dict[int, tuple[int, int, int]]:
+        """After a loss in the middle of the current tick: the live robots whose control for it is still
+        to come and whose neighbours change, each with its (prev, next, flags) for the rest of the tick.
+
+        Their state of this tick went out with the old ring, and they may be waiting for a message of
+        the lost robot that never comes: it is lost to the plant, and not necessarily to them (each
+        process sees liveliness on its own links). The plant's ring is the one the barrier waits on,
+        so it tells them. Under ``rewire`` a side that changes is decoupled for this tick, as an agent
+        closing the ring over a lost neighbour itself does (:meth:`agents.core.AgentCore.neighbour_lost`):
+        the robot on the other side may have stepped this tick with the lost one. The flags carry
+        ``REWIRED`` (and ``FRESH`` for a robot that joined at this tick, whose first state this may be).
+        """
+        if self.done:
+            return {}
+        policy, sent, changed = self.spec.neighbour_policy, self.sent, {}
+        for i in sorted(self.live - self.received):
+            was = sent.get(i)
+            if was is None:
+                continue
+            prev, nxt, flags = ring_links(i=i, live=self.live, robots=self.robots, policy=policy)
+            if policy == "rewire":
+                flags |= ((was[2] & (PREV_DECOUPLE | NEXT_DECOUPLE)) | (PREV_DECOUPLE if prev != was[0] else 0)
+                          | (NEXT_DECOUPLE if nxt != was[1] else 0))
+            flags |= FRESH if i in self.fresh else 0
+            if (prev, nxt, flags) != (was[0], was[1], was[2] & ~REWIRED):
+                changed[i] = (prev, nxt, flags | REWIRED)
+        if changed:
+            self.sent = {**sent, **changed}  # a new dict: the published ring object stays as it was
+        return changed
+
+    def revised_states(self) -> list[StateMsg]:
+        """The current tick's state again for every robot :meth:`revise` names, with its new links."""
+        k = self.tick
+        q, v = self.q[k], self.v[k]
+        return [StateMsg(index=i, tick=k, q=q[i - 1], v=v[i - 1], prev=prev, next=nxt, flags=flags)
+                for i, (prev, nxt, flags) in self.revise().items()]
 
     def states(self) -> list[StateMsg]:
         """The state of every live robot at the current tick, with its neighbours (see :meth:`ring`)."""
@@ -195,3 +235,4 @@ class PlantCore:
         self.tick = k + 1
         self.received = set()
         self.fresh = set()
+        self.sent = {}  # the new tick's states are not out yet (held, parked): nothing to revise

@@ -22,8 +22,8 @@ from plant.loops import BarrierWatch, realtime_loop
 from plant.pacing import ReleaseGate
 from swarmcore.atomic import write_atomic
 from swarmcore.batchcodec import StateBatch, encode_frame
-from swarmcore.codec import (DecodeError, Go, decode_control, decode_go, decode_steer, encode_event, encode_progress,
-                             encode_tick, run_tag)
+from swarmcore.codec import (DecodeError, Go, decode_control, decode_go, decode_steer, encode, encode_event,
+                             encode_progress, encode_tick, run_tag)
 from swarmcore.errors import RunError
 from swarmcore.keys import Keys
 from swarmcore.liveliness import Member, Presence
@@ -107,7 +107,9 @@ class PlantShell:
         # link never holds up a state for that link (it is dropped at once, as it should be)
         courier_priority = zenoh.Priority.DATA_LOW
         self.hold_pub = session.declare_publisher(keys.hold(), congestion_control=block, priority=courier_priority)
-        self.nudge_pub = session.declare_publisher(keys.nudge(), congestion_control=block)
+        # a nudge is asked again every NUDGE_AFTER_S while the tick is stuck: dropped on a full queue rather
+        # than wait there, where it holds the lock every put on that link needs (a stuck peer's link)
+        self.nudge_pub = session.declare_publisher(keys.nudge(), congestion_control=drop)
         self.event_pub = session.declare_publisher(keys.event("plant"))
         self.frame_pub = (session.declare_publisher(keys.frame(), congestion_control=block, priority=courier_priority)
                           if spec.record else None)
@@ -184,6 +186,17 @@ class PlantShell:
             if core.done:
                 self.courier.put(self.frame_pub, encode_frame(core.frame(), tag=self.tag))  # the final state, tick K
         return items
+
+    def revise_states(self) -> list:
+        """A robot was lost in the middle of the tick (lock held): the current tick's state again to the
+        robots whose neighbours that changes (:meth:`PlantCore.revise`); a nudge re-sends these."""
+        revised = {msg.index: encode(msg, tag=self.tag) for msg in self.core.revised_states()}
+        if not revised:
+            return []
+        self.last_states = [(i, revised.get(i, data)) for i, data in self.last_states]
+        self.emit({"kind": "ring-revised", "tick": self.core.tick, "robots": sorted(revised),
+                   "live": sorted(self.core.live)})
+        return [(self.state_pubs[i], data) for i, data in revised.items()]
 
     def nudge(self, tick: int, missing: list[int]) -> None:
         """Re-send tick's states to the robots it waits for, and ask every agent to re-send its messages."""
@@ -283,7 +296,8 @@ class PlantShell:
                 self.emit({"kind": "lost", "robot": i, "tick": self.core.tick, "detected_by": "plant",
                            "how": "liveliness token gone"})
                 completes = self.core.lose(i)
-                items = self.advance() if completes and not self.realtime else []
+                if not self.realtime:
+                    items = self.advance() if completes else self.revise_states()
             elif i in self.core.live:  # its agent is done with the last tick: a normal end, an event of its own
                 self.emit({"kind": "finished", "robot": i, "tick": self.core.tick})
         self.send(items)

@@ -12,6 +12,8 @@ NEXT_HOLD = 2
 PREV_DECOUPLE = 4  # drop the coupling with the previous neighbour
 NEXT_DECOUPLE = 8
 FRESH = 16  # the agent (re)starts at this tick: fresh integral, no history
+REWIRED = 32  # the current tick's state again, with new neighbours: the plant closed the ring over robots
+# lost in the middle of the tick (docs/protocol.md)
 
 
 def ring_distance(*, frm: int, to: int, robots: int, forward: bool) -> int:

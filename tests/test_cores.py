@@ -13,7 +13,7 @@ from swarmcore.control import ReferenceSample
 from swarmcore.laws.base import LawError, LawOutput
 from swarmcore.laws.consensus import ConsensusLaw
 from swarmcore.laws.sync import SyncLaw
-from swarmcore.ring import FRESH, NEXT_DECOUPLE, NEXT_HOLD, PREV_DECOUPLE, PREV_HOLD
+from swarmcore.ring import FRESH, NEXT_DECOUPLE, NEXT_HOLD, PREV_DECOUPLE, PREV_HOLD, REWIRED
 from swarmcore.specs import PlantSpec
 
 LAW = SyncLaw(lam=20.0, k_r=100.0, k_eps=1.0, beta=0.5)
@@ -134,6 +134,46 @@ def test_a_neighbour_lost_mid_tick_closes_the_ring_over_it_at_once():
     assert any(e["kind"] == "rewired" and e["lost"] == 3 and e["to"] == 4 for e in core.events)
 
 
+def waiting_on_3(**extra) -> AgentCore:
+    """Robot 2 of 5 at tick 1, robot 1's message in, waiting for robot 3's."""
+    core = agent(robots=5, **extra)
+    step(core, 0, w_prev=0.3, w_next=-0.2)
+    core.on_state(state(1))
+    core.on_coupled(coupled(1, 1, 0.1))
+    assert core.try_control() is None and core.waiting_on() == {3}
+    return core
+
+
+def test_the_plants_revision_of_the_ring_mid_tick_is_what_closing_it_oneself_does():
+    """Robot 3 is lost to the plant, not to robot 2 (it still hears it): the plant's state of the tick
+    again, REWIRED, links robot 2 to 4 (decoupled for this tick), exactly as hearing 3 lost would."""
+    told, heard = waiting_on_3(), waiting_on_3()
+    assert told.on_revision(state(1, prev=1, nxt=4, flags=NEXT_DECOUPLE | REWIRED))
+    heard.neighbour_lost(3, {1, 2, 4, 5})
+    assert told.links == heard.links == (1, 4, NEXT_DECOUPLE)
+    assert told.try_control() == heard.try_control() and told.try_control() is None  # once
+    assert told.state == heard.state and told.last_control_tick == 1
+    assert [e for e in told.events if e["kind"] == "rewired"] == [e for e in heard.events if e["kind"] == "rewired"]
+    assert [(e["lost"], e["to"], e["tick"]) for e in told.events if e["kind"] == "rewired"] == [(3, 4, 1)]
+
+
+def test_a_revision_is_taken_only_for_the_tick_still_waited_on():
+    core = waiting_on_3()
+    assert not core.on_revision(state(1))  # the same state again (a nudge's re-send): not a revision
+    assert not core.on_revision(state(1, flags=REWIRED))  # a revision that changes nothing
+    assert not core.on_revision(state(0, prev=1, nxt=4, flags=NEXT_DECOUPLE | REWIRED))  # another tick
+    assert core.links == (1, 3, 0)
+    core.on_coupled(coupled(3, 1))
+    assert core.try_control().tick == 1
+    assert not core.on_revision(state(1, prev=1, nxt=4, flags=NEXT_DECOUPLE | REWIRED))  # controlled already
+    assert core.links == (1, 3, 0)
+    first = agent(robots=5)
+    step(first, 0)
+    # the tick's first state lost, its revision arrives: it is that tick's state (REWIRED is no link flag)
+    assert first.on_state(state(1, prev=1, nxt=4, flags=NEXT_DECOUPLE | REWIRED)) is not None
+    assert first.links == (1, 4, NEXT_DECOUPLE)
+
+
 def test_a_neighbour_lost_between_ticks_waits_for_the_plants_ring():
     core = agent(robots=4)
     step(core, 0)
@@ -216,6 +256,38 @@ def test_plant_ring_marks_lost_and_fresh_robots_for_one_tick():
     assert p.alive[1].all()
     p.fresh = set()
     assert p.ring()[3] == (2, 4, 0)
+
+
+def test_a_robot_lost_mid_tick_gets_its_waiting_neighbours_the_ring_closed_over_it():
+    """The plant loses robots 3, then 4, in the middle of tick 0 (robot 1's control is in): the robots
+    still owed a control whose neighbours change get the tick's state again, REWIRED, new sides
+    decoupled for this tick; the next tick's ring is the plain one."""
+    p = plant(n=5)
+    p.states()
+    p.on_control(control(1, 0))
+    p.lose(3)
+    assert p.revise() == {2: (1, 4, NEXT_DECOUPLE | REWIRED), 4: (2, 5, PREV_DECOUPLE | REWIRED)}
+    assert p.revise() == {}  # told already
+    p.on_control(control(5, 0))
+    p.lose(4)
+    (msg,) = p.revised_states()  # robot 5's control is in: only robot 2 is told again
+    assert (msg.index, msg.tick, msg.prev, msg.next, msg.flags) == (2, 0, 1, 5, NEXT_DECOUPLE | REWIRED)
+    assert msg.q.tolist() == p.q[0, 1].tolist()
+    assert p.on_control(control(2, 0))
+    p.step()
+    p.lose(1)  # before tick 1's states are out (a fault hold, a parked tick): nothing to revise
+    assert p.revise() == {}
+    assert p.ring() == {2: (5, 5, 0), 5: (2, 2, 0)}
+
+
+def test_a_revision_under_hold_flags_the_lost_side_and_keeps_fresh():
+    p = plant(n=4, neighbour_policy="hold")
+    p.tick = 1
+    p.live.discard(2)
+    p.join(2)  # robot 2 (re)joins at tick 1: its first state may be the revision
+    p.states()
+    p.lose(3)
+    assert p.revise() == {2: (1, 3, NEXT_HOLD | FRESH | REWIRED), 4: (3, 1, PREV_HOLD | REWIRED)}
 
 
 def test_frame_holds_the_controls_received_and_nothing_at_the_end():

@@ -192,6 +192,77 @@ def test_multihost_partition_rewire_and_rejoin(lab, tmp_path):
     assert any("lost" in t and "4" in t for t in recorded) and any("rejoined" in t for t in recorded)
 
 
+@needs_netns
+@pytest.mark.integration
+def test_multihost_split_view_a_robot_lost_to_the_plant_only_is_closed_over_and_taken_back(lab, tmp_path):
+    """A split view, as a lease lapse on a starved machine makes one: robot 3 (alone on h2) loses its
+    link to the plant (h0) and to nobody else; its neighbours 2 and 4 (h1) still hear it.
+
+    The swarm is paused, the h0-h2 route cut, the swarm resumed: the state of the paused tick never
+    reaches robot 3, so robots 2 and 4 wait for robot 3's coupled message of that tick; then the
+    h0-h2 connections are closed and the plant drops robot 3 in the middle of that tick. The plant's ring is what counts: 2 and 4
+    close the ring over robot 3 at that tick (the plant tells them), the run goes on, and robot 3
+    is taken back (fresh) once the link is mended. Before this was handled the barrier stalled
+    ("no control from robots [2, 4] within 5 s")."""
+    scenario = tmp_path / "s.toml"
+    scenario.write_text(small_scenario_text(robots=5, duration=5.0))
+    hosts = tmp_path / "hosts.toml"
+    # a lease longer than the cut takes to set up (two `swarm ctl` calls), so that only the closing ends it
+    hosts.write_text(lab.host_file(plant="h0", robots={"h1": "1-2,4-5", "h2": "3"}, lease_ms=3000))
+    out = tmp_path / "run"
+    proc = subprocess.Popen([*lab.exec_argv("h0"), sys.executable, "-m", "orchestrator", "run", str(scenario),
+                             "--hosts", str(hosts), "--out", str(out), "--startup-timeout", "60", "--pace", "1"],
+                            cwd=ROOT, stderr=subprocess.PIPE, text=True)
+
+    def ctl(command: str) -> None:
+        done = subprocess.run([*lab.exec_argv("h0"), sys.executable, "-m", "orchestrator", "ctl", str(out), command],
+                              cwd=ROOT, capture_output=True, text=True, timeout=60)
+        assert done.returncode == 0, done.stderr
+
+    stage, log = "running", []
+    try:
+        for line in proc.stderr:  # the orchestrator's progress and event lines drive the cut and the mend
+            log.append(line)
+            if stage == "running" and percent(line) >= 10:
+                ctl("pause")  # answered once the plant holds the next tick's states back
+                lab.blackhole("h0", "h2")
+                ctl("resume")  # that tick's states go out: robot 3's stays in a TCP buffer on the cut route
+                lab.sever("h0", "h2")  # ... and is gone with the connection; the plant drops robot 3
+                stage = "cut"
+            elif stage == "cut" and "kind=lost" in line and "robot=3" in line:
+                lab.mend("h0", "h2")
+                stage = "mended"
+        code = proc.wait(timeout=120)
+    finally:
+        lab.mend("h0", "h2")
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        proc.stderr.close()
+    story = "".join(log[-40:]) + _log_tails(out / "logs", ("plant", "agent-2", "agent-3", "agent-4"))
+    assert stage == "mended", story
+    assert code == 0, story
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "completed", story
+    events = summary["events"]
+    (lost,) = [e for e in events if e["kind"] == "lost"]
+    assert (lost["robot"], lost["detected_by"], lost["how"]) == (3, "plant", "liveliness token gone"), lost
+    # robots 2 and 4 closed the ring over robot 3 at the tick the plant lost it, in the middle of it
+    rewired = {e["robot"]: e for e in events if e["kind"] == "rewired"}
+    assert {r: (e["lost"], e["to"], e["tick"]) for r, e in rewired.items()} == \
+        {2: (3, 4, lost["tick"]), 4: (3, 2, lost["tick"])}, events
+    (back,) = [e for e in events if e["kind"] == "rejoined"]
+    assert back["robot"] == 3 and back["tick"] > lost["tick"], back
+    # (not from robot 3's own fresh-start event: an agent's events put while its link to the orchestrator is
+    # still down are lost, and robot 3 may be back at the plant before it is back at the orchestrator)
+    with np.load(out / "trace.npz") as trace:
+        controlled = trace["controlled"][:, 2]
+        assert not controlled[lost["tick"]:back["tick"]].any() and controlled[back["tick"]:-1].all()
+        assert trace["alive"][:, [0, 1, 3, 4]].all()  # nobody else was ever dropped
+    assert all(r["alive"] for r in summary["per_robot"]), summary["per_robot"]
+    assert summary["recording"]["missing_ticks"] == "", summary["recording"]
+
+
 def _log_tails(logs: Path, names: tuple[str, ...], lines: int = 15) -> str:
     """The last lines of some processes' logs, for a failure message (the run's own account)."""
     out = []

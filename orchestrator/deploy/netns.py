@@ -3,7 +3,8 @@
 Each host is a namespace with its own loopback and one interface (``eth0``,
 address 10.77.0.k/24) on a bridge that lives in a namespace of its own, so no
 address exists outside the lab. Cutting a host off is ``link down`` on its
-bridge port. Needs root (CAP_NET_ADMIN) and ``ip`` from iproute2; see
+bridge port; cutting one link between two hosts is a blackhole route on each side
+(:meth:`NetnsLab.sever`). Needs root (CAP_NET_ADMIN) and ``ip`` from iproute2; see
 :func:`unavailable`.
 
 Used by the multi-host tests and by ``swarm bench --multihost``.
@@ -107,6 +108,28 @@ class NetnsLab:
 
     def restore(self, host: str) -> None:
         self._ip("-n", self.bridge, "link", "set", f"p{self.hosts.index(host)}", "up")
+
+    def blackhole(self, a: str, b: str) -> None:
+        """Hosts ``a`` and ``b`` drop what they send each other (a blackhole route on each side) until
+        :meth:`mend`; both still reach every other host. Open connections between them stay open,
+        their data stuck in the kernel's buffers (:meth:`sever` closes them)."""
+        for here, there in ((a, b), (b, a)):
+            if subprocess.run(["ip", "-n", self.netns(here), "route", "show", f"{self.address(there)}/32"],
+                              capture_output=True, text=True).stdout.strip() == "":
+                self._ip("-n", self.netns(here), "route", "add", "blackhole", f"{self.address(there)}/32")
+
+    def sever(self, a: str, b: str) -> None:
+        """Cut the link between hosts ``a`` and ``b`` only, as a lapsed lease does: their connections
+        are closed (``ss -K``) and no new one opens (:meth:`blackhole`) until :meth:`mend`."""
+        self.blackhole(a, b)
+        for here, there in ((a, b), (b, a)):
+            subprocess.run([*self.exec_argv(here), "ss", "-K", "-t", "dst", self.address(there)], capture_output=True)
+
+    def mend(self, a: str, b: str) -> None:
+        """Undo :meth:`sever` (a link that is not severed is left as it is)."""
+        for here, there in ((a, b), (b, a)):
+            subprocess.run(["ip", "-n", self.netns(here), "route", "del", "blackhole", f"{self.address(there)}/32"],
+                           capture_output=True)
 
     def remove(self) -> None:
         """Delete every namespace made here (their veth links go with them)."""
