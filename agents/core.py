@@ -87,10 +87,11 @@ class AgentCore:
         return msg.tick == self.last_control_tick + 1 and msg.tick <= self.ticks
 
     def is_final(self, msg: StateMsg) -> bool:
-        """The plant's state at tick K, right after our control for K-1: the run is over."""
+        """The plant's state at tick K, right after our control for K-1 (or as a fresh start: a robot
+        taken back at the last tick boundary): the run is over."""
         if self.realtime:
             return msg.tick == self.ticks
-        return msg.tick == self.ticks and msg.tick == self.last_control_tick + 1
+        return msg.tick == self.ticks and (msg.tick == self.last_control_tick + 1 or bool(msg.flags & FRESH))
 
     def on_state(self, msg: StateMsg) -> CoupledMsg | None:
         """A new state from the plant: returns the coupled message to publish (None if stale or final)."""

@@ -30,6 +30,9 @@ from swarmcore.transport import Transport, direct, open_session
 log = logging.getLogger(__name__)
 AGENT_NICE_REALTIME = 10  # realtime clock: agents yield the CPU to the plant's timer
 STUCK_S = 1.0  # [s] waiting this long on a neighbour without a liveliness token: treat it as lost
+# queries for the orchestrator's token, in a row and each unanswered, after which an agent that has not
+# seen the orchestrator for the grace gives up (one query lost on a starved machine is no death)
+SUPERVISOR_QUERIES = 3
 ORCHESTRATOR: Member = ("orchestrator", None)
 
 
@@ -290,13 +293,17 @@ class AgentShell:
         """
         core, lock, presence = self.core, self.lock, self.presence
         supervisor_gone_at: float | None = None
+        unanswered = 0  # queries for the orchestrator's token in a row that nobody answered
         stuck_tick: int | None = None  # the tick this agent has been waiting on a neighbour at
         stuck_since = 0.0
         while not (self.done.is_set() or self.stop.is_set()):
             if supervisor_gone_at is not None and time.monotonic() - supervisor_gone_at > grace_s:
-                if not self.supervisor_alive():
-                    return True
-                supervisor_gone_at = None
+                if self.supervisor_alive():
+                    supervisor_gone_at, unanswered = None, 0
+                else:
+                    unanswered += 1
+                    if unanswered >= SUPERVISOR_QUERIES:
+                        return True
             try:
                 item = self.wake.get(timeout=0.2)
             except queue.Empty:
@@ -321,6 +328,7 @@ class AgentShell:
                 return False
             if isinstance(item, tuple) and item[0] == "supervisor":
                 supervisor_gone_at = None if item[1] else time.monotonic()
+                unanswered = 0
                 continue
             if isinstance(item, tuple) and item[0] in ("lost", "stuck"):
                 live = {j for role, j in presence.present if role == "agent"}

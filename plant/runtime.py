@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from plant.core import PlantCore
-from plant.loops import BarrierWatch, realtime_loop
+from plant.loops import NUDGE_AFTER_S, BarrierWatch, realtime_loop
 from plant.pacing import ReleaseGate
 from swarmcore.atomic import write_atomic
 from swarmcore.batchcodec import StateBatch, encode_frame
@@ -349,9 +349,41 @@ class PlantShell:
         self.put_progress(core.tick)
         if self.spec.record and core.done:
             wait_recorded(self.recorded, presence=self.presence, stop=stop, absent_s=RECORDER_ABSENT_S,
-                          timeout_s=RECORDED_WAIT_S, remind=partial(self.put_progress, core.tick),
+                          timeout_s=RECORDED_WAIT_S, remind=partial(self.remind, core.tick),
                           remind_period_s=progress_period_s)
+        if core.done:
+            self.see_agents_off(timeout_s=self.spec.tick_deadline_s)
         return failure
+
+    def remind(self, tick: int) -> None:
+        """After the last tick, while the recorder confirms: the last progress, and the final states again."""
+        self.put_progress(tick)
+        self.resend_final()
+
+    def agents_here(self) -> list[int]:
+        """The robots whose final state went out and whose agents still hold their tokens."""
+        return [i for i, _ in self.last_states if self.presence.has(("agent", i))]
+
+    def resend_final(self) -> None:
+        """The final state again to each agent still here: it leaves on that state, and the one put of it
+        is lost if the agent's link to the plant lapsed just then (it would wait until stopped, and an
+        agent stopped so, unfinished, can end a completed run as failed)."""
+        with self.lock:
+            here = set(self.agents_here())
+            items = [(self.state_pubs[i], data) for i, data in self.last_states if i in here]
+        self.sender.send(items)
+
+    def see_agents_off(self, *, timeout_s: float) -> None:
+        """After the last tick: until every agent that was sent the final state has left (or ``timeout_s``),
+        the final states again every NUDGE_AFTER_S to those still here. Also what keeps the session
+        open until they have them: states still queued in Zenoh are dropped by a close."""
+        deadline = time.monotonic() + timeout_s
+        while not self.stop.is_set() and self.agents_here() and time.monotonic() < deadline:
+            self.resend_final()
+            with self.presence.changed:  # an agent leaving wakes the wait; the timeout re-sends
+                self.presence.changed.wait(min(NUDGE_AFTER_S, max(0.0, deadline - time.monotonic())))
+        if self.agents_here():
+            log.warning("plant: agents %s did not finish within %g s of the last tick", self.agents_here(), timeout_s)
 
     def close(self, *, watchers: list) -> None:
         undeclare_all(listeners=[*self.listeners, *watchers], tokens=[self.alive], courier=self.courier,

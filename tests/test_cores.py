@@ -90,6 +90,8 @@ def test_is_final_only_right_after_the_last_control():
     assert core.is_final(state(2))
     rt = agent(ticks=2, realtime=True)
     assert rt.is_final(state(2)) and not rt.is_final(state(1))
+    back = agent(ticks=2)  # a robot taken back at the last tick boundary: its first state is the final one
+    assert back.is_final(state(2, flags=FRESH)) and not back.is_final(state(1, flags=FRESH))
 
 
 def test_a_fresh_start_resets_the_integral_and_forgets_older_messages():
