@@ -116,6 +116,20 @@ def _summaries_are_strict_json(request):
         load_strict_json(path)
 
 
+
+def pytest_configure(config) -> None:
+    """SIGINT back to Python's default if the suite was started with it ignored.
+
+    A shell without job control starts a background job (``bin/test &`` in a script, CI runners) with
+    SIGINT ignored, and every process started from it inherits that: a test's Ctrl-C (SIGINT) to a
+    ``swarm sweep`` or a ``rerun --save`` it started then did nothing (the sweep ran to its end, exit 0;
+    the viewer never exited). The tests send SIGINT as a terminal would; here it acts as in a terminal.
+    Runs in the main process and in each xdist worker."""
+    import signal
+
+    if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+
 #: The test files that take longest, slowest first (their serial wall times on the shared 2-core machine,
 #: loaded: sweep 130 s, hostile_secure 119, viewer 92, faults 63, ring 58, pacing 54, undeclared 52,
 #: stuck_links 51, inspect_report 46, misuse 43, chaos 43, recorder_loss 37, multihost 29, endings 29,

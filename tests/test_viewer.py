@@ -167,7 +167,12 @@ def test_connect_streams_everything_to_a_running_viewer(scenario, tmp_path, port
         assert VIEWER_WARNING not in recorder_log(result.out)
     finally:
         sink.send_signal(signal.SIGINT)
-        sink.wait(timeout=60)  # a generous deadline: on a loaded machine `rerun --save` once took over 15 s
+        try:
+            sink.wait(timeout=60)  # a generous deadline: on a loaded machine `rerun --save` once took over 15 s
+        finally:
+            if sink.poll() is None:  # failed: leave no viewer behind for the tests after this one
+                sink.kill()
+                sink.wait()
     assert_complete(result.out)
     assert_complete(result.out, recording=received)
 
