@@ -239,7 +239,7 @@ def test_request_and_command_rules():
         assert refused(command, doc(command="pause", ticks=0, seq=seq)) == ("schema", seq_text), seq
     assert command(doc(command="pause", ticks=0, seq=1)).seq == 1
     nonce_text = "schema: nonce must be 32 lower-case hex digits"
-    for nonce in (NONCE[:-1], NONCE + "0", NONCE.upper(), "g" + NONCE[1:], 5):
+    for nonce in (NONCE[:-1], NONCE + "0", NONCE.upper(), "g" + NONCE[1:], "X" + NONCE[1:], 5):
         assert refused(request, doc(command="pause", ticks=0, nonce=nonce)) == ("schema", nonce_text), nonce
     assert request(doc(command="pause", ticks=0, nonce="abcdef0123456789" * 2)).nonce == "abcdef0123456789" * 2
 
