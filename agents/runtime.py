@@ -331,7 +331,7 @@ class AgentShell:
                 unanswered = 0
                 continue
             if isinstance(item, tuple) and item[0] in ("lost", "stuck"):
-                live = {j for role, j in presence.present if role == "agent"}
+                live = presence.indices("agent")  # a copy: Zenoh's thread changes the set meanwhile
                 with lock:
                     if item[0] == "stuck":  # robots heard lost and not linked to since are not in the ring yet
                         live -= core.gone | {item[1]}

@@ -54,6 +54,12 @@ class Presence:
         with self.changed:
             return member in self.present
 
+    def indices(self, role: str) -> set[int]:
+        """The indices of the ``role`` members present now: a copy taken under the lock (Zenoh's thread
+        changes ``present`` while another thread reads it; iterating it unlocked can raise)."""
+        with self.changed:
+            return {j for r, j in self.present if r == role}
+
     def wait_for(self, members: set[Member], timeout: float, stop: threading.Event | None = None) -> set[Member]:
         """Block until every member is present (or timeout / stop); returns those still missing."""
         import time
