@@ -117,6 +117,27 @@ def _summaries_are_strict_json(request):
 
 
 
+@pytest.fixture(autouse=True)
+def _the_machine_to_itself(request, tmp_path_factory) -> Iterator[None]:
+    """A test marked ``loads_machine`` (it loads every core on purpose) runs while no other integration
+    test does: it takes a file lock shared by the session's xdist workers exclusively, every other
+    integration test takes it shared. Otherwise its load lands on whatever the other worker runs, and
+    that test then measures the load, not its subject (docs/testing.md)."""
+    if request.node.get_closest_marker("integration") is None:
+        yield
+        return
+    import fcntl
+
+    import os
+
+    base = tmp_path_factory.getbasetemp()  # under xdist, <session>/popen-gw<i>: its parent is the session's
+    root = base.parent if "PYTEST_XDIST_WORKER" in os.environ else base
+    mode = fcntl.LOCK_EX if request.node.get_closest_marker("loads_machine") else fcntl.LOCK_SH
+    with open(root / "machine.lock", "a+") as lock:
+        fcntl.flock(lock, mode)
+        yield
+
+
 def pytest_configure(config) -> None:
     """SIGINT back to Python's default if the suite was started with it ignored.
 

@@ -22,7 +22,11 @@ and counted in summary.json.
 from __future__ import annotations
 
 import json
+import os
+import signal
 import socket
+import subprocess
+import sys
 import ssl
 import threading
 from pathlib import Path
@@ -147,6 +151,26 @@ class Attack:
 
 @pytest.mark.parametrize("kind", ["plain-tcp", "tls-no-cert", "connection-flood", "event-flood"])
 def test_unauthenticated_attempts_cost_a_secure_run_nothing(tmp_path, kind, one_host):
+    attacked_run_changes_nothing(tmp_path, kind, one_host)
+
+
+@pytest.mark.open_bug  # on a starved machine under the flood, link opens time out (docs/testing.md, "Open bugs")
+@pytest.mark.loads_machine
+def test_a_connection_flood_on_a_starved_machine_costs_a_secure_run_nothing(tmp_path, one_host):
+    load = subprocess.Popen([sys.executable, "-m", "tests.load", "--pairs", "16", "--cpu", "4"],
+                            cwd=Path(__file__).resolve().parent.parent, stdout=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    assert load.stdout.readline().startswith("load:")
+    try:
+        attacked_run_changes_nothing(tmp_path, "connection-flood", one_host)
+    finally:
+        os.killpg(load.pid, signal.SIGTERM)
+        load.wait(timeout=30)
+        load.stdout.close()
+
+
+def attacked_run_changes_nothing(tmp_path: Path, kind: str, one_host) -> None:
+    """A recorded --secure run under attack ``kind`` completes, equal to its reference, its recording whole."""
     scenario = tmp_path / "s.toml"
     scenario.write_text(small_scenario_text(robots=ROBOTS, duration=2.0))
     hosts = tmp_path / "hosts.toml"
