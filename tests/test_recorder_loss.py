@@ -76,7 +76,9 @@ def test_a_recorder_stopped_past_its_lease_gets_the_frames_it_missed_again(swarm
 
     stopper = threading.Thread(target=work, daemon=True)
     stopper.start()
-    result = swarm.run(scenario)
+    # at 1 x real time the 8 s run outlasts the stop wherever it lands: unpaced, a quiet machine ran the
+    # rest of the run within the first lease of the stop, so nothing lapsed and nothing was re-sent
+    result = swarm.run(scenario, pace=1.0)
     stopper.join(timeout=5)
     assert not stopper.is_alive()
     assert result.summary["status"] == "completed", result.summary["warnings"]
