@@ -116,7 +116,6 @@ def _summaries_are_strict_json(request):
         load_strict_json(path)
 
 
-
 @pytest.fixture(autouse=True)
 def _the_machine_to_itself(request, tmp_path_factory) -> Iterator[None]:
     """A test marked ``loads_machine`` (it loads every core on purpose) runs while no other integration
@@ -127,7 +126,6 @@ def _the_machine_to_itself(request, tmp_path_factory) -> Iterator[None]:
         yield
         return
     import fcntl
-
     import os
 
     base = tmp_path_factory.getbasetemp()  # under xdist, <session>/popen-gw<i>: its parent is the session's
@@ -150,6 +148,7 @@ def pytest_configure(config) -> None:
 
     if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
         signal.signal(signal.SIGINT, signal.default_int_handler)
+
 
 #: The test files that take longest, slowest first (their serial wall times on the shared 2-core machine,
 #: loaded: sweep 130 s, hostile_secure 119, viewer 92, faults 63, ring 58, pacing 54, undeclared 52,

@@ -12,7 +12,11 @@ import argparse
 import ctypes
 import os
 import signal
+import subprocess
 import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
 
 MESSAGE = b"x" * 64  # bytes per ping
 PR_SET_PDEATHSIG = 1
@@ -64,6 +68,21 @@ def main(argv: list[str]) -> int:
     for pid in children:
         os.waitpid(pid, 0)
     return 0
+
+
+@contextmanager
+def machine_load(*, pairs: int = 16, cpu: int = 4) -> Iterator[None]:
+    """This load, as a program of its own (its own session), for the length of the ``with`` block."""
+    load = subprocess.Popen([sys.executable, "-m", "tests.load", "--pairs", str(pairs), "--cpu", str(cpu)],
+                            cwd=Path(__file__).resolve().parent.parent, stdout=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    try:
+        assert load.stdout.readline().startswith("load:")
+        yield
+    finally:
+        os.killpg(load.pid, signal.SIGTERM)
+        load.wait(timeout=30)
+        load.stdout.close()
 
 
 if __name__ == "__main__":

@@ -22,11 +22,7 @@ and counted in summary.json.
 from __future__ import annotations
 
 import json
-import os
-import signal
 import socket
-import subprocess
-import sys
 import ssl
 import threading
 from pathlib import Path
@@ -42,6 +38,7 @@ from swarmcore.keys import Keys
 from swarmcore.scenario import load_scenario
 from swarmcore.seal import SECRET_FILE, RunSecret, Seal, secret_from
 from tests.conftest import load_strict_json, small_scenario_text
+from tests.load import machine_load
 
 pytestmark = pytest.mark.integration
 ROBOTS = 5
@@ -157,16 +154,8 @@ def test_unauthenticated_attempts_cost_a_secure_run_nothing(tmp_path, kind, one_
 @pytest.mark.open_bug  # on a starved machine under the flood, link opens time out (docs/testing.md, "Open bugs")
 @pytest.mark.loads_machine
 def test_a_connection_flood_on_a_starved_machine_costs_a_secure_run_nothing(tmp_path, one_host):
-    load = subprocess.Popen([sys.executable, "-m", "tests.load", "--pairs", "16", "--cpu", "4"],
-                            cwd=Path(__file__).resolve().parent.parent, stdout=subprocess.PIPE, text=True,
-                            start_new_session=True)
-    assert load.stdout.readline().startswith("load:")
-    try:
+    with machine_load(pairs=16, cpu=4):
         attacked_run_changes_nothing(tmp_path, "connection-flood", one_host)
-    finally:
-        os.killpg(load.pid, signal.SIGTERM)
-        load.wait(timeout=30)
-        load.stdout.close()
 
 
 def attacked_run_changes_nothing(tmp_path: Path, kind: str, one_host) -> None:

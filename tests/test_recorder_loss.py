@@ -6,14 +6,12 @@ from __future__ import annotations
 
 import os
 import signal
-import subprocess
-import sys
 import threading
 import time
 
 import pytest
 
-from tests.conftest import ROOT
+from tests.load import machine_load
 from tests.procs import children_of, cmdline, wait_until
 from tests.test_faults import assert_recording_complete
 
@@ -95,15 +93,8 @@ def test_a_starved_machine_slows_the_run_but_every_frame_is_recorded(swarm):
     quiet = swarm.run(scenario, name="quiet")
     # 16 pairs of processes ping-ponging over pipes and 4 busy loops (tests/load.py: stress-ng's
     # --pipe 16 --cpu 4, with nothing to install)
-    load = subprocess.Popen([sys.executable, "-m", "tests.load", "--pairs", "16", "--cpu", "4"], cwd=ROOT,
-                            stdout=subprocess.PIPE, text=True, start_new_session=True)
-    assert load.stdout.readline().startswith("load:")
-    try:
+    with machine_load(pairs=16, cpu=4):
         loaded = swarm.run(scenario, name="loaded")
-    finally:
-        os.killpg(load.pid, signal.SIGTERM)
-        load.wait(timeout=30)
-        load.stdout.close()
     # slower, as a rule, but not a thing to assert: on a shared host the quiet run is not always the faster
     # (once 461 ticks/s quiet, 641 loaded: the load is one session, and the kernel shares the CPU by session)
     assert loaded.summary["status"] == "completed", loaded.summary["warnings"]

@@ -21,7 +21,11 @@ HERE = __name__  # the laws below are named "<HERE>:Name", as plugins are
 
 @dataclass(frozen=True, slots=True)
 class Spring(Law):
-    """tau = -q: a control that depends on nothing but the robot's own position."""
+    """tau = -q: a control that depends on nothing but the robot's own position.
+
+    The laws below change only the reference's call, which steps every robot at once (arrays, through
+    :meth:`array_tau`); the probe before the run calls with one robot's floats and gets -q.
+    """
 
     name = "spring"
     published = 1
@@ -31,18 +35,22 @@ class Spring(Law):
         return (q,), q
 
     def control(self, *, ref, q, v, local, prev, next, state, dt):
-        zero = np.zeros_like(q) if np.ndim(q) else 0.0
-        return LawOutput(tau=-q, state=(), sync_error=zero, coupled_error=zero, link_prev=(), link_next=())
+        if not np.ndim(q):
+            return LawOutput(tau=-q, state=(), sync_error=0.0, coupled_error=0.0, link_prev=(), link_next=())
+        zero = np.zeros_like(q)
+        return LawOutput(tau=self.array_tau(q), state=(), sync_error=zero, coupled_error=zero, link_prev=(),
+                         link_next=())
+
+    def array_tau(self, q):
+        return -q
 
 
 @dataclass(frozen=True, slots=True)
 class Raising(Spring):
     name = "raising"
 
-    def control(self, *, ref, q, v, local, prev, next, state, dt):
-        if np.ndim(q):  # the reference's call (every robot at once); the probe before the run passes
-            raise ArithmeticError("no control here")
-        return Spring.control(self, ref=ref, q=q, v=v, local=local, prev=prev, next=next, state=state, dt=dt)
+    def array_tau(self, q):
+        raise ArithmeticError("no control here")
 
 
 @dataclass(frozen=True, slots=True)
@@ -51,11 +59,8 @@ class NanLeft(Spring):
 
     name = "nan-left"
 
-    def control(self, *, ref, q, v, local, prev, next, state, dt):
-        out = Spring.control(self, ref=ref, q=q, v=v, local=local, prev=prev, next=next, state=state, dt=dt)
-        if np.ndim(q):
-            return out._replace(tau=np.where(q < -3.0, np.nan, out.tau))
-        return out
+    def array_tau(self, q):
+        return np.where(q < -3.0, np.nan, -q)
 
 
 @dataclass(frozen=True, slots=True)
@@ -64,12 +69,8 @@ class Blowup(Spring):
 
     name = "blowup"
 
-    def control(self, *, ref, q, v, local, prev, next, state, dt):
-        out = Spring.control(self, ref=ref, q=q, v=v, local=local, prev=prev, next=next, state=state, dt=dt)
-        if np.ndim(q):
-            nan_here = (q < -3.0) & np.isinf(q).any()
-            return out._replace(tau=np.where(q > 3.0, np.inf, np.where(nan_here, np.nan, out.tau)))
-        return out
+    def array_tau(self, q):
+        return np.where(q > 3.0, np.inf, np.where((q < -3.0) & np.isinf(q).any(), np.nan, -q))
 
 
 def scenario(law: str, robots: int = 4):

@@ -81,6 +81,13 @@ def _hold(address: str, port: int) -> socket.socket | None:
     return s
 
 
+def _release(sockets: list[socket.socket]) -> None:
+    """Close ``sockets`` and empty the list."""
+    for s in sockets:
+        s.close()
+    sockets.clear()
+
+
 def reserve_ports(count: int, *, consecutive: bool = False, address: str = "127.0.0.1",
                   rng: random.Random | None = None) -> PortReservation:
     """``count`` distinct ports on ``address`` outside the ephemeral range, held until the reservation is closed.
@@ -99,30 +106,23 @@ def reserve_ports(count: int, *, consecutive: bool = False, address: str = "127.
     """
     candidates = candidate_ports()
     start = (rng or random.SystemRandom()).randrange(len(candidates)) if candidates else 0
-    held: list[socket.socket] = []
+    held: list[socket.socket] = []  # the run of ports held so far; closed unless handed to the reservation
     try:
         for k in range(len(candidates)):
             port = candidates[(start + k) % len(candidates)]
             if consecutive and held and port != held[-1].getsockname()[1] + 1:
-                for s in held:  # the run of ports was broken (the range's end, a wrap): start a new one
-                    s.close()
-                held = []
+                _release(held)  # the run of ports was broken (the range's end, a wrap): start a new one
             s = _hold(address, port)
             if s is None:
                 if consecutive:
-                    for s in held:
-                        s.close()
-                    held = []
+                    _release(held)
                 continue
             held.append(s)
             if len(held) == count:
-                return PortReservation(held)
-    except BaseException:
-        for s in held:
-            s.close()
-        raise
-    for s in held:
-        s.close()
+                reservation, held = PortReservation(held), []
+                return reservation
+    finally:
+        _release(held)
     low, high = ephemeral_range()
     raise RunError(f"no {count} free{' consecutive' if consecutive else ''} ports on {address} outside the "
                    f"ephemeral range {low}-{high} (from {LOWEST_PORT} to {HIGHEST_PORT})")
