@@ -156,14 +156,23 @@ def pytest_configure(config) -> None:
 #: security 24; the rest under 20 s each). `bin/test`'s two workers take whole files in collection order,
 #: so these go first and the short files fill the end: no long file is left running alone while the
 #: other worker idles (docs/testing.md, "Suite time"). Only the order changes, never what runs.
-SLOWEST_FIRST = ("test_sweep.py", "test_hostile_secure.py", "test_viewer.py", "test_faults.py", "test_ring.py",
+#:
+#: One exception comes first of all: the file holding the ``loads_machine`` test (it runs first in its
+#: file), followed by the slowest files of tests that start no processes (BESIDE_THE_LOAD). While that
+#: test holds the machine to itself, the other worker's integration tests would wait for it (about a
+#: minute, loaded); these files have none, so that worker runs them meanwhile instead of waiting.
+LOADS_THE_MACHINE = ("test_recorder_loss.py",)
+BESIDE_THE_LOAD = ("test_ring.py", "test_overrides.py", "test_inprocess.py", "test_laws.py", "test_independent.py",
+                   "test_reference.py", "test_cli.py")
+SLOWEST_FIRST = (*LOADS_THE_MACHINE, *BESIDE_THE_LOAD,
+                 "test_sweep.py", "test_hostile_secure.py", "test_viewer.py", "test_faults.py",
                  "test_pacing.py", "test_undeclared.py", "test_stuck_links.py", "test_inspect_report.py",
-                 "test_misuse.py", "test_chaos.py", "test_recorder_loss.py", "test_multihost.py", "test_endings.py",
+                 "test_misuse.py", "test_chaos.py", "test_multihost.py", "test_endings.py",
                  "test_security.py", "test_distributed.py", "test_laws_distributed.py", "test_docs_examples.py")
 
 
 def pytest_collection_modifyitems(items: list) -> None:
-    """The files of SLOWEST_FIRST first, in that order; every other file after them, and every file's own
-    tests, in the order collected (a stable sort)."""
+    """The files of SLOWEST_FIRST first, in that order; every other file after them. Within a file, its
+    ``loads_machine`` tests first, then the rest in the order collected (a stable sort)."""
     rank = {name: k for k, name in enumerate(SLOWEST_FIRST)}
-    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
+    items.sort(key=lambda item: (rank.get(item.path.name, len(rank)), item.get_closest_marker("loads_machine") is None))

@@ -3,9 +3,11 @@ that looks like a finished run."""
 
 from __future__ import annotations
 
+import logging
 import socket
 import subprocess
 import sys
+from dataclasses import dataclass
 
 import pytest
 
@@ -25,6 +27,36 @@ def scenario_with(tmp_path, old: str, new: str) -> str:
 def swarm(*args, cwd=ROOT, timeout=60):
     return subprocess.run([sys.executable, "-m", "orchestrator.cli", *map(str, args)], capture_output=True,
                           text=True, cwd=cwd, timeout=timeout)
+
+
+@dataclass(frozen=True)
+class Ended:
+    """What a command left: its exit status and its standard error."""
+
+    returncode: int
+    stderr: str
+
+
+def swarm_here(capfd, *args) -> Ended:
+    """``swarm ARGS`` through its entry point in this process (``orchestrator.cli.main``, the function a
+    ``python -m orchestrator.cli`` process exits with): the checks a user's mistake meets, without a new
+    interpreter per case. Logging is set up by the command as in a process of its own (the root logger
+    without pytest's handlers), so a stray log line shows in standard error as it would there."""
+    from orchestrator.cli import main
+
+    capfd.readouterr()
+    root = logging.getLogger()
+    handlers, level = root.handlers[:], root.level
+    root.handlers[:] = []
+    try:
+        status = main([str(a) for a in args])
+    except SystemExit as exc:  # argparse's own refusals exit here, as in a process
+        status = exc.code
+    finally:
+        logging.captureWarnings(False)
+        root.handlers[:] = handlers
+        root.setLevel(level)
+    return Ended(returncode=status, stderr=capfd.readouterr().err)
 
 
 FILES = [  # (old, new, what the message must name)
@@ -50,10 +82,17 @@ FILES = [  # (old, new, what the message must name)
 
 
 @pytest.mark.parametrize("old,new,needle", FILES, ids=[f[2][:30] for f in FILES])
-def test_broken_scenario_files(tmp_path, old, new, needle):
+def test_broken_scenario_files(tmp_path, capfd, old, new, needle):
     out = tmp_path / "run"
-    r = swarm("run", scenario_with(tmp_path, old, new), "--out", out)
+    r = swarm_here(capfd, "run", scenario_with(tmp_path, old, new), "--out", out)
     assert_one_line_error(r, needle)
+    assert not out.exists()
+
+
+def test_a_broken_scenario_file_exits_2_from_a_process_of_its_own(tmp_path):
+    out = tmp_path / "run"
+    r = swarm("run", scenario_with(tmp_path, "[swarm]", "[swarm\n"), "--out", out)
+    assert_one_line_error(r, "not valid TOML")
     assert not out.exists()
 
 
@@ -73,7 +112,15 @@ def busy_port():
     s.close()
 
 
-def test_command_lines(tmp_path, busy_port):
+#: Cases of test_command_lines that run as a process of their own (``python -m orchestrator.cli``), not
+#: through the entry point in the test's process: the one that gets as far as opening a Zenoh session
+#: (the process's signal handlers and parent-death signal are set by then), and one of each other program,
+#: for the exit status and the one line as a user's shell sees them.
+REAL_PROCESS = ("no such scenario file", "cannot open a Zenoh session",
+                "no run secret: the orchestrator passes it in SWARM_RUN_SECRET", "not a directory", "missing.rrd")
+
+
+def test_command_lines(tmp_path, capfd, busy_port):
     good = scenario_with(tmp_path, "seed = 3", "seed = 3")
     not_a_run = tmp_path / "notes"
     not_a_run.mkdir()
@@ -125,8 +172,9 @@ def test_command_lines(tmp_path, busy_port):
         (["bench", "--sizes", "five"], "--sizes 'five': must be comma-separated integers"),
         (["compare", good, "--policies", "--out", tmp_path / "c1"], "--policies needs a scenario with [[faults]]"),
     ]
+    assert all(any(needle == real for _, needle in cases) for real in REAL_PROCESS)
     for args, needle in cases:
-        r = swarm(*args)
+        r = swarm(*args) if needle in REAL_PROCESS else swarm_here(capfd, *args)
         assert_one_line_error(r, needle)
     assert (not_a_run / "keep.txt").read_text() == "mine"
     assert not any((tmp_path / f"r{k}").exists() for k in range(1, 12))
@@ -138,9 +186,12 @@ def test_agent_index_out_of_range_is_refused_by_the_running_orchestrator(tmp_pat
 
     scenario = tmp_path / "long.toml"
     scenario.write_text(small_scenario_text(robots=3, duration=30.0))
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
+    from orchestrator.deploy.ports import reserve_ports
+
+    # a port below the kernel's ephemeral range (docs/testing.md, "Two workers"), freed for the run's own
+    # --port check, which binds it plainly; another run's search skips it only while it is held
+    with reserve_ports(1) as reserved:
+        port = reserved.ports[0]
     run = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "run", str(scenario), "--out", str(tmp_path / "run"),
                             "--port", str(port), "--no-progress", "--no-record"], cwd=ROOT, stdout=subprocess.PIPE,
                            stderr=subprocess.PIPE, text=True)

@@ -9,8 +9,10 @@ import signal
 import threading
 import time
 
+import numpy as np
 import pytest
 
+from experiments.reference import run_reference
 from tests.load import machine_load
 from tests.procs import children_of, cmdline, wait_until
 from tests.test_faults import assert_recording_complete
@@ -90,7 +92,7 @@ def test_a_recorder_stopped_past_its_lease_gets_the_frames_it_missed_again(swarm
 def test_a_starved_machine_slows_the_run_but_every_frame_is_recorded(swarm):
     scenario = swarm.scenario({"swarm": {"robots": 5, "dt": 0.005, "duration": 2.0, "seed": 3},
                                "formation": {"angle_offset": 9.0}, "initial": {"position_noise": 0.05}})
-    quiet = swarm.run(scenario, name="quiet")
+    quiet = run_reference(scenario)  # the run without the load: a distributed run equals it bit for bit
     # 16 pairs of processes ping-ponging over pipes and 4 busy loops (tests/load.py: stress-ng's
     # --pipe 16 --cpu 4, with nothing to install)
     with machine_load(pairs=16, cpu=4):
@@ -107,6 +109,10 @@ def test_a_starved_machine_slows_the_run_but_every_frame_is_recorded(swarm):
     losses = [(e["kind"], e.get("robot"), e.get("tick")) for e in loaded.events
               if e["kind"] in ("lost", "rejoined", "rewired", "rejoined-link", "fresh-start")]
     if not losses:  # lock-step: the same run, only slower
-        assert loaded.summary["per_robot"] == quiet.summary["per_robot"]
+        assert np.array_equal(loaded.trajectory.q, quiet.trajectory.q)
+        assert [{key: row[key] for key in ref} for row, ref in zip(loaded.summary["per_robot"],
+                                                               quiet.summary["per_robot"], strict=True)] \
+            == quiet.summary["per_robot"]  # exactly, not to a tolerance
+        assert all(loaded.alive)
     else:
         assert all(loaded.alive), losses
