@@ -11,13 +11,16 @@ A law is element-wise, so the agent calls it once per axis with plain floats:
 the same IEEE operations as the vectorised reference (the results are
 bit-identical), at a fraction of numpy's per-call cost on 2-vectors.
 
-Lost neighbours (docs/faults.md): under ``rewire`` the ring closes over a dead
-robot, and the agent gives back every share of its state that went through a
-link with a robot now lost (the law's ``link_prev``/``link_next``; the paper's
-law: :func:`swarmcore.control.integral_link_shares`), so that the integrals of
-the survivors sum to zero again (the invariant behind eq. 19), for any set of
-lost robots; under ``hold`` a dead side keeps its last values; under
-``decouple`` it is dropped (the neighbour's values are replaced by the robot's own).
+Lost neighbours (docs/faults.md): the plant's ring, in its state messages,
+decides who the neighbours are; an agent's own view of liveliness changes
+nothing. Under ``rewire`` the ring closes over a dead robot, and whenever the
+plant's ring ends a link, the agent gives back every share of its state that
+went through it (the law's ``link_prev``/``link_next``; the paper's law:
+:func:`swarmcore.control.integral_link_shares`), as the robot at its other end
+does, so that the integrals of the live robots sum to zero (the invariant
+behind eq. 19), for any set of lost robots; under ``hold`` a dead side keeps its
+last values; under ``decouple`` it is dropped (the neighbour's values are
+replaced by the robot's own).
 """
 
 from __future__ import annotations
@@ -28,8 +31,7 @@ import operator
 from swarmcore.codec import ControlMsg, CoupledMsg, StateMsg
 from swarmcore.keys import ring_neighbours
 from swarmcore.laws.base import NEXT, PREV, Law, LawError, LawOutput
-from swarmcore.ring import (FRESH, NEXT_DECOUPLE, NEXT_HOLD, PREV_DECOUPLE, PREV_HOLD, REWIRED, ring_distance,
-                           ring_links)
+from swarmcore.ring import FRESH, NEXT_DECOUPLE, NEXT_HOLD, PREV_DECOUPLE, PREV_HOLD, REWIRED, ring_distance
 from swarmcore.trajectory import Samples
 
 AXES = (0, 1)
@@ -59,11 +61,10 @@ class AgentCore:
         self.v: tuple[float, float] = (0.0, 0.0)
         self.own: tuple[tuple, tuple] | None = None  # per axis: (published values, the law's local data)
         self.heard: dict[int, dict[int, CoupledMsg]] = {}
-        # per robot j, per axis: the part of our state stepped through links with j (the law's link shares),
-        # since j's current process joined; given back when j is lost
+        # per ring neighbour j, per axis: the part of our state stepped through the link with j (the law's
+        # link shares) since the plant's ring linked us; given back when the plant's ring ends that link
         self.link_shares: dict[int, list[tuple]] = {}
-        self.gone: set[int] = set()  # robots heard lost (liveliness) and not linked to since
-        self.released: dict[int, list[tuple]] = {}  # given back for a lost neighbour, until the rewire over it
+        self.gone: set[int] = set()  # robots heard lost (liveliness) and not heard or linked to since
         self.last_control_tick = -1
         self.events: list[dict] = []  # reactions worth an event, drained by the shell
 
@@ -153,32 +154,21 @@ class AgentCore:
                 del history[min(history)]
         return True
 
-    def neighbour_lost(self, j: int, live: set[int]) -> None:
-        """Robot j's agent is gone (liveliness): give back its links' shares; close the ring over it now
-        if this agent is waiting on it.
+    def neighbour_lost(self, j: int) -> None:
+        """Robot j's agent is gone from this agent's view (its liveliness token went): noted, nothing more.
 
-        Closing the ring in the middle of a tick, the new side is decoupled for this tick: the robot
-        there may have stepped this tick with j, so neither end steps through the new link before the next.
+        Who is lost is the plant's to decide (its barrier and its ring): a link between two agents can
+        lapse while the plant keeps both ends (a lease lapse on a starved machine, a cut route), and
+        then j still steps with its shares of our links. So the ring, the integral shares given back and
+        their events follow the plant's state messages only (:meth:`set_links`). An agent waiting on j
+        goes on when j's message arrives after all (j re-sends it when the link is back), or when the
+        plant, having lost j too, sends the tick's state again with the ring closed over j
+        (:meth:`on_revision`).
         """
         self.gone.add(j)
-        prev, nxt, _ = self.links
-        taken = self._give_back(j)
-        if j not in (prev, nxt) and any(map(any, taken)):  # an old link's shares (a robot rejoined between us since)
-            self.events.append({"kind": "released", "robot": self.index, "lost": j, "tick": self.tick,
-                                "absorbed": _flat(taken)})
-        elif any(map(any, taken)):
-            self.released[j] = taken  # reported with the rewire over j
-        waiting = self.tick is not None and self.last_control_tick < self.tick
-        if j not in (prev, nxt) or not waiting:
-            return  # not stuck on j: the plant's next state brings the new ring
-        new_prev, new_next, new_flags = ring_links(i=self.index, live=live | {self.index}, robots=self.robots,
-                                                   policy=self.policy)
-        if self.policy == "rewire":
-            new_flags |= (PREV_DECOUPLE if new_prev != prev else 0) | (NEXT_DECOUPLE if new_next != nxt else 0)
-        self.set_links(new_prev, new_next, new_flags)
 
     def _give_back(self, j: int) -> list[tuple]:
-        """Take out of our state (at the next step) what went through links with robot j (rewire only)."""
+        """Take out of our state (at the next step) what went through the link with robot j (rewire only)."""
         shares = self.link_shares.pop(j, None)
         if shares is None or self.policy != "rewire" or not self.absorb_lost_integral:
             return self.zero
@@ -188,7 +178,14 @@ class AgentCore:
         return taken
 
     def set_links(self, prev: int, nxt: int, flags: int) -> None:
-        """Take the ring neighbours for this tick; on a rewire over lost robots, give back their links' shares."""
+        """Take the plant's ring neighbours for this tick; a link it ended gives back its shares.
+
+        Whatever ended the link with the robot that was on a side (the ring closed over it: lost; or a
+        robot joined between us), the robot at its other end sees the same ring at the same tick, or is
+        lost with its integral: both ends give back their shares of it, so the integrals keep summing to
+        zero, and no share is ever kept for a robot that is no longer a neighbour. Each give-back is an
+        event of this tick: ``rewired`` when the ring closed over the old neighbour, else ``rejoined-link``.
+        """
         old_prev, old_next, _ = self.links
         self.links = (prev, nxt, flags)
         if prev == old_prev and nxt == old_next:  # every tick but a rewire's
@@ -197,23 +194,27 @@ class AgentCore:
             if old == new:
                 continue
             self.gone.discard(new)
-            forward = side == NEXT
-            farther = (ring_distance(frm=self.index, to=new, robots=self.robots, forward=forward)
-                       > ring_distance(frm=self.index, to=old, robots=self.robots, forward=forward))
-            if old != self.index and (farther or old in self.gone):  # a link to itself closed over nobody
-                given, released = self._give_back(old), self.released.pop(old, self.zero)
-                taken = [tuple(x + y for x, y in zip(given[a], released[a])) for a in AXES]
-                self.events.append({"kind": "rewired", "robot": self.index, "lost": old, "to": new,
-                                    "tick": self.tick, "absorbed": _flat(taken)})
-            else:
+            if old == self.index:  # a link to itself closed over nobody
                 self.events.append({"kind": "rejoined-link", "robot": self.index, "to": new, "tick": self.tick})
+                continue
+            forward = side == NEXT
+            farther = new == self.index or (  # a ring closed on this robot alone: all the way round
+                ring_distance(frm=self.index, to=new, robots=self.robots, forward=forward)
+                > ring_distance(frm=self.index, to=old, robots=self.robots, forward=forward))
+            taken = _flat(self._give_back(old))
+            if farther:
+                self.events.append({"kind": "rewired", "robot": self.index, "lost": old, "to": new,
+                                    "tick": self.tick, "absorbed": taken})
+            else:
+                self.events.append({"kind": "rejoined-link", "robot": self.index, "to": new, "from": old,
+                                    "tick": self.tick, "absorbed": taken})
 
     def _restart(self, tick: int) -> None:
         self.state, self.absorb = [self.law.initial_state() for _ in AXES], None
         for history in self.heard.values():  # neighbours may already have sent this very tick
             for old in [t for t in history if t < tick]:
                 del history[old]
-        self.link_shares, self.released = {}, {}
+        self.link_shares = {}
         self.own, self.tick = None, None
         self.last_control_tick = tick - 1
         self.events.append({"kind": "fresh-start", "robot": self.index, "tick": tick})

@@ -29,7 +29,7 @@ from swarmcore.transport import Transport, direct, open_session
 
 log = logging.getLogger(__name__)
 AGENT_NICE_REALTIME = 10  # realtime clock: agents yield the CPU to the plant's timer
-STUCK_S = 1.0  # [s] waiting this long on a neighbour without a liveliness token: treat it as lost
+STUCK_S = 1.0  # [s] waiting this long on a neighbour without a liveliness token: say so in the log
 # queries for the orchestrator's token, in a row and each unanswered, after which an agent that has not
 # seen the orchestrator for the grace gives up (one query lost on a starved machine is no death)
 SUPERVISOR_QUERIES = 3
@@ -296,6 +296,7 @@ class AgentShell:
         unanswered = 0  # queries for the orchestrator's token in a row that nobody answered
         stuck_tick: int | None = None  # the tick this agent has been waiting on a neighbour at
         stuck_since = 0.0
+        warned_tick: int | None = None  # the last tick a wait on an unseen neighbour was logged at
         while not (self.done.is_set() or self.stop.is_set()):
             if supervisor_gone_at is not None and time.monotonic() - supervisor_gone_at > grace_s:
                 if self.supervisor_alive():
@@ -307,22 +308,20 @@ class AgentShell:
             try:
                 item = self.wake.get(timeout=0.2)
             except queue.Empty:
-                # stuck a while on a neighbour that is gone? (its loss was heard before this tick's state,
-                # which the plant sent while it still counted that robot in). Not at once: just after a
-                # network comes back, tokens arrive a little after the data.
+                # stuck a while on a neighbour this agent does not see? Only the plant's ring closes over it
+                # (AgentCore.neighbour_lost): until its message comes, or the plant's revision, say so once
                 with lock:
-                    stuck, tick = core.waiting_on(), core.tick
+                    stuck, tick, heard_lost = core.waiting_on(), core.tick, set(core.gone)
                 now = time.monotonic()
                 if not stuck or tick != stuck_tick:
                     stuck_tick, stuck_since = (tick if stuck else None), now
-                elif now - stuck_since > STUCK_S:
-                    with lock:
-                        heard_lost = set(core.gone)
-                    for j in stuck:
-                        # gone, or heard lost and back already (restarted) but not in the plant's ring:
-                        # the plant links us to a returning robot itself, at a tick boundary
-                        if j in heard_lost or not presence.has(("agent", j)):
-                            self.wake.put(("stuck", j))
+                elif now - stuck_since > STUCK_S and tick != warned_tick:
+                    unseen = sorted(j for j in stuck if j in heard_lost or not presence.has(("agent", j)))
+                    if unseen:
+                        warned_tick = tick
+                        log.warning("agent %d: tick %s has waited %.1f s on robots %s, gone from this agent's view: "
+                                    "waiting for their messages, or for the plant's ring closed over them",
+                                    self.index, tick, now - stuck_since, unseen)
                 continue
             if item == "failed":
                 return False
@@ -330,16 +329,12 @@ class AgentShell:
                 supervisor_gone_at = None if item[1] else time.monotonic()
                 unanswered = 0
                 continue
-            if isinstance(item, tuple) and item[0] in ("lost", "stuck"):
-                live = presence.indices("agent")  # a copy: Zenoh's thread changes the set meanwhile
+            if isinstance(item, tuple) and item[0] == "lost":
                 with lock:
-                    if item[0] == "stuck":  # robots heard lost and not linked to since are not in the ring yet
-                        live -= core.gone | {item[1]}
-                    core.neighbour_lost(item[1], live)
-                    if core.tick is not None:
-                        self.follow()
-                    items = self.outbox(None, core.try_control())
-                self.sender.send(items)
+                    core.neighbour_lost(item[1])
+                    tick = core.tick
+                log.info("agent %d: robot %d's agent is gone from this agent's view at tick %s (the plant's ring "
+                         "decides whether it is lost)", self.index, item[1], tick)
             with lock:
                 events, core.events = core.events, []
             for event in events:

@@ -77,6 +77,7 @@ class _Bus:
     filters: dict[int, ReceiveFilter] = field(default_factory=dict)  # each agent's receive filter
     frozen: set[int] = field(default_factory=set)
     coupled: dict[int, CoupledMsg] = field(default_factory=dict)  # each robot's newest coupled message
+    pending: set[int] = field(default_factory=set)  # back, and joining at a later tick boundary (PlantCore.join)
     events: list[dict] = field(default_factory=list)
     effective: list[dict] = field(default_factory=list)
     rejected: int = 0
@@ -100,16 +101,23 @@ class _Bus:
     def hearing(self) -> dict[int, AgentCore]:
         return {i: core for i, core in self.agents.items() if i not in self.frozen}
 
+    def controlling(self) -> dict[int, AgentCore]:
+        """The hearing robots the plant counts in (a robot back but not yet taken back waits)."""
+        return {i: core for i, core in self.hearing().items() if i in self.plant.live}
+
     def lose(self, j: int, *, tick: int) -> None:
-        """Robot j's controller is gone: the plant and every listening agent are told (liveliness)."""
+        """Robot j's controller is gone: the plant and every listening agent are told (liveliness); the
+        plant sends the tick's state again, with the ring closed over j, to the robots still owing a
+        control whose neighbours that changes (as the plant process does)."""
         if j in self.plant.live:
             self.events.append({"kind": "lost", "robot": j, "tick": tick})
         self.plant.lose(j)
         hearing = self.hearing()
-        for i, core in hearing.items():
-            core.neighbour_lost(j, set(hearing))
-            if core.tick is not None:
-                self.follow(i)
+        for core in hearing.values():
+            core.neighbour_lost(j)
+        for m in self.plant.revised_states():
+            if m.index in hearing and hearing[m.index].on_revision(m):
+                self.follow(m.index)
 
     def garbage(self, fault, *, tick: int) -> None:
         """The rogue's payloads for one fault window, through the decoder of each key they target."""
@@ -152,9 +160,21 @@ class _Bus:
         return frozen_now
 
     def _rejoin(self, j: int, *, tick: int) -> None:
-        if j not in self.plant.live:
-            self.plant.join(j)
+        if j in self.plant.live:
+            return
+        if self.plant.join(j):
             self.events.append({"kind": "rejoined", "robot": j, "tick": tick})
+        else:  # lost since the last states: one ring without it first
+            self.pending.add(j)
+
+    def join_pending(self, *, tick: int) -> None:
+        """Robots back and waiting join at this tick boundary, if they may (the plant's pending joins)."""
+        for j in sorted(self.pending):
+            if j in self.plant.live or j not in self.agents or j in self.frozen:
+                self.pending.discard(j)
+            elif self.plant.join(j):
+                self.events.append({"kind": "rejoined", "robot": j, "tick": tick})
+                self.pending.discard(j)
 
     def deliver_and_control(self, cores: dict[int, AgentCore]) -> set[int]:
         """Each core gets its neighbours' newest coupled messages (an agent re-sends its own to a new
@@ -179,15 +199,16 @@ class _Bus:
     def tick(self, plan: dict) -> None:
         plant, k = self.plant, self.plant.tick
         frozen_now = self.act(k, plan)
+        self.join_pending(tick=k)
         hearing = self.hearing()
         for m in plant.states():
             if m.index in hearing and (c := hearing[m.index].on_state(m)) is not None:
                 self.coupled[m.index] = c
                 self.follow(m.index, fresh=bool(m.flags & FRESH))
-        waiting = self.deliver_and_control(hearing)  # everyone not waiting on a frozen robot controls now
+        waiting = self.deliver_and_control(self.controlling())  # everyone not waiting on a frozen robot controls now
         for j in frozen_now:  # its neighbours wait on it until its lease runs out: lost in the middle of the tick
             self.lose(j, tick=k)
-        waiting = self.deliver_and_control({i: c for i, c in self.hearing().items() if i in waiting})
+        waiting = self.deliver_and_control({i: c for i, c in self.controlling().items() if i in waiting})
         if waiting:
             core = self.agents[min(waiting)]
             raise RunError(f"tick {k}: robot {core.index} is stuck waiting on {sorted(core.waiting_on())}")

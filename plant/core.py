@@ -88,9 +88,9 @@ class PlantCore:
         Their state of this tick went out with the old ring, and they may be waiting for a message of
         the lost robot that never comes: it is lost to the plant, and not necessarily to them (each
         process sees liveliness on its own links). The plant's ring is the one the barrier waits on,
-        so it tells them. Under ``rewire`` a side that changes is decoupled for this tick, as an agent
-        closing the ring over a lost neighbour itself does (:meth:`agents.core.AgentCore.neighbour_lost`):
-        the robot on the other side may have stepped this tick with the lost one. The flags carry
+        so it tells them (an agent never closes the ring by itself: its view of liveliness may be wrong,
+        :meth:`agents.core.AgentCore.neighbour_lost`). Under ``rewire`` a side that changes is decoupled
+        for this tick: the robot on the other side may have stepped this tick with the lost one. The flags carry
         ``REWIRED`` (and ``FRESH`` for a robot that joined at this tick, whose first state this may be).
         """
         if self.done:
@@ -159,12 +159,22 @@ class PlantCore:
         self.received.discard(i)
         return bool(self.live) and self.complete and not self.done
 
-    def join(self, i: int) -> None:
-        """Robot i has a (new) controller from the current tick on."""
+    def join(self, i: int) -> bool:
+        """Robot i has a (new) controller from the current tick on; False if not yet: it was lost since the
+        last states went out.
+
+        Its neighbours give back their shares of its links when the plant's ring closes over it
+        (:meth:`agents.core.AgentCore.set_links`); one that controlled this tick before the loss is told
+        only by the next tick's ring. So a robot is taken back at a tick boundary after one ring without
+        it, never at the next one (the caller keeps it pending).
+        """
+        if i in self.lost_now:
+            return False
         if i not in self.live:
             self.live.add(i)
             self.fresh.add(i)
             self._ring = None
+        return True
 
     # ------------------------------------------------------------ realtime clock
 

@@ -108,8 +108,10 @@ class BarrierWatch:
                     core.lose(i)
             for i in go.ready:
                 if i not in core.live and plant.ready.has(("agent", i)) and plant.presence.has(("agent", i)):
-                    core.join(i)
-                    plant.emit({"kind": "rejoined", "robot": i, "tick": k})
+                    if core.join(i):
+                        plant.emit({"kind": "rejoined", "robot": i, "tick": k})
+                    else:  # lost since the last states: one ring without it first (PlantCore.join)
+                        plant.pending_join.add(i)
             plant.holding.pop(0)
             items = plant.publish_states()
         plant.send(items)

@@ -143,8 +143,8 @@ class PlantShell:
         for i in sorted(self.pending_join):
             if i in core.live or not self.ready.has(("agent", i)):
                 self.pending_join.discard(i)  # back already, or its ready token went away again
-            elif self.presence.has(("agent", i)):  # both tokens seen (they arrive in either order)
-                core.join(i)
+            elif self.presence.has(("agent", i)) and core.join(i):  # both tokens seen (in either order), and
+                # not lost since the last states (else it waits one ring: PlantCore.join)
                 self.emit({"kind": "rejoined", "robot": i, "tick": core.tick})
                 self.pending_join.discard(i)
         ring, k = core.ring(), core.tick

@@ -25,6 +25,18 @@ from swarmcore.trajectory import pack_reference, unpack_reference
 
 
 @dataclass(frozen=True, slots=True)
+class Lapse:
+    """Agent ``hearer`` hears robot ``lost``'s liveliness token go while the plant keeps ``lost`` in its ring
+    (only the link between those two agents lapsed, for less than a tick: it comes back, and the
+    messages held up on it arrive, before the tick's barrier completes). ``mid``: after the tick's
+    states went out, before ``lost``'s coupled message got through; else between ticks."""
+
+    hearer: int
+    lost: int
+    mid: bool = False
+
+
+@dataclass(frozen=True, slots=True)
 class BusRun:
     """The plant core at the end, the formation, and the sum of the live robots' integrals after each tick."""
 
@@ -40,8 +52,9 @@ class BusRun:
 
 
 def run_bus(scenario: Scenario, *, kills: dict[int, list[int]], returns: dict[int, list[int]] | None = None,
-            absorb: bool = True, policy: str = "rewire") -> BusRun:
-    """Run with robots killed just before the ticks in ``kills``, back (fresh) just before those in ``returns``."""
+            lapses: dict[int, list[Lapse]] | None = None, absorb: bool = True, policy: str = "rewire") -> BusRun:
+    """Run with robots killed just before the ticks in ``kills``, back (fresh) just before those in ``returns``,
+    and the links of ``lapses`` lapsing at their ticks while the plant keeps both ends."""
     n, K, dt = scenario.swarm.robots, scenario.swarm.ticks, scenario.swarm.dt
     formation = formation_references(scenario)
     controller = controller_references(scenario, formation)
@@ -62,11 +75,21 @@ def run_bus(scenario: Scenario, *, kills: dict[int, list[int]], returns: dict[in
             del agents[j], filters[j]
             plant.lose(j)
             for core in agents.values():
-                core.neighbour_lost(j, set(agents))
+                core.neighbour_lost(j)
+            revised = plant.revised_states()
+            assert not revised, "a kill before the tick's states: nothing to revise"
         for j in (returns or {}).get(plant.tick, []):
             agents[j], filters[j] = new_agent(j), ReceiveFilter(index=j)
-            plant.join(j)
+            assert plant.join(j), f"robot {j} back at tick {plant.tick}: lost at this very boundary"
+        lapsing = [lapse for lapse in (lapses or {}).get(plant.tick, [])
+                   if lapse.hearer in agents and lapse.lost in agents]
+        for lapse in lapsing:
+            if not lapse.mid:
+                agents[lapse.hearer].neighbour_lost(lapse.lost)
         coupled = [agents[m.index].on_state(m) for m in plant.states()]
+        for lapse in lapsing:
+            if lapse.mid:
+                agents[lapse.hearer].neighbour_lost(lapse.lost)
         for i, core in agents.items():
             for m in filters[i].follow(tick=core.tick, links=core.links):
                 core.on_coupled(m)

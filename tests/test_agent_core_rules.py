@@ -45,7 +45,7 @@ def test_a_lost_neighbours_shares_are_reported_with_the_rewire_not_on_their_own(
     core = agent()
     controlled_tick(core, 0)
     controlled_tick(core, 1)
-    core.neighbour_lost(3, {1, 2, 4, 5})  # between ticks: not waiting on 3, the plant's next state rewires
+    core.neighbour_lost(3)  # between ticks: not waiting on 3, the plant's next state rewires
     assert core.events == []
     controlled_tick(core, 2, nxt=4)
     (rewired,) = core.events
@@ -56,7 +56,7 @@ def test_a_lost_neighbours_shares_are_reported_with_the_rewire_not_on_their_own(
 def test_losing_a_robot_that_was_never_linked_reports_nothing():
     core = agent()
     controlled_tick(core, 0)
-    core.neighbour_lost(5, {1, 2, 3, 4})
+    core.neighbour_lost(5)
     assert core.events == [] and core.links == (1, 3, 0)
 
 
@@ -108,7 +108,7 @@ def test_a_rewire_by_the_plant_before_the_loss_is_heard_gives_the_shares_back_th
                                                                      "to": 4, "tick": 2}
     assert any(rewired["absorbed"])
     core.events.clear()
-    core.neighbour_lost(3, {1, 2, 4, 5})  # heard late: nothing of 3 is left to give back
+    core.neighbour_lost(3)  # heard late: nothing of 3 is left to give back
     assert core.events == []
 
 
@@ -122,12 +122,18 @@ def test_a_rewire_on_the_previous_side_alone_is_a_rewire():
     assert any(rewired["absorbed"]) and core.links == (5, 3, 0)
 
 
-def test_a_link_back_to_a_nearer_robot_is_a_rejoin():
+def test_a_link_back_to_a_nearer_robot_is_a_rejoin_that_gives_back_the_ended_links_shares():
+    """Robot 4, at the other end of the link 2-4 the plant's ring ends, gives back its shares of it at the same
+    tick: no share is kept for a robot that is no longer a neighbour (nobody would tell us of its loss)."""
     core = agent()
     controlled_tick(core, 0, nxt=4)  # 3 was already out at the start: nothing went through a link with it
+    shares = [x for axis in core.link_shares[4] for x in axis]
+    assert any(shares) and 3 not in core.link_shares
     core.events.clear()
     controlled_tick(core, 1)  # 3 is back
-    assert core.events == [{"kind": "rejoined-link", "robot": 2, "to": 3, "tick": 1}]
+    assert core.events == [{"kind": "rejoined-link", "robot": 2, "to": 3, "from": 4, "tick": 1,
+                            "absorbed": [round(-x, 12) for x in shares]}]
+    assert 4 not in core.link_shares
 
 
 def test_a_realtime_agent_waits_while_it_has_nothing_from_a_neighbour():
@@ -159,7 +165,7 @@ def test_the_shares_reported_are_the_same_whether_the_loss_or_the_rewire_comes_f
     for core in (heard_first, rewired_first):
         controlled_tick(core, 0)
         controlled_tick(core, 1)
-    heard_first.neighbour_lost(3, {1, 2, 4, 5})
+    heard_first.neighbour_lost(3)
     controlled_tick(heard_first, 2, nxt=4)
     controlled_tick(rewired_first, 2, nxt=4)
     assert heard_first.events == rewired_first.events and any(heard_first.events[0]["absorbed"])
@@ -193,33 +199,36 @@ def realtime_agent() -> AgentCore:
                      law=SyncLaw(lam=20.0, k_r=100.0, k_eps=1.0, beta=0.5))
 
 
-def test_a_robot_heard_again_after_its_loss_is_no_longer_gone():
-    core = agent()
-    controlled_tick(core, 0, nxt=4)  # 3 out from the start: the ring goes 1 - 2 - 4
-    controlled_tick(core, 1, nxt=4)
-    core.neighbour_lost(4, {1, 2, 5})  # between ticks
-    controlled_tick(core, 2, nxt=4)  # 4 restarted at once: the plant keeps the link, 4 is heard again
-    core.events.clear()
-    controlled_tick(core, 3)  # 3 is back: the link moves from 4 to the nearer 3, nobody was lost
-    assert core.events == [{"kind": "rejoined-link", "robot": 2, "to": 3, "tick": 3}]
-    assert core.absorb is None
+def test_a_robot_heard_lost_that_the_plant_keeps_keeps_its_shares_and_is_heard_again():
+    core, unaware = agent(), agent()
+    for c in (core, unaware):
+        controlled_tick(c, 0, nxt=4)  # 3 out from the start: the ring goes 1 - 2 - 4
+        controlled_tick(c, 1, nxt=4)
+        c.events.clear()
+    core.neighbour_lost(4)  # between ticks: only the link 2-4 lapsed, the plant keeps 4
+    assert 4 in core.gone and core.absorb is None and core.events == []
+    for c in (core, unaware):
+        controlled_tick(c, 2, nxt=4)  # the plant keeps the link: 4 is heard again
+    assert 4 not in core.gone
+    assert (core.state, core.link_shares, core.events) == (unaware.state, unaware.link_shares, unaware.events)
 
 
 def test_a_robot_linked_to_again_is_no_longer_gone_before_it_is_heard():
     core = agent()
     controlled_tick(core, 0)
-    core.neighbour_lost(4, {1, 2, 3, 5})  # never linked: nothing to give back
-    core.neighbour_lost(3, {1, 2, 4, 5})
+    core.neighbour_lost(4)  # never linked: nothing to give back
+    core.neighbour_lost(3)
     # the plant closes the ring over 3 to 4, which has rejoined meanwhile: a fresh side, decoupled
     assert core.on_state(StateMsg(index=2, tick=1, q=(0.5, 0.5), v=(0.0, 0.0), prev=1, next=4,
                                   flags=NEXT_DECOUPLE)) is not None
     core.on_coupled(coupled(1, 1, 0.25))
     assert core.try_control() is not None
     core.events.clear()
-    # 3 is back before 4 was ever heard: the link moves to the nearer 3, and 4 was not lost
+    # 3 is back before 4 was ever heard: the link moves to the nearer 3; 2-4 stepped decoupled only
     assert core.on_state(StateMsg(index=2, tick=2, q=(0.5, 0.5), v=(0.0, 0.0), prev=1, next=3,
                                   flags=NEXT_DECOUPLE)) is not None
-    assert core.events == [{"kind": "rejoined-link", "robot": 2, "to": 3, "tick": 2}]
+    assert core.events == [{"kind": "rejoined-link", "robot": 2, "to": 3, "from": 4, "tick": 2,
+                            "absorbed": [0.0, 0.0]}]
 
 
 def test_a_realtime_agent_keeps_the_newest_message_it_may_still_use_when_it_prunes():

@@ -123,17 +123,25 @@ def test_waiting_on_names_the_missing_neighbours_of_this_tick():
     assert core.waiting_on() == set()
 
 
-def test_a_neighbour_lost_mid_tick_closes_the_ring_over_it_at_once():
-    """Robot 2 waits on robot 3 at tick 1; 3 dies: 2 links to 4 for this tick (decoupled there) and goes on."""
-    core = agent(robots=4)
-    step(core, 0)
-    core.on_state(state(1))
-    core.on_coupled(coupled(1, 1))
+def test_a_neighbour_heard_lost_mid_tick_is_still_waited_on_and_its_late_message_is_used():
+    """Robot 2 waits on robot 3 at tick 1 and hears 3 lost (only the link 2-3 lapsed; the plant keeps 3): the
+    ring stays the plant's, nothing is given back, and 3's message, once it gets through, is used as if
+    nothing had happened."""
+    core, unaware = agent(robots=4), agent(robots=4)
+    for c in (core, unaware):
+        step(c, 0, w_next=0.2)
+        c.on_state(state(1))
+        c.on_coupled(coupled(1, 1))
+        c.events.clear()
     assert core.try_control() is None and core.waiting_on() == {3}
-    core.neighbour_lost(3, {1, 2, 4})
-    assert core.links == (1, 4, NEXT_DECOUPLE)
-    assert core.try_control().tick == 1
-    assert any(e["kind"] == "rewired" and e["lost"] == 3 and e["to"] == 4 for e in core.events)
+    core.neighbour_lost(3)
+    assert core.links == (1, 3, 0) and core.absorb is None and core.events == []
+    assert core.try_control() is None and core.waiting_on() == {3}
+    assert core.link_shares == unaware.link_shares and any(map(any, core.link_shares[3]))
+    for c in (core, unaware):
+        c.on_coupled(coupled(3, 1, -0.1))
+    assert core.try_control() == unaware.try_control() and core.state == unaware.state
+    assert core.link_shares == unaware.link_shares and core.events == []
 
 
 def waiting_on_3(**extra) -> AgentCore:
@@ -146,17 +154,29 @@ def waiting_on_3(**extra) -> AgentCore:
     return core
 
 
-def test_the_plants_revision_of_the_ring_mid_tick_is_what_closing_it_oneself_does():
-    """Robot 3 is lost to the plant, not to robot 2 (it still hears it): the plant's state of the tick
-    again, REWIRED, links robot 2 to 4 (decoupled for this tick), exactly as hearing 3 lost would."""
+def test_the_plants_revision_of_the_ring_mid_tick_closes_it_and_gives_back_the_lost_links_shares():
+    """Robot 3 is lost to the plant: the plant's state of the tick again, REWIRED, links robot 2 to 4
+    (decoupled for this tick); 2 gives back its shares of the link 2-3 at this tick's step. Whether 2 heard
+    3 go itself (before or after) changes nothing."""
     told, heard = waiting_on_3(), waiting_on_3()
-    assert told.on_revision(state(1, prev=1, nxt=4, flags=NEXT_DECOUPLE | REWIRED))
-    heard.neighbour_lost(3, {1, 2, 4, 5})
+    shares = [x for axis in told.link_shares[3] for x in axis]
+    assert any(shares)
+    heard.neighbour_lost(3)
+    assert heard.links == (1, 3, 0) and heard.try_control() is None  # the plant decides, not liveliness
+    for core in (told, heard):
+        assert core.on_revision(state(1, prev=1, nxt=4, flags=NEXT_DECOUPLE | REWIRED))
     assert told.links == heard.links == (1, 4, NEXT_DECOUPLE)
-    assert told.try_control() == heard.try_control() and told.try_control() is None  # once
+    held = integral(told)
+    out = told.try_control()
+    assert out == heard.try_control() and told.try_control() is None  # once
     assert told.state == heard.state and told.last_control_tick == 1
-    assert [e for e in told.events if e["kind"] == "rewired"] == [e for e in heard.events if e["kind"] == "rewired"]
-    assert [(e["lost"], e["to"], e["tick"]) for e in told.events if e["kind"] == "rewired"] == [(3, 4, 1)]
+    assert told.events == heard.events
+    (rewired,) = [e for e in told.events if e["kind"] == "rewired"]
+    assert rewired == {"kind": "rewired", "robot": 2, "lost": 3, "to": 4, "tick": 1,
+                       "absorbed": [round(-x, 12) for x in shares]}
+    assert out.eps[0] == 0.0  # decoupled on the next side: eps_i = w_i - w_i
+    # the step: -dt eps_prev (eps_prev = w_1 - w_2 = 0.1 - 0.5), and the give-back
+    assert integral(told)[0] == pytest.approx(held[0] - shares[0] - 0.01 * (0.1 - 0.5))
 
 
 def test_a_revision_is_taken_only_for_the_tick_still_waited_on():
@@ -179,7 +199,7 @@ def test_a_revision_is_taken_only_for_the_tick_still_waited_on():
 def test_a_neighbour_lost_between_ticks_waits_for_the_plants_ring():
     core = agent(robots=4)
     step(core, 0)
-    core.neighbour_lost(3, {1, 2, 4})
+    core.neighbour_lost(3)
     assert core.links[:2] == (1, 3)  # not waiting on anyone: the next state brings the new ring
     step(core, 1, nxt=4)
     assert core.links[:2] == (1, 4)
@@ -188,7 +208,7 @@ def test_a_neighbour_lost_between_ticks_waits_for_the_plants_ring():
 def test_a_lost_robot_that_is_not_a_neighbour_changes_nothing():
     core = agent(robots=6)
     core.on_state(state(0))
-    core.neighbour_lost(5, {1, 2, 3, 4, 6})
+    core.neighbour_lost(5)
     assert core.links == (1, 3, 0) and core.waiting_on() == {1, 3}
 
 
@@ -260,6 +280,34 @@ def test_plant_ring_marks_lost_and_fresh_robots_for_one_tick():
     assert p.ring()[3] == (2, 4, 0)
 
 
+def test_a_robot_is_taken_back_only_after_one_ring_without_it():
+    """Robot 3 lost in the middle of tick 0, after robot 2's control: 2 learns of it only from a ring closed
+    over 3 (it then gives back its shares of the link 2-3), so 3 may not come back in tick 1's ring."""
+    p = plant(n=4)
+    p.states()
+    p.on_control(control(2, 0))
+    p.lose(3)
+    p.on_control(control(1, 0))
+    p.on_control(control(4, 0))
+    p.step()
+    assert not p.join(3) and p.live == {1, 2, 4}  # back already: not yet
+    assert p.ring()[2] == (1, 4, 0)
+    p.on_control(control(1, 1))
+    p.on_control(control(2, 1))
+    p.on_control(control(4, 1))
+    p.step()
+    assert p.join(3) and p.join(3)  # now (and a robot live already joins again as a no-op)
+    assert p.ring() == {1: (4, 2, 0), 2: (1, 3, 0), 3: (2, 4, FRESH), 4: (3, 1, 0)}
+
+
+def test_a_robot_lost_and_back_before_a_boundarys_states_waits_one_ring():
+    p = plant(n=4)
+    p.lose(3)  # before tick 0's states (a fault hold)
+    assert not p.join(3)
+    assert sorted(p.ring()) == [1, 2, 4]
+    assert p.join(3)
+
+
 def test_a_robot_lost_mid_tick_gets_its_waiting_neighbours_the_ring_closed_over_it():
     """The plant loses robots 3, then 4, in the middle of tick 0 (robot 1's control is in): the robots
     still owed a control whose neighbours change get the tick's state again, REWIRED, new sides
@@ -322,35 +370,43 @@ def test_realtime_plant_holds_the_newest_control_while_it_is_young_enough():
     assert p.hold_newest() == 2 and 2 not in p.newest  # a lost robot's last control is not held
 
 
-def test_neighbour_lost_mid_tick_on_the_previous_side_decouples_that_side_only():
+def test_a_revision_on_the_previous_side_decouples_that_side_only():
     core = agent(robots=4)
     step(core, 0)
     core.on_state(state(1))
     core.on_coupled(coupled(3, 1))
-    core.neighbour_lost(1, {2, 3, 4})
+    core.neighbour_lost(1)
+    assert core.links == (1, 3, 0) and core.try_control() is None
+    assert core.on_revision(state(1, prev=4, nxt=3, flags=PREV_DECOUPLE | REWIRED))
     assert core.links == (4, 3, PREV_DECOUPLE)
     assert core.try_control().tick == 1
 
 
-def test_a_lost_robot_linked_earlier_but_no_longer_a_neighbour_gives_back_its_shares():
-    """2's next: 3, then 4 (3 lost), then 3 again (3 rejoined). When 4 dies, 2 gives back what went via 2-4."""
+def test_a_link_ended_by_a_robot_rejoining_between_gives_back_its_shares_at_that_tick():
+    """2's next: 3, then 4 (3 lost), then 3 again (3 rejoined). The link 2-4 ends at tick 2: 2 gives back
+    what went through it, at tick 2's step (4, at its end, does the same); 4's loss later changes nothing."""
     core = agent(robots=5)
     step(core, 0, w_next=0.2)
     step(core, 1, nxt=4, w_next=0.3)
-    step(core, 2, w_next=0.1)
     before = [x for axis in core.link_shares[4] for x in axis]  # the paper's law: one share per axis
     assert any(before)
     core.events.clear()
-    core.neighbour_lost(4, {1, 2, 3, 5})
+    held = integral(core)
+    assert core.on_state(state(2)) is not None
     assert core.links == (1, 3, 0) and 4 not in core.link_shares
-    assert core.events == [{"kind": "released", "robot": 2, "lost": 4, "tick": 2,
+    assert core.events == [{"kind": "rejoined-link", "robot": 2, "to": 3, "from": 4, "tick": 2,
                             "absorbed": [round(-x, 12) for x in before]}]
     assert [x for axis in core.absorb for x in axis] == [-x for x in before]
-    held = integral(core)
-    out = step(core, 3)
-    assert out.tick == 3 and core.absorb is None
-    # the next step adds the give-back once, on top of the integral step
+    core.on_coupled(coupled(1, 2))
+    core.on_coupled(coupled(3, 2, 0.1))
+    out = core.try_control()
+    assert out.tick == 2 and core.absorb is None
+    # the step adds the give-back once, on top of the integral step
     assert integral(core)[0] == pytest.approx(held[0] - before[0] + 0.01 * (out.eps[0] - (0.0 - 0.5)))
+    core.events.clear()
+    core.neighbour_lost(4)
+    step(core, 3)
+    assert core.events == [] and 4 not in core.link_shares
 
 
 def test_neighbour_messages_outside_the_tick_window_are_refused():
@@ -520,16 +576,18 @@ def test_a_law_that_raises_fails_the_run_naming_the_exception():
     assert str(info.value) == 'law "failing" raised ZeroDivisionError for robot 2 at tick 1: boom'
 
 
-def test_a_link_moved_off_a_lost_robot_is_a_rewire_even_onto_a_nearer_one():
+def test_a_link_moved_onto_a_nearer_robot_gives_back_the_old_links_shares_whoever_was_lost():
     core = agent(index=2, robots=4)
     step(core, 0)
-    core.neighbour_lost(3, {1, 2, 4})  # after its control: the plant's next ring closes over 3
-    step(core, 1, nxt=4)
+    core.neighbour_lost(3)  # after its control: the plant's next ring closes over 3
+    step(core, 1, nxt=4, w_next=0.3)
     assert core.events[-1]["kind"] == "rewired" and core.events[-1]["lost"] == 3
-    core.neighbour_lost(4, {1, 2})
-    step(core, 2, nxt=3)  # robot 3 is back while 4 is gone: 3 is nearer than 4, yet the link left a lost robot
-    assert {k: core.events[-1][k] for k in ("kind", "lost", "to", "tick")} == {
-        "kind": "rewired", "lost": 4, "to": 3, "tick": 2}
+    shares = [x for axis in core.link_shares[4] for x in axis]
+    core.neighbour_lost(4)
+    step(core, 2, nxt=3)  # robot 3 is back while 4 is gone: 3 is nearer than 4; the link 2-4 ended either way
+    assert core.events[-1] == {"kind": "rejoined-link", "robot": 2, "to": 3, "from": 4, "tick": 2,
+                               "absorbed": [round(-x, 12) for x in shares]}
+    assert any(shares) and 4 not in core.link_shares
 
 
 class BadOutputLaw(ConsensusLaw):
@@ -588,15 +646,18 @@ def test_losing_a_robot_whose_control_is_in_leaves_the_tick_waiting_for_the_othe
 
 
 def test_a_robot_alone_in_its_ring_links_back_to_neighbours_without_a_rewire_over_itself():
-    """A robot stopped from outside comes back to find both neighbours' tokens gone: it closes its ring on
-    itself; when the plant's ring names its neighbours again those links rejoin, and no event says a
-    robot rewired over itself (a rewire's ``lost`` is always another robot)."""
+    """The plant's ring closes on robot 2 alone (every other robot lost): a rewire over each neighbour; when
+    the plant's ring names its neighbours again those links rejoin, and no event says a robot rewired over
+    itself (a rewire's ``lost`` is always another robot)."""
     core = agent(index=2, robots=4)
     step(core, 0)
     core.on_state(state(1))
-    core.neighbour_lost(1, {2})
-    core.neighbour_lost(3, {2})
+    core.neighbour_lost(1)
+    core.neighbour_lost(3)
+    assert core.on_revision(state(1, prev=2, nxt=2, flags=PREV_DECOUPLE | NEXT_DECOUPLE | REWIRED))
     assert core.links[:2] == (2, 2) and core.try_control().tick == 1  # on its own values
+    assert [(e["kind"], e["lost"], e["to"]) for e in core.events if e["tick"] == 1] == [
+        ("rewired", 1, 2), ("rewired", 3, 2)]
     step(core, 2, prev=1, nxt=3)
     assert [(e["kind"], e.get("lost"), e["to"]) for e in core.events if e["kind"] in ("rewired", "rejoined-link")
             and e["tick"] == 2] == [("rejoined-link", None, 1), ("rejoined-link", None, 3)]

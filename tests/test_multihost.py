@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +21,8 @@ from orchestrator.deploy.layout import Layout
 from orchestrator.deploy.ports import reserve_ports
 from orchestrator.deploy.netns import NetnsLab, unavailable
 from swarmcore.errors import ConfigError, RunError
+from swarmcore.scenario import load_scenario
+from swarmcore.simulation import simulate
 from tests.conftest import ROOT, small_scenario_text
 
 NO_NETNS = unavailable()
@@ -190,6 +193,55 @@ def test_multihost_partition_rewire_and_rejoin(lab, tmp_path):
     assert summary["survivors"]["final_position_error"] < 1e-2, summary["survivors"]  # everyone converged again
     recorded = [e.text for e in inspect_recording(out / "recording.rrd").events]
     assert any("lost" in t and "4" in t for t in recorded) and any("rejoined" in t for t in recorded)
+
+
+def test_multihost_reverse_split_a_link_lapsed_between_agents_only_changes_nothing(lab, tmp_path):
+    """The reverse split, as a lease lapse between two agents on a starved machine makes one: robot 3
+    (alone on h2) loses its links to robots 1, 2, 4 and 5 (h1) for a moment, and to nobody else; the plant
+    (h0) keeps it. Robots 2 and 4 hear robot 3 go, and back. Who is lost is the plant's to decide, and it
+    lost nobody: nobody rewires or gives anything back, and the run is the fault-free one (it equals the
+    in-process reference). When an agent gave back its shares of a link on hearing the robot there lost,
+    such a run ended off the reference, its integrals no longer summing to zero, and said nothing."""
+    scenario = tmp_path / "s.toml"
+    scenario.write_text(small_scenario_text(robots=5, duration=3.0))
+    hosts = tmp_path / "hosts.toml"
+    hosts.write_text(lab.host_file(plant="h0", robots={"h1": "1-2,4-5", "h2": "3"}))
+    out = tmp_path / "run"
+    proc = subprocess.Popen([*lab.exec_argv("h0"), sys.executable, "-m", "orchestrator", "run", str(scenario),
+                             "--hosts", str(hosts), "--out", str(out), "--startup-timeout", "60", "--pace", "1"],
+                            cwd=ROOT, stderr=subprocess.PIPE, text=True)
+    heard = "robot 3's agent is gone from this agent's view"
+    stage, log = "running", []
+    try:
+        for line in proc.stderr:  # the orchestrator's progress lines drive the cut
+            log.append(line)
+            if stage == "running" and percent(line) >= 20:
+                lab.sever("h1", "h2")  # the connections closed: robots 2 and 4 see robot 3's token go at once
+                deadline = time.monotonic() + 30
+                while time.monotonic() < deadline and not all(
+                        heard in (out / "logs" / f"agent-{i}.log").read_text() for i in (2, 4)):
+                    time.sleep(0.05)  # polling the agents' logs for what they saw
+                lab.mend("h1", "h2")
+                stage = "mended"
+        code = proc.wait(timeout=120)
+    finally:
+        lab.mend("h1", "h2")
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        proc.stderr.close()
+    story = "".join(log[-40:]) + _log_tails(out / "logs", ("plant", "agent-2", "agent-3", "agent-4"))
+    assert stage == "mended" and code == 0, story
+    for i in (2, 4):
+        assert heard in (out / "logs" / f"agent-{i}.log").read_text(), story
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "completed", story
+    changed = [e for e in summary["events"] if e["kind"] in ("lost", "ring-revised", "rewired", "rejoined-link")]
+    assert changed == [], story
+    reference = simulate(load_scenario(scenario))
+    with np.load(out / "trace.npz") as trace:
+        assert np.abs(trace["q"] - reference.q).max() <= 1e-9, story
+        assert np.abs(trace["v"] - reference.v).max() <= 1e-9, story
 
 
 @needs_netns

@@ -9,7 +9,7 @@ from swarmcore.control import integral_link_shares, integral_step
 from swarmcore.ring import NEXT_DECOUPLE, NEXT_HOLD, PREV_DECOUPLE, PREV_HOLD, nearest_live, ring_distance, ring_links
 from swarmcore.scenario import parse_scenario
 from swarmcore.simulation import simulate
-from tests.bus import run_bus
+from tests.bus import Lapse, run_bus
 
 SEVEN = {"swarm": {"robots": 7, "dt": 0.005, "duration": 4.0, "seed": 1}, "formation": {"angle_offset": 10.0},
          "initial": {"position_noise": 0.05}}
@@ -113,6 +113,38 @@ def test_any_set_of_lost_robots_keeps_the_integrals_summing_to_zero(kills, survi
     assert np.abs(naive.integral_sums).max() > 1e6 * rounding(naive)  # what is at stake
 
 
+@pytest.mark.parametrize("lapses", [
+    {100: [Lapse(hearer=2, lost=3)]},  # between ticks, one direction
+    {100: [Lapse(hearer=2, lost=3, mid=True)]},  # while 2 waits on 3's message of the tick
+    {100: [Lapse(hearer=2, lost=3, mid=True), Lapse(hearer=3, lost=2, mid=True)]},  # both directions
+    {100: [Lapse(hearer=3, lost=2)], 101: [Lapse(hearer=2, lost=3, mid=True)]},  # one way, then the other
+    {100: [Lapse(hearer=2, lost=5)]},  # not a neighbour
+    {100: [Lapse(hearer=2, lost=3)], 150: [Lapse(hearer=5, lost=4, mid=True)], 200: [Lapse(hearer=7, lost=1)]},
+], ids=["between", "mid", "both-ways", "one-way-then-back", "not-a-neighbour", "three-links"])
+def test_a_link_lapse_the_plant_never_saw_changes_nothing(lapses):
+    """Only the link between two agents lapsed (for less than a tick): the plant keeps both ends, so nobody
+    gives anything back and the run is the fault-free one, bit for bit. (When an agent gave back its shares on
+    hearing a neighbour lost, robot 2 hearing 3 lost between ticks left the integrals summing to 8.9e-4
+    instead of 0, and the final position error at 4.3x the fault-free run's.)"""
+    scenario = parse_scenario(SEVEN)
+    plain = run_bus(scenario, kills={})
+    result = run_bus(scenario, kills={}, lapses=lapses)
+    assert np.abs(result.integral_sums).max() <= rounding(result)
+    assert np.array_equal(result.plant.q, plain.plant.q) and np.array_equal(result.plant.v, plain.plant.v)
+
+
+def test_a_lapse_heard_before_a_real_loss_gives_nothing_back_twice():
+    """Robot 2 hears 3 lost at tick 90 (a lapse: the plant keeps 3), and the plant loses 3 at tick 100."""
+    scenario = parse_scenario(SEVEN)
+    plain = run_bus(scenario, kills={})
+    survivors = [1, 2, 4, 5, 6, 7]
+    for lapses in ({90: [Lapse(hearer=2, lost=3)]}, {90: [Lapse(hearer=2, lost=3, mid=True),
+                                                          Lapse(hearer=4, lost=3, mid=True)]}):
+        result = run_bus(scenario, kills={100: [3]}, lapses=lapses)
+        assert np.abs(result.integral_sums).max() <= rounding(result)
+        assert result.survivors_final_error(survivors) < 2 * plain.survivors_final_error(survivors)
+
+
 LONG = {**SEVEN, "swarm": {**SEVEN["swarm"], "duration": 6.0}}
 LAST_EVENT_TICK = 300  # events in the first 1.5 s of 6 s: the swarm has 4.5 s at least to converge again
 # A robot back from up to 1.5 s of braking restarts farther off its target than the initial noise puts the
@@ -124,13 +156,20 @@ RETURN_FACTOR = 30
 
 @st.composite
 def schedules(draw):
-    """Robots of an n-ring lost and back at random ticks (kills only of live robots, one always left)."""
+    """Robots of an n-ring lost and back at random ticks (kills only of live robots, one always left), and
+    links between live robots lapsing at others (an agent hears another lost that the plant keeps: between
+    ticks or while it waits on that robot, in one direction or both)."""
     n = draw(st.integers(min_value=3, max_value=7))
-    live, kills, returns = set(range(1, n + 1)), {}, {}
+    live, kills, returns, lapses = set(range(1, n + 1)), {}, {}, {}
     ticks = st.lists(st.integers(min_value=1, max_value=LAST_EVENT_TICK), min_size=1, max_size=6, unique=True)
     for tick in sorted(draw(ticks)):
         dead = sorted(set(range(1, n + 1)) - live)
-        if dead and draw(st.booleans()):
+        if len(live) > 1 and draw(st.integers(min_value=0, max_value=2)) == 0:
+            hearer, lost = draw(st.lists(st.sampled_from(sorted(live)), min_size=2, max_size=2, unique=True))
+            mid, both = draw(st.booleans()), draw(st.booleans())
+            lapses[tick] = [Lapse(hearer=hearer, lost=lost, mid=mid)] + (
+                [Lapse(hearer=lost, lost=hearer, mid=mid)] if both else [])
+        elif dead and draw(st.booleans()):
             back = draw(st.lists(st.sampled_from(dead), min_size=1, max_size=len(dead), unique=True))
             returns.setdefault(tick, []).extend(back)
             live |= set(back)
@@ -138,7 +177,7 @@ def schedules(draw):
             lost = draw(st.lists(st.sampled_from(sorted(live)), min_size=1, max_size=len(live) - 1, unique=True))
             kills.setdefault(tick, []).extend(lost)
             live -= set(lost)
-    return n, kills, returns, sorted(live)
+    return n, kills, returns, lapses, sorted(live)
 
 
 @pytest.fixture(scope="module")
@@ -156,16 +195,18 @@ def fault_free_by_size():
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(schedule=schedules())
 def test_random_loss_and_return_schedules_keep_the_invariant_and_converge(fault_free_by_size, schedule):
-    n, kills, returns, live = schedule
+    n, kills, returns, lapses, live = schedule
     scenario, plain = fault_free_by_size(n)
-    result = run_bus(scenario, kills=kills, returns=returns)
-    assert np.abs(result.integral_sums).max() <= rounding(result), (kills, returns)
+    result = run_bus(scenario, kills=kills, returns=returns, lapses=lapses)
+    assert np.abs(result.integral_sums).max() <= rounding(result), (kills, returns, lapses)
     # a robot back from braking starts far off and pulls its neighbours: all converge, later
     rows, since = [i - 1 for i in live], scenario.swarm.ticks - LAST_EVENT_TICK
     fault_free_then = np.linalg.norm(plain.formation.q_d[since, rows] - plain.plant.q[since, rows], axis=-1).max()
-    assert result.survivors_final_error(live) < RETURN_FACTOR * fault_free_then, (kills, returns)
+    assert result.survivors_final_error(live) < RETURN_FACTOR * fault_free_then, (kills, returns, lapses)
     if not returns:  # losses only: the survivors end where the fault-free swarm does
-        assert result.survivors_final_error(live) < 10 * plain.survivors_final_error(live), kills
+        assert result.survivors_final_error(live) < 10 * plain.survivors_final_error(live), (kills, lapses)
+    if not kills:  # lapses only: nothing happened, as far as the plant is concerned
+        assert np.array_equal(result.plant.q, plain.plant.q), lapses
 
 
 def test_ring_distance_counts_steps_in_either_direction():
