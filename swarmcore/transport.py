@@ -31,6 +31,16 @@ LEAN_RUNTIME = "(rx: (handover: app), tx: (handover: app), net: (handover: app),
 OPEN_WAIT_MS = 50  # [ms] see zenoh_config
 LEASE_MS = 1000  # a silent (e.g. SIGSTOPped) peer is dropped after about this long
 STUCK_LINK_SHARE = 5  # a link that takes no message for lease / this is closed (see zenoh_config)
+#: One link open may take this long before it is given up and tried again. Patient, because an
+#: attempt given up is no cheaper to the listener: Zenoh's TLS listener pauses 100 ms after every
+#: handshake that fails (a flood's, or one whose client gave up), so it ends at most ~10 handshakes a
+#: second, and under a connection flood on a starved machine an opening link waits behind the flood's
+#: (measured: up to 8.6 s before the orchestrator's hub took the run's links). A short timeout turned
+#: every waiting link into one more failed handshake at the back of that queue: with 1 s, no process
+#: ever reached the hub (docs/testing.md). A link opened while its peer's host is cut off is not held
+#: up by this: the kernel retransmits the SYN, once a second with tcp_syn_linear_timeouts set as
+#: docs/multi-host.md says, and the first one after the network is back connects.
+OPEN_TIMEOUT_MS = 30_000
 #: Keepalives a link sends per lease when it carries nothing else (Zenoh's default: 4). Every agent
 #: pair is linked (orchestrator.deploy.layout), and most of those links are idle: with 4, each idle
 #: link woke both ends 4 times a second. Measured on 2 cores, 22 idle sessions in that mesh: 7.1-7.8 ms
@@ -148,12 +158,9 @@ def zenoh_config(transport: Transport):
     # the lease closes the stuck link while everything else is still alive (docs/protocol.md).
     conf.insert_json5("transport/link/tx/queue/congestion_control/block/wait_before_close",
                       str(transport.lease_ms * 1000 // STUCK_LINK_SHARE))  # [us]
-    if transport.lease_ms > LEASE_MS:
-        # multi-host: a link opened while its peer is cut off sits in the kernel's SYN retransmission
-        # backoff (1, 2, 4 s ...) for up to Zenoh's open timeout (10 s), so after the network is back it
-        # may come up only seconds later; give up on an attempt after a fifth of the lease, and the next
-        # one (100-200 ms later, connect/retry above) sends a fresh SYN (docs/multi-host.md)
-        conf.insert_json5("transport/unicast/open_timeout", str(transport.lease_ms // STUCK_LINK_SHARE))  # [ms]
+    # how long one link open (TCP connect, TLS handshake, Zenoh's own handshake) may take before
+    # Zenoh gives it up and starts over (connect/retry above); see OPEN_TIMEOUT_MS
+    conf.insert_json5("transport/unicast/open_timeout", str(OPEN_TIMEOUT_MS))  # [ms]
     return conf
 
 

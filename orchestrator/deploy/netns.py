@@ -17,11 +17,14 @@ import os
 import shutil
 import subprocess
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from swarmcore.errors import RunError
+from swarmcore.transport import OPEN_TIMEOUT_MS
 
 log = logging.getLogger(__name__)
 SUBNET = "10.77.0"
+SYN_LINEAR = Path("/proc/sys/net/ipv4/tcp_syn_linear_timeouts")  # Linux 6.5 and later
 
 
 def unavailable() -> str | None:
@@ -46,6 +49,8 @@ class NetnsLab:
     prefix: str = field(default_factory=lambda: f"swarm{os.getpid()}")
     created: list[str] = field(default_factory=list)
     tcp_retries2: int = 2  # give up on an unacknowledged TCP peer after ~1.4 s (see docs/multi-host.md)
+    # a connecting socket sends its SYN again once a second (not 1, 2, 4 s ...) for a whole link open (Linux 6.5+)
+    tcp_syn_linear_timeouts: int = OPEN_TIMEOUT_MS // 1000
 
     @property
     def bridge(self) -> str:
@@ -94,6 +99,8 @@ class NetnsLab:
                 self._ip("-n", ns, "link", "set", "eth0", "up")
                 self._ip("-n", ns, "link", "set", "lo", "up")
                 self._sysctl(ns, "net.ipv4.tcp_retries2", str(self.tcp_retries2))
+                if SYN_LINEAR.exists():  # older kernels back off 1, 2, 4 s ... (docs/multi-host.md)
+                    self._sysctl(ns, "net.ipv4.tcp_syn_linear_timeouts", str(self.tcp_syn_linear_timeouts))
         except BaseException:
             self.remove()
             raise
