@@ -52,9 +52,13 @@ class BusRun:
 
 
 def run_bus(scenario: Scenario, *, kills: dict[int, list[int]], returns: dict[int, list[int]] | None = None,
-            lapses: dict[int, list[Lapse]] | None = None, absorb: bool = True, policy: str = "rewire") -> BusRun:
+            lapses: dict[int, list[Lapse]] | None = None, drops: dict[int, list[int]] | None = None,
+            absorb: bool = True, policy: str = "rewire") -> BusRun:
     """Run with robots killed just before the ticks in ``kills``, back (fresh) just before those in ``returns``,
-    and the links of ``lapses`` lapsing at their ticks while the plant keeps both ends."""
+    the links of ``lapses`` lapsing at their ticks while the plant keeps both ends, and the robots of
+    ``drops`` lost to the plant only (its link to them lapsed) in the middle of their ticks: after every
+    robot stepped with their messages, before their own controls arrived. Their agents run on, and the
+    plant takes them back (fresh) as soon as it lets them (:meth:`PlantCore.join`)."""
     n, K, dt = scenario.swarm.robots, scenario.swarm.ticks, scenario.swarm.dt
     formation = formation_references(scenario)
     controller = controller_references(scenario, formation)
@@ -70,8 +74,10 @@ def run_bus(scenario: Scenario, *, kills: dict[int, list[int]], returns: dict[in
     agents = {i: new_agent(i) for i in range(1, n + 1)}
     filters = {i: ReceiveFilter(index=i) for i in agents}
     sums, scale = np.zeros((K, 2)), np.zeros(K)
+    pending: set[int] = set()  # dropped by the plant, their agents running on: back when the plant lets them
     while not plant.done:
         for j in kills.get(plant.tick, []):
+            pending.discard(j)
             del agents[j], filters[j]
             plant.lose(j)
             for core in agents.values():
@@ -81,6 +87,9 @@ def run_bus(scenario: Scenario, *, kills: dict[int, list[int]], returns: dict[in
         for j in (returns or {}).get(plant.tick, []):
             agents[j], filters[j] = new_agent(j), ReceiveFilter(index=j)
             assert plant.join(j), f"robot {j} back at tick {plant.tick}: lost at this very boundary"
+        for j in sorted(pending):
+            if plant.join(j):
+                pending.discard(j)
         lapsing = [lapse for lapse in (lapses or {}).get(plant.tick, [])
                    if lapse.hearer in agents and lapse.lost in agents]
         for lapse in lapsing:
@@ -98,12 +107,22 @@ def run_bus(scenario: Scenario, *, kills: dict[int, list[int]], returns: dict[in
                 if c is not None and c.index in core.neighbours:
                     for m in filters[i].admit(c):
                         core.on_coupled(m)
-        for core in agents.values():
-            control = core.try_control()
-            assert control is not None, f"robot {core.index} stuck at tick {plant.tick}"
-            plant.on_control(control)
+        live = sorted(plant.live)  # the robots the plant waits on at this tick
+        dropping = [j for j in (drops or {}).get(plant.tick, []) if j in live][:len(live) - 1]
+        for i in live:
+            control = agents[i].try_control()
+            assert control is not None, f"robot {i} stuck at tick {plant.tick}"
+            if i not in dropping:
+                plant.on_control(control)
+        for j in dropping:
+            plant.lose(j)
+            pending.add(j)
+            for m in plant.revised_states():  # only robots dropping too still owe a control: they take none
+                assert not agents[m.index].on_revision(m)
         assert plant.complete
-        integrals = np.array([[axis[0] for axis in core.state] for core in agents.values()])
+        # over the robots of the tick's ring: those dropped in it stepped (their neighbours give back their
+        # shares with them at the next tick's step)
+        integrals = np.array([[axis[0] for axis in agents[i].state] for i in live])
         sums[plant.tick], scale[plant.tick] = integrals.sum(axis=0), np.abs(integrals).max()
         plant.step()
     return BusRun(plant=plant, formation=formation, integral_sums=sums, integral_scale=scale)

@@ -145,6 +145,22 @@ def test_a_lapse_heard_before_a_real_loss_gives_nothing_back_twice():
         assert result.survivors_final_error(survivors) < 2 * plain.survivors_final_error(survivors)
 
 
+@pytest.mark.parametrize("drops", [{100: [3]}, {100: [3], 101: [4]}, {100: [2, 3]}, {100: [3], 102: [3]}],
+                         ids=["one", "neighbours-a-tick-apart", "two-at-once", "one-twice"])
+def test_a_robot_lost_to_the_plant_only_and_taken_back_keeps_the_invariant(drops):
+    """The forward split: the plant loses robot 3 in the middle of a tick, after its neighbours stepped with
+    its message (only the plant's link to it lapsed), and takes it back, fresh, as soon as it may. Its
+    neighbours learn of the loss from a ring closed over it, so the plant takes it back only after one such
+    ring. (Taken back in the very next ring, its neighbours kept their shares with its old integral: the
+    sums were 1.65e-3 and the final error 9x the fault-free run's.)"""
+    scenario = parse_scenario(SEVEN)
+    plain = run_bus(scenario, kills={})
+    result = run_bus(scenario, kills={}, drops=drops)
+    assert np.abs(result.integral_sums).max() <= rounding(result)
+    every = list(range(1, 8))
+    assert result.survivors_final_error(every) < 2 * plain.survivors_final_error(every)  # observed 0.8-1.7x
+
+
 LONG = {**SEVEN, "swarm": {**SEVEN["swarm"], "duration": 6.0}}
 LAST_EVENT_TICK = 300  # events in the first 1.5 s of 6 s: the swarm has 4.5 s at least to converge again
 # A robot back from up to 1.5 s of braking restarts farther off its target than the initial noise puts the
@@ -156,19 +172,24 @@ RETURN_FACTOR = 30
 
 @st.composite
 def schedules(draw):
-    """Robots of an n-ring lost and back at random ticks (kills only of live robots, one always left), and
+    """Robots of an n-ring lost and back at random ticks (kills only of live robots, one always left),
     links between live robots lapsing at others (an agent hears another lost that the plant keeps: between
-    ticks or while it waits on that robot, in one direction or both)."""
+    ticks or while it waits on that robot, in one direction or both), and robots lost to the plant only, in
+    the middle of a tick, and taken back (the bus skips a drop of a robot not in the plant's ring then)."""
     n = draw(st.integers(min_value=3, max_value=7))
-    live, kills, returns, lapses = set(range(1, n + 1)), {}, {}, {}
+    live, kills, returns, lapses, drops = set(range(1, n + 1)), {}, {}, {}, {}
     ticks = st.lists(st.integers(min_value=1, max_value=LAST_EVENT_TICK), min_size=1, max_size=6, unique=True)
     for tick in sorted(draw(ticks)):
         dead = sorted(set(range(1, n + 1)) - live)
-        if len(live) > 1 and draw(st.integers(min_value=0, max_value=2)) == 0:
+        split = draw(st.integers(min_value=0, max_value=3)) if len(live) > 1 else 3
+        if split == 0:
             hearer, lost = draw(st.lists(st.sampled_from(sorted(live)), min_size=2, max_size=2, unique=True))
             mid, both = draw(st.booleans()), draw(st.booleans())
             lapses[tick] = [Lapse(hearer=hearer, lost=lost, mid=mid)] + (
                 [Lapse(hearer=lost, lost=hearer, mid=mid)] if both else [])
+        elif split == 1:
+            drops[tick] = draw(st.lists(st.sampled_from(sorted(live)), min_size=1, max_size=len(live) - 1,
+                                        unique=True))
         elif dead and draw(st.booleans()):
             back = draw(st.lists(st.sampled_from(dead), min_size=1, max_size=len(dead), unique=True))
             returns.setdefault(tick, []).extend(back)
@@ -177,7 +198,7 @@ def schedules(draw):
             lost = draw(st.lists(st.sampled_from(sorted(live)), min_size=1, max_size=len(live) - 1, unique=True))
             kills.setdefault(tick, []).extend(lost)
             live -= set(lost)
-    return n, kills, returns, lapses, sorted(live)
+    return n, kills, returns, lapses, drops, sorted(live)
 
 
 @pytest.fixture(scope="module")
@@ -195,17 +216,17 @@ def fault_free_by_size():
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(schedule=schedules())
 def test_random_loss_and_return_schedules_keep_the_invariant_and_converge(fault_free_by_size, schedule):
-    n, kills, returns, lapses, live = schedule
+    n, kills, returns, lapses, drops, live = schedule
     scenario, plain = fault_free_by_size(n)
-    result = run_bus(scenario, kills=kills, returns=returns, lapses=lapses)
-    assert np.abs(result.integral_sums).max() <= rounding(result), (kills, returns, lapses)
+    result = run_bus(scenario, kills=kills, returns=returns, lapses=lapses, drops=drops)
+    assert np.abs(result.integral_sums).max() <= rounding(result), (kills, returns, lapses, drops)
     # a robot back from braking starts far off and pulls its neighbours: all converge, later
     rows, since = [i - 1 for i in live], scenario.swarm.ticks - LAST_EVENT_TICK
     fault_free_then = np.linalg.norm(plain.formation.q_d[since, rows] - plain.plant.q[since, rows], axis=-1).max()
-    assert result.survivors_final_error(live) < RETURN_FACTOR * fault_free_then, (kills, returns, lapses)
-    if not returns:  # losses only: the survivors end where the fault-free swarm does
+    assert result.survivors_final_error(live) < RETURN_FACTOR * fault_free_then, (kills, returns, lapses, drops)
+    if not returns and not drops:  # losses only: the survivors end where the fault-free swarm does
         assert result.survivors_final_error(live) < 10 * plain.survivors_final_error(live), (kills, lapses)
-    if not kills:  # lapses only: nothing happened, as far as the plant is concerned
+    if not kills and not drops:  # lapses only: nothing happened, as far as the plant is concerned
         assert np.array_equal(result.plant.q, plain.plant.q), lapses
 
 
