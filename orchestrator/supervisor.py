@@ -365,10 +365,8 @@ class Supervisor:
             if taken is not None:
                 taken.undeclare()
         report = self.recording_report
-        if report is None and recorder.returncode == 0:  # it exits 0 only with every tick (the report got lost)
-            return None
-        if report is None:
-            return f"recording.rrd may lack ticks: {_death_message(recorder)}, without a report"
+        if report is None:  # lost: which ticks the recording lacks is unknown (recording.missing_ticks null)
+            return f"recording.rrd may lack ticks: the recorder's report never arrived ({_death_message(recorder)})"
         if report["missing"]:
             return recording_warning(report["missing"], ticks=self.scenario.swarm.ticks)
         return None

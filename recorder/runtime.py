@@ -63,12 +63,16 @@ def close_recording(rec, *, viewer_url: str | None) -> None:
 
 
 def deliver_report(session, *, keys: Keys, report: RecordingReport, ticks: int, seal: Seal, taken: threading.Event,
-                   presence: Presence, stop: threading.Event) -> bool:
+                   stop: threading.Event) -> bool:
     """Put the report until the orchestrator's ``report-taken`` token shows (``taken``); True if it did.
 
     One put is lost if this recorder's link to the orchestrator is down at that moment (a starved
-    recorder misses its lease, and its links come back a moment later). After ``stop`` (SIGTERM:
-    the orchestrator is stopping everything) one put and no wait; none once the orchestrator is gone.
+    recorder misses its lease, and its links come back a moment later, or many seconds later behind
+    a connection flood), so the report goes again every ``REPORT_REPEAT_S`` for up to ``REPORT_WAIT_S``.
+    The orchestrator out of sight meanwhile is no reason to stop: that is what a lapsed link looks
+    like too (giving up on it lost the report of a completed run). An orchestrator that is gone for
+    good stops this recorder (SIGTERM, also as its parent's death signal): after ``stop``, one put
+    and no wait.
     """
     deadline = time.monotonic() + REPORT_WAIT_S
     while True:
@@ -77,7 +81,7 @@ def deliver_report(session, *, keys: Keys, report: RecordingReport, ticks: int, 
             return taken.is_set()
         if taken.wait(REPORT_REPEAT_S):  # the event is the synchronization; the timeout repeats the put
             return True
-        if not presence.has(("orchestrator", None)) or time.monotonic() >= deadline:
+        if time.monotonic() >= deadline:
             return False
 
 
@@ -208,7 +212,7 @@ def run_recorder(*, run: str, transport: Transport, stop: threading.Event, seal:
         missing = writer.ticks_missing()
         report = RecordingReport(missing=tuple(missing), path=spec.path, resent=tuple(sorted(resent)))
         if not deliver_report(session, keys=keys, report=report, ticks=scenario.swarm.ticks, seal=seal, taken=taken,
-                              presence=presence, stop=stop) and not stop.is_set():
+                              stop=stop) and not stop.is_set():
             log.warning("recorder: the orchestrator did not confirm this recorder's report")
         for handle in [alive, recorded, *subs, watcher]:
             if handle is not None:
