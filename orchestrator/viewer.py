@@ -196,14 +196,19 @@ def start_viewer(options: ViewerOptions, *, grpc_port: int, web_port: int, log_d
     raise RunError(f"--viewer web: the web viewer did not start ({reason})")
 
 
-def warn_if_unreachable(url: str) -> None:
-    """A one-line warning when nothing listens at a connect URL (the run still records to its file)."""
+def nothing_listens_at(url: str) -> bool:
+    """True if a connect URL names a host and port and nothing accepts a connection there now."""
     from urllib.parse import urlsplit
 
     parts = urlsplit(url.replace("rerun://", "rerun+http://", 1))
-    if parts.hostname and parts.port and not _listening(parts.hostname, parts.port):
+    return bool(parts.hostname and parts.port) and not _listening(parts.hostname, parts.port)
+
+
+def warn_if_unreachable(url: str) -> None:
+    """A one-line warning when nothing listens at a connect URL (the run still records to its file)."""
+    if nothing_listens_at(url):
         log.warning("--viewer connect: nothing listens at %s (start a viewer with `rerun`); "
-                    "recording to the file, streaming if a viewer appears within seconds", url)
+                    "recording to the file only", url)
 
 
 def view_recordings(recordings: list[Path], *, options: ViewerOptions) -> int:

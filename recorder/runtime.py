@@ -22,7 +22,7 @@ from swarmcore.transport import Transport, direct, open_session
 
 log = logging.getLogger(__name__)
 NICENESS = 10  # [nice] once joined; per process group (see swarmcore.process.lower_priority)
-FLUSH_PERIOD_S = 0.5  # [s] how often received frames are written
+FLUSH_PERIOD_S = 0.5  # [s] how often received frames are written (at once when the run's end shows)
 VIEWER_FLUSH_TIMEOUT_S = 10.0  # [s] at the end, for a live viewer to take the rest (the file does not wait)
 DRAIN_TIMEOUT_S = 5.0  # [s] after the summary, with the plant gone, how long to wait for frames still in flight
 RESEND_CHUNK = 500  # frames asked of the plant per query (its limit)
@@ -42,23 +42,45 @@ def spans(ticks: list[int], *, limit: int) -> list[tuple[int, int]]:
     return out
 
 
-def sinks_for(spec: RecorderSpec):
-    """The file, and the live viewer if there is one: a viewer that is gone costs the live view only."""
+def sinks_for(spec: RecorderSpec) -> tuple[list, str | None]:
+    """The file, and the live viewer if there is one: a viewer that is gone costs the live view only.
+
+    Also the URL streamed to, None if none: nothing listening at the viewer's address when the recorder
+    starts, the run is recorded to the file only, with a warning (Rerun's gRPC sink to nobody held the
+    recorder's start for 5 s, and so tick 0, and its close for 5 s more)."""
     import rerun as rr
 
+    from orchestrator.viewer import nothing_listens_at
+
     sinks = [rr.FileSink(spec.path)]
+    if spec.viewer_url is not None and nothing_listens_at(spec.viewer_url):
+        log.warning("recorder: the live viewer at %s did not take the whole run (nothing listens there at the "
+                    "start); recording to the file only", spec.viewer_url)
+        return sinks, None
     if spec.viewer_url is not None:
         sinks.append(rr.GrpcSink(spec.viewer_url))
-    return sinks
+    return sinks, spec.viewer_url
 
 
 def close_recording(rec, *, viewer_url: str | None) -> None:
-    """Flush every sink and close them; an unreachable viewer is a warning, the file is complete anyway."""
-    try:
-        rec.flush(timeout_sec=VIEWER_FLUSH_TIMEOUT_S)
-    except RuntimeError as exc:  # raised for the gRPC sink only; the file sink is flushed before it
-        log.warning("recorder: the live viewer at %s did not take the whole run (%s); the file is complete",
-                    viewer_url, str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
+    """Flush every sink and close them; an unreachable viewer is a warning, the file is complete anyway.
+
+    A live viewer gets up to VIEWER_FLUSH_TIMEOUT_S to take the rest, unless nothing listens at its
+    address at the end: then nobody can, and the file is closed without that wait (a ``--viewer connect``
+    run to no viewer ended 10 s later for it). Rerun's gRPC client still tries once more as it closes
+    (up to 5 s, its own fixed time)."""
+    from orchestrator.viewer import nothing_listens_at
+
+    if viewer_url is not None and nothing_listens_at(viewer_url):
+        log.warning("recorder: the live viewer at %s did not take the whole run (nothing listens there at the "
+                    "end); the file is complete", viewer_url)
+        rec.flush(timeout_sec=0.0)  # started, not waited for: disconnect() below waits for the file
+    else:
+        try:
+            rec.flush(timeout_sec=VIEWER_FLUSH_TIMEOUT_S)
+        except RuntimeError as exc:  # raised for the gRPC sink only; the file sink is flushed before it
+            log.warning("recorder: the live viewer at %s did not take the whole run (%s); the file is complete",
+                        viewer_url, str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
     rec.disconnect()
 
 
@@ -100,6 +122,7 @@ def run_recorder(*, run: str, transport: Transport, stop: threading.Event, seal:
     frames: list[bytes] = []
     events: list[dict] = []
     summary: list[str] = []
+    wake = threading.Event()  # the run's end shows (the summary, the plant's last tick): look now, not later
     with open_session(transport) as session:
         watcher = presence.subscribe(session)
         spec = fetch_spec(session, key=keys.config("recorder"), presence=presence, parse=RecorderSpec.from_json,
@@ -108,7 +131,8 @@ def run_recorder(*, run: str, transport: Transport, stop: threading.Event, seal:
         rec = rr.RecordingStream(spec.application_id, recording_id=spec.recording_id,
                                  batcher_config=rr.ChunkBatcherConfig(flush_tick=timedelta(seconds=1.0)))
         writer = RunWriter(rec=rec, scenario=scenario)
-        rec.set_sinks(*sinks_for(spec), default_blueprint=default_blueprint(bounds=writer.world_bounds()))
+        sinks, viewer_url = sinks_for(spec)
+        rec.set_sinks(*sinks, default_blueprint=default_blueprint(bounds=writer.world_bounds()))
         writer.write_static(spec.scenario_toml, name=spec.recording_name or None)
         rejects = RejectCounter(log, where="recorder")
 
@@ -131,6 +155,7 @@ def run_recorder(*, run: str, transport: Transport, stop: threading.Event, seal:
             if doc is not None:
                 with lock:
                     summary.append(doc)
+                wake.set()
 
         sent: list[int] = [-1]  # the plant's progress: ticks below it are complete, their frames sent
 
@@ -139,6 +164,8 @@ def run_recorder(*, run: str, transport: Transport, stop: threading.Event, seal:
                                        ticks=scenario.swarm.ticks, seal=seal, key=keys.progress())
             if progress is not None:
                 sent[0] = max(sent[0], progress.tick)
+                if sent[0] == scenario.swarm.ticks:  # every frame is out: the plant waits for `recorded`
+                    wake.set()
 
         taken = threading.Event()  # the orchestrator has this recorder's report
 
@@ -183,7 +210,8 @@ def run_recorder(*, run: str, transport: Transport, stop: threading.Event, seal:
         frame_at = time.monotonic()  # when a new tick last came in
         recorded = None  # token: every frame is in, the plant may close (its last frames were in flight)
         while not stop.is_set():
-            stop.wait(FLUSH_PERIOD_S)
+            wake.wait(FLUSH_PERIOD_S)  # the event is the synchronization; the timeout writes frames meanwhile
+            wake.clear()  # before looking: a wake-up from now on is a next round
             before = int(writer.seen.sum())
             drain()
             if int(writer.seen.sum()) > before:
@@ -217,7 +245,7 @@ def run_recorder(*, run: str, transport: Transport, stop: threading.Event, seal:
         for handle in [alive, recorded, *subs, watcher]:
             if handle is not None:
                 handle.undeclare()
-        close_recording(rec, viewer_url=spec.viewer_url)
+        close_recording(rec, viewer_url=viewer_url)
     rejects.flush()
     if missing:
         log.warning("recorder: %d ticks never arrived (first: %s)", len(missing), missing[:5])

@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import os
 from collections.abc import Iterator
 from contextlib import ExitStack
 from pathlib import Path
@@ -116,22 +117,26 @@ def _summaries_are_strict_json(request):
         load_strict_json(path)
 
 
-@pytest.fixture(autouse=True)
-def _the_machine_to_itself(request, tmp_path_factory) -> Iterator[None]:
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item, nextitem):
     """A test marked ``loads_machine`` (it loads every core on purpose) runs while no other integration
     test does: it takes a file lock shared by the session's xdist workers exclusively, every other
     integration test takes it shared. Otherwise its load lands on whatever the other worker runs, and
-    that test then measures the load, not its subject (docs/testing.md)."""
-    if request.node.get_closest_marker("integration") is None:
+    that test then measures the load, not its subject (docs/testing.md).
+
+    Held for the test's whole protocol, setup and teardown included: a module or session fixture that
+    runs a swarm (the shared runs of tests/test_viewer.py, ``small_runs``) is made in the setup of its
+    first test, before any function fixture could take the lock. In one process (no xdist) there is no
+    other worker to exclude."""
+    if item.get_closest_marker("integration") is None or "PYTEST_XDIST_WORKER" not in os.environ:
         yield
         return
     import fcntl
-    import os
 
-    base = tmp_path_factory.getbasetemp()  # under xdist, <session>/popen-gw<i>: its parent is the session's
-    root = base.parent if "PYTEST_XDIST_WORKER" in os.environ else base
-    mode = fcntl.LOCK_EX if request.node.get_closest_marker("loads_machine") else fcntl.LOCK_SH
-    with open(root / "machine.lock", "a+") as lock:
+    # a worker's basetemp is <session>/popen-gw<i> (set by xdist): the lock is the session's
+    path = Path(item.config.option.basetemp).parent / "machine.lock"
+    mode = fcntl.LOCK_EX if item.get_closest_marker("loads_machine") else fcntl.LOCK_SH
+    with open(path, "a+") as lock:
         fcntl.flock(lock, mode)
         yield
 
