@@ -59,3 +59,21 @@ def test_onsets_are_seeded_in_the_window_and_at_the_rate():
               for s in range(400)]
     assert abs(sum(counts) / len(counts) - 8.0) < 4 * math.sqrt(8.0 / len(counts))
     assert onset_ticks(ChaosConfig(seed=1), dt=0.01, duration=8.0)[-1] < 600  # default end: 3/4 of the run
+
+
+def test_an_empty_chaos_table_is_every_default():
+    assert with_chaos().chaos == ChaosConfig() == ChaosConfig(seed=0)
+
+
+@pytest.mark.parametrize("interval", [[1.5, 1.5], [0, 600], [0.0, 0.0]])
+def test_an_interval_may_be_one_point_and_reach_600_s(interval):
+    assert with_chaos(stop_s=interval).chaos.stop_s == (float(interval[0]), float(interval[1]))
+
+
+@pytest.mark.parametrize("interval", [[1.0, 2.0, 3.0], [1.0], [True, 2.0], [0.5, False], ["0", 1.0],
+                                      [0.0, 600.5], [-0.1, 1.0]])
+def test_an_interval_is_two_numbers_in_seconds_up_to_600(interval):
+    with pytest.raises(ConfigError) as err:
+        with_chaos(restart_after_s=interval)
+    assert str(err.value).endswith(f"[chaos] restart_after_s = {interval!r}: must be [low, high] in seconds, "
+                                   f"0 <= low <= high <= 600")
