@@ -10,8 +10,9 @@ in the same way as the orchestrator's (:func:`orchestrator.faults.schedule`):
 - restart: a kill, then a new core for the same index joins at ``at + after``
   (it starts afresh, as a new process does);
 - freeze: the robot's core stops hearing anything; it is lost in the middle of
-  the fault tick (the lease expires while its neighbours wait on it) and rejoins
-  afresh when it is continued;
+  the fault tick (the lease expires while its neighbours wait on it; the plant
+  sends them the tick again with the ring closed over it) and rejoins afresh
+  when it is continued (at the earliest after one ring without it);
 - loss and delay: each agent's own receive filter (:mod:`agents.receive`), fed
   and followed as the agent shell does;
 - garbage: the rogue's malformed payloads go through the codec's decoder, which

@@ -79,3 +79,15 @@ def test_a_loss_dropping_several_messages_in_a_row_equals_its_reference(swarm):
     stats = {e["robot"]: e for e in result.events_of("receive-stats")}
     assert stats[3]["dropped"] == sum(map(sum, mask)) and stats[6]["late"] == 2 * 60
     assert_equal_to_reference(result)
+
+
+def test_a_robot_frozen_for_one_tick_is_taken_back_after_a_ring_without_it_equal_to_its_reference(swarm):
+    """Robot 3 stopped for one tick: lost in the middle of its stop tick (its lease runs out while its
+    neighbours wait on it), continued at the next one. The plant takes it back only at the tick after,
+    once a ring closed over it has gone out (PlantCore.join): in the run as in the reference."""
+    stop = 40
+    scenario = swarm.scenario(FIVE).with_faults([Freeze(robot=3, at=stop * 0.005, duration=0.005)])
+    result = swarm.run(scenario, record=False)
+    assert [e["tick"] for e in result.events_of("lost")] == [stop]
+    assert [(e["robot"], e["tick"]) for e in result.events_of("rejoined")] == [(3, stop + 2)]
+    assert_equal_to_reference(result)
