@@ -7,6 +7,7 @@ the robots alive at the end converged.
 from __future__ import annotations
 
 import json
+from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 
@@ -15,6 +16,7 @@ from recorder.inspect import inspect_recording
 pytestmark = pytest.mark.integration
 
 SEEDS = range(10)
+AT_ONCE = 2  # runs at a time
 CHAOTIC = {"swarm": {"robots": 5, "dt": 0.01, "duration": 12.0, "seed": 1}, "formation": {"angle_offset": 10.0},
            "initial": {"position_noise": 0.05},
            # about 2 faults per run in 0.2-2 s, at most 2 robots down at once; stops of 0.2-2.5 s (wall)
@@ -27,9 +29,13 @@ CONVERGED_M = 1e-3  # [m] every robot alive at the end (faults over at 2 s; a re
 
 def test_ten_seeded_chaos_runs_end_with_their_data_and_converge(swarm):
     totals = {"runs": 0, "summaries": 0, "injected": 0, "stop": 0, "kill": 0, "restart": 0}
+    scenarios = {seed: swarm.scenario(CHAOTIC).with_chaos(seed) for seed in SEEDS}
+    # two runs at a time (each its own ports, processes and directory): a run spends much of its wall time
+    # starting and closing, waiting, and the other fills it; each is checked on its own below, in seed order
+    with ThreadPoolExecutor(max_workers=AT_ONCE) as pool:
+        results = dict(zip(SEEDS, pool.map(lambda seed: swarm.run(scenarios[seed], name=f"chaos-{seed}"), SEEDS)))
     for seed in SEEDS:
-        scenario = swarm.scenario(CHAOTIC).with_chaos(seed)
-        result = swarm.run(scenario, name=f"chaos-{seed}")
+        scenario, result = scenarios[seed], results[seed]
         totals["runs"] += 1
         summary = json.loads(result.summary_path.read_text())
         totals["summaries"] += 1
