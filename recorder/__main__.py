@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import logging
+import os
 import sys
 
 from swarmcore.entry import add_process_args, serve
@@ -22,4 +24,11 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    status = main()
+    # The recording and the Zenoh session are closed by now: skip the interpreter's own teardown. At the
+    # recorder's nice 10 on a loaded machine it took 3-50 s, which the orchestrator waits out before it
+    # writes summary.json (docs/testing.md, "Slow tests").
+    logging.shutdown()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(status)

@@ -151,9 +151,12 @@ def test_unauthenticated_attempts_cost_a_secure_run_nothing(tmp_path, kind, one_
     attacked_run_changes_nothing(tmp_path, kind, one_host)
 
 
-@pytest.mark.open_bug  # on a starved machine under the flood, link opens time out (docs/testing.md, "Open bugs")
+@pytest.mark.slow  # 13-130 s loaded (docs/testing.md, "Slow tests")
 @pytest.mark.loads_machine
 def test_a_connection_flood_on_a_starved_machine_costs_a_secure_run_nothing(tmp_path, one_host):
+    """The flood against a run on a machine that other programs load: slower, never failed. Zenoh's TLS
+    listener ends at most ~10 failed handshakes a second, so the run's links wait behind the flood's
+    (docs/testing.md, "Thresholds and flakes"); a link open that gave up after 1 s never got through."""
     with machine_load(pairs=16, cpu=4):
         attacked_run_changes_nothing(tmp_path, "connection-flood", one_host)
 
