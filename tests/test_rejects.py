@@ -25,10 +25,10 @@ def test_counts_per_reason_kind_and_sender(caplog):
     with caplog.at_level(logging.INFO, logger=LOG.name):
         rejects.count("size", what="hold", sender="hold/agent/3")
         rejects.count("size", what="hold", sender="hold/agent/4")
-        rejects.count("tag")
+        rejects.count("tag", sender="hold/agent/3")
         rejects.flush()
     assert rejects.counts == {"size": 2, "tag": 1}
-    assert rejects.by_kind == {"hold": 2} and rejects.by_sender == {"hold/agent/3": 1, "hold/agent/4": 1}
+    assert rejects.by_kind == {"hold": 2} and rejects.by_sender == {"hold/agent/3": 2, "hold/agent/4": 1}
     assert [(r.levelname, r.getMessage()) for r in caplog.records] == [
         ("WARNING", "plant: rejected message (size), 1 so far"),  # once per reason per hour here
         ("WARNING", "plant: rejected message (tag), 1 so far"),
