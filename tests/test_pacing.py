@@ -38,8 +38,9 @@ class Events(list):
 def test_wall_clock_restart_makes_a_tick_due_now():
     clock = WallClock(period_s=0.5)
     assert clock.due(4) - clock.due(2) == pytest.approx(1.0)
+    before = time.monotonic()
     clock.restart(10)
-    assert clock.due(10) == pytest.approx(time.monotonic(), abs=0.05)
+    assert before <= clock.due(10) <= time.monotonic()
     assert clock.due(11) - clock.due(10) == pytest.approx(0.5)
 
 
@@ -59,10 +60,14 @@ def test_a_paced_gate_releases_tick_k_no_earlier_than_k_dt_over_pace():
             pass
         released.append((got, time.monotonic()))
     assert [k for k, _ in released] == list(range(6))
-    t0 = released[0][1]
+    assert gate.clock.due(0) <= released[0][1]  # the pace starts at tick 0's release
     for k, t in released:
-        assert t - t0 >= k * 0.02 - 1e-3
-    assert released[-1][1] - t0 < 5 * 0.02 + 0.1  # and not much later on an idle gate
+        assert t >= gate.clock.due(k)  # never early: k dt / pace after tick 0's release, at the soonest
+    assert gate.clock.due(5) - gate.clock.due(0) == pytest.approx(5 * 0.02)
+    # and never later than due (no wall-clock bound, which a loaded machine breaks): a due tick goes at once
+    gate.park(6)
+    time.sleep(max(0.0, gate.clock.due(6) - time.monotonic()))  # the clock itself, not a synchronization
+    assert gate.next_release(timeout_s=0.0, emit=events) == 6
     assert events == []
 
 
@@ -115,11 +120,12 @@ def test_a_paced_gate_does_not_catch_up_after_a_pause():
     gate.park(1)
     assert gate.next_release(timeout_s=0.1, emit=events) is None  # held 100 ms, ten periods
     gate.resume(command=2)
+    resumed_at = time.monotonic()
     assert gate.next_release(timeout_s=0.1, emit=events) == 1  # at once
+    assert gate.clock.due(1) >= resumed_at  # the clock restarts at tick 1's release: no catching up
     gate.park(2)
-    start = time.monotonic()
     assert gate.next_release(timeout_s=0.1, emit=events) == 2
-    assert time.monotonic() - start >= 0.009  # a period after tick 1, not released in a burst
+    assert time.monotonic() >= gate.clock.due(2) == pytest.approx(gate.clock.due(1) + 0.01)  # a period later
 
 
 # ---------------------------------------------------------------- the steering messages (sealed like the control plane)
