@@ -43,13 +43,15 @@ class ReleaseGate:
         self.held = False  # a parked tick was held by a pause: the clock restarts at its release
         self.resuming = False  # the next release ends a pause: a "resumed" event
         self.anchored = False  # the clock starts at the first release
+        self.final = False  # the parked tick is the run's last: it goes out at its pace even while paused
 
-    def park(self, k: int) -> bool:
-        """Tick ``k``'s states are ready (barrier callback): True if the main thread releases them."""
+    def park(self, k: int, *, final: bool = False) -> bool:
+        """Tick ``k``'s states are ready (barrier callback): True if the main thread releases them.
+        ``final``: the run's last tick, which no pause holds (there is nothing after it to hold for)."""
         if not self.active:
             return False
         with self.changed:
-            self.parked = k
+            self.parked, self.final = k, final
             self.changed.notify_all()
         return True
 
@@ -84,7 +86,7 @@ class ReleaseGate:
         with self.changed:
             while True:
                 k = self.parked
-                if k is not None and self.paused and self.steps == 0:
+                if k is not None and self.paused and self.steps == 0 and not self.final:
                     if self.announced != k:
                         self.announced, self.held = k, True
                         emit({"kind": "paused", "tick": k, "command": self.command})
@@ -102,7 +104,7 @@ class ReleaseGate:
     def _release(self, k: int, emit: Callable[[dict], None]) -> int:
         """Tick ``k`` goes out (``changed`` held)."""
         self.parked = None
-        if self.paused:  # one tick of a step
+        if self.paused and self.steps:  # one tick of a step (not the final tick, which goes out paused or not)
             if not self.step_started:
                 self.step_started = True
                 emit({"kind": "stepping", "tick": k, "ticks": self.steps, "command": self.command})

@@ -123,9 +123,12 @@ class PlantShell:
         self.event_pub.put(encode_event(event, seal=self.seal, key=self.keys.event("plant")))
 
     def send(self, items: list) -> None:
-        """Put (outside the lock); once the last states are out, the run is finished."""
+        """Put (outside the lock); once the last states are out, the run is finished. A final tick parked by
+        the release gate (a paced run) is not out: the main thread's release sends it, and then this
+        finishes the run (before, a run could end with it still parked: the agents never got their final
+        state, and the trace's last row said every robot was gone)."""
         self.sender.send(items)
-        if self.core.done:
+        if self.core.done and self.gate.parked is None:
             self.finished.set()
             self.attention.set()
 
@@ -158,7 +161,7 @@ class PlantShell:
     def hold_or_publish(self) -> list:
         """The next tick's states: parked for the main thread if the release gate is active (paced, paused),
         else :meth:`hold_or_publish_now` (lock held)."""
-        if self.gate.active and self.gate.park(self.core.tick):
+        if self.gate.active and self.gate.park(self.core.tick, final=self.core.done):
             return []
         return self.hold_or_publish_now()
 

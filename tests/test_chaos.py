@@ -23,8 +23,13 @@ CHAOTIC = {"swarm": {"robots": 5, "dt": 0.01, "duration": 12.0, "seed": 1}, "for
            # are often shorter than the lease (the barrier just waits) and often longer (lost, rejoined)
            "chaos": {"rate": 1.0, "max_at_once": 2, "start": 0.2, "end": 2.0, "stop_s": [0.2, 2.5],
                      "restart_after_s": [0.0, 0.5]}}
-CONVERGED_M = 1e-3  # [m] every robot alive at the end (faults over at 2 s; a restart's new process needs ~1 s
-#                     of wall time to join, a few simulated seconds on a fast run)
+CONVERGED_M = 1e-3  # [m] every robot alive at the end, if the ring last changed SETTLE_S before it or earlier
+SETTLE_S = 3.0  # [s] simulated. Faults are over at 2 s, but a restart's new process needs ~1 s of wall time to
+#                 join, and an unpaced run on a quiet machine does 800 ticks a second: a robot may rejoin 0.2 s
+#                 before the end (seed 0, measured), with its neighbours 1.1e-3 m off then; 3.9 s after its
+#                 rejoin, 1.5e-4 m. Later rejoins are held to UNSETTLED_M: nothing diverged
+UNSETTLED_M = 1e-2  # [m]
+RING_CHANGES = ("lost", "rejoined", "rewired", "rejoined-link", "fresh-start")
 
 
 def test_ten_seeded_chaos_runs_end_with_their_data_and_converge(swarm):
@@ -58,7 +63,11 @@ def test_ten_seeded_chaos_runs_end_with_their_data_and_converge(swarm):
         report = inspect_recording(result.out / "recording.rrd")
         assert report.ticks == scenario.swarm.ticks + 1 and report.missing_ticks() == {}, seed
         alive_errors = [row["final_position_error"] for row in summary["per_robot"] if row["alive"]]
-        assert alive_errors and max(alive_errors) < CONVERGED_M, (seed, alive_errors)
+        changed = max((e["tick"] for e in summary["events"] if e["kind"] in RING_CHANGES and e["tick"] is not None),
+                      default=0)
+        settled_s = (scenario.swarm.ticks - changed) * scenario.swarm.dt
+        bound = CONVERGED_M if settled_s >= SETTLE_S else UNSETTLED_M
+        assert alive_errors and max(alive_errors) < bound, (seed, settled_s, alive_errors)
     print(f"chaos: {totals}")
     assert totals["summaries"] == len(SEEDS)
     assert totals["stop"] > 0 and totals["kill"] > 0 and totals["restart"] > 0  # every kind was exercised

@@ -344,6 +344,29 @@ def test_pause_step_resume_through_swarm_ctl_is_bit_identical_and_recorded(tmp_p
 
 
 @pytest.mark.integration
+def test_a_step_to_the_last_tick_ends_the_run_with_every_final_state_out(tmp_path):
+    """Stepped to the last tick, a paused run ends there like an unpaused one: every agent gets its final
+    state and the trace's last row has every robot (before, the final tick stayed parked in the gate
+    while the run finished: no agent got its final state, and the last row said every robot was gone)."""
+    path = _scenario(tmp_path, duration=3.0)  # 300 ticks
+    out = tmp_path / "run"
+    proc = start_cli(tmp_path, path, out, "--pace", "1")
+    try:
+        k = pause_once_started(out, proc)
+        ctl(out, "step", 300 - k)  # its reply may come from the plant or from a run that has ended
+        stdout, stderr = wait_exit(proc, timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "completed" and [r["alive"] for r in summary["per_robot"]] == [True] * 3
+    assert sorted(e["robot"] for e in summary["events"] if e["kind"] == "finished") == [1, 2, 3]
+    with np.load(out / "trace.npz") as trace:
+        assert trace["alive"].shape[0] == 301 and trace["alive"].all()
+
+
+@pytest.mark.integration
 def test_ctrl_c_while_paused_ends_the_run_with_its_summary(tmp_path):
     path = _scenario(tmp_path, duration=60.0)
     out = tmp_path / "run"

@@ -64,3 +64,14 @@ def test_a_late_tick_does_not_push_back_the_ones_after_it():
     late = _release(gate, 1, events)
     assert gate.clock.due(2) < late  # due at 200 ms after tick 0: it goes at once
     assert events == []
+
+
+def test_no_pause_holds_the_final_tick_and_it_keeps_the_pace():
+    gate, events = ReleaseGate(dt=0.01, pace=None), Events()
+    gate.pause(command=1)
+    gate.park(9, final=True)
+    assert gate.next_release(timeout_s=0.05, emit=events) == 9 and events == []  # nothing after it to hold for
+    paced = ReleaseGate(dt=0.1, pace=1.0)
+    _release(paced, 0, events)
+    paced.park(1, final=True)
+    assert paced.next_release(timeout_s=1.0, emit=events) == 1 and time.monotonic() >= paced.clock.due(1)
