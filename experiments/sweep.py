@@ -126,6 +126,9 @@ def summary_metrics(summary: dict[str, Any]) -> dict[str, Any]:
             out[key] = max(values)
     if rows and "alive" in rows[0]:
         out["robots_alive"] = sum(bool(r["alive"]) for r in rows)
+    # a distributed run's losses, declared or not (a lease that lapsed on a loaded machine): such a cell
+    # is not the fault-free run, and its numbers differ from the in-process reference's
+    out["robots_lost"] = sum(1 for e in summary.get("events", []) if e.get("kind") == "lost")
     for key, value in (summary.get("survivors") or {}).items():
         if isinstance(value, (int, float)) and not isinstance(value, bool) and key != "since_tick":
             out[f"survivors_{key}"] = value
