@@ -29,10 +29,20 @@ class EventLog:
     echo: bool = False  # log each event after tick 0 (with the progress output)
 
     def add(self, kind: str, **detail: Any) -> None:
-        self.record({"kind": kind, "tick": self.tick, **detail})
+        self.record(self.stamp(kind, **detail))
 
-    def record(self, event: dict[str, Any]) -> None:
-        event = {**event, "wall_s": round(time.monotonic() - self.t0, 6)}
+    def stamp(self, kind: str, **detail: Any) -> dict[str, Any]:
+        """An event of ``kind`` at this tick and wall time, not logged yet (:meth:`record` it later)."""
+        return {"kind": kind, "tick": self.tick, **detail, "wall_s": self.wall_s()}
+
+    def wall_s(self) -> float:
+        """Now, as an offset from launch [s]."""
+        return round(time.monotonic() - self.t0, 6)
+
+    def record(self, event: dict[str, Any], *, stamped: bool = False) -> None:
+        """Log ``event`` at this wall time (another process's ``wall_s`` is replaced), or, ``stamped``,
+        at the one :meth:`stamp` gave it."""
+        event = event if stamped else {**event, "wall_s": self.wall_s()}
         with self.lock:
             self.items.append(event)
             if self.publish is not None and self.seal is not None:  # under the lock: see stop_publishing

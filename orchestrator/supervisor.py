@@ -24,6 +24,7 @@ from orchestrator.deploy.layout import Layout, Place
 from orchestrator.deploy.secure import RunSecrets
 from orchestrator.ending import (DEGRADED, RealtimeBounds, RunFailed, lost_robots_warning, ranges, realtime_warnings,
                                  recording_warning, run_ending)
+from orchestrator.departures import EarlyDepartures
 from orchestrator.events import EventLog
 from orchestrator.interrupt import RunInterrupted, StopSignals
 from orchestrator.faults import FaultExecutor
@@ -107,6 +108,7 @@ class Supervisor:
             viewer_url=self.viewer_url, tick_deadline_s=self.tick_deadline_s,
             hold_ticks=self.executor.hold_ticks, pace=self.pace))
         self.events.echo = self.show_progress
+        self.early_departures = EarlyDepartures()  # agents gone before the start was heard (whose to report)
         swarm = self.scenario.swarm
         self.steering = Steering(
             seal=self.seal, keys=self.keys, ticks=swarm.ticks, dt=swarm.dt, rejects=self.rejects,
@@ -220,6 +222,7 @@ class Supervisor:
         if event is not None:
             self.events.record({**event, "source": source})
             if source == "plant":
+                self.early_departures.reported(event)
                 self.steering.on_plant_event(event)
 
     def on_progress(self, sample) -> None:
@@ -239,12 +242,25 @@ class Supervisor:
 
     def on_presence(self, member, up) -> None:
         role, i = member
+        if role == "orchestrator":
+            return
+        process = role if i is None else f"{role}-{i}"
         finishing = self.events.tick is not None and self.events.tick >= self.scenario.swarm.ticks
-        # once ticking, the plant reports an agent that goes (lost, or finished after the last tick) with
-        # the exact tick; this process's tick may lag behind by a progress period
-        reported_by_plant = role == "agent" and not up and self.events.tick is not None
-        if role != "orchestrator" and not (finishing and not up) and not reported_by_plant:
-            self.events.add("joined" if up else "left", process=role if i is None else f"{role}-{i}")
+        if role == "agent" and not up:
+            # once ticking, the plant reports an agent that goes (lost, or finished after the last tick)
+            # with the exact tick; before this process heard the start, whose it is is known later
+            if self.events.tick is None:
+                self.early_departures.hold(i, self.events.stamp("left", process=process))
+            return
+        if role == "agent" and (lapse := self.early_departures.back(i)) is not None:
+            self.events.record(lapse, stamped=True)  # it left and came back before tick 0
+        if up or not finishing:
+            self.events.add("joined" if up else "left", process=process)
+
+    def _log_early_departures(self) -> None:
+        """The end of the run: the departures heard before the start that the plant never accounted for."""
+        for event in self.early_departures.unaccounted():
+            self.events.record(event, stamped=True)
 
     # ------------------------------------------------------------ the run
 
@@ -299,6 +315,7 @@ class Supervisor:
                     if not agents_done:
                         log.warning("agents still running after the plant finished: %s; stopping them",
                                     [c.name for c in self.children.running()])
+                    self._log_early_departures()
                     self.events.add("stop")
                     try:
                         result = self._finish(launch, failure=None)
@@ -322,6 +339,7 @@ class Supervisor:
             # the children are stopped: the plant's trace is its last write (or checkpoint)
             if signum is None and failure is None:
                 failure = "the run stopped before its last tick"
+            self._log_early_departures()
             self.events.add("stop")
             try:
                 result = self._finish(launch, failure=failure, signum=signum)

@@ -337,6 +337,9 @@ class PlantShell:
         log.info("plant: all %d agents ready; tick 0", core.robots)
         with self.lock:
             items = self.hold_or_publish()
+        # the start, told before any agent can finish: the orchestrator's first progress used to wait
+        # for the watch's first period, and a short run could end before it (orchestrator.departures)
+        self.put_progress(core.tick)
         self.send(items)
         failure = None
         checkpoint = TraceCheckpoint(write=self.write_checkpoint)
