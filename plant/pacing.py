@@ -35,14 +35,13 @@ class ReleaseGate:
         self.changed = threading.Condition()
         self.active = self.clock is not None  # read unlocked on the hot path; a command sets it
         self.parked: int | None = None  # the tick whose states wait for the main thread
-        self.paused = False
-        self.steps = 0  # ticks still to release while paused (a step command)
+        self.steps: int | None = None  # None: not paused; else ticks still to release before holding (a step)
         self.step_started = False  # the step's "stepping" event is out
         self.command = 0  # sequence number of the command being carried out (in the events)
         self.announced: int | None = None  # the tick a "paused" event was sent for
-        self.held = False  # a parked tick was held by a pause: the clock restarts at its release
-        self.resuming = False  # the next release ends a pause: a "resumed" event
-        self.anchored = False  # the clock starts at the first release
+        self.resuming: int | None = None  # a resume's command: the next release ends the pause, "resumed"
+        # the clock (re)starts at the next release: the first one, and one a pause held (no catching up)
+        self.restart = True
         self.final = False  # the parked tick is the run's last: it goes out at its pace even while paused
 
     def park(self, k: int, *, final: bool = False) -> bool:
@@ -58,21 +57,20 @@ class ReleaseGate:
     def pause(self, *, command: int) -> None:
         """Hold the next tick (and every one after it) until :meth:`resume` or :meth:`step`."""
         with self.changed:
-            self.active, self.paused, self.steps, self.command, self.announced = True, True, 0, command, None
-            self.resuming = False
+            self.active, self.steps, self.command, self.announced, self.resuming = True, 0, command, None, None
             self.changed.notify_all()
 
     def resume(self, *, command: int) -> None:
         """Release the held tick now, and go on at the pace (or as fast as the barrier goes)."""
         with self.changed:
-            if self.paused:  # stays active: the next release goes through the main thread, which says so
-                self.paused, self.steps, self.resuming, self.command = False, 0, True, command
+            if self.steps is not None:  # stays active: the next release goes through the main thread, which says so
+                self.steps, self.resuming = None, command
                 self.changed.notify_all()
 
     def step(self, *, ticks: int, command: int) -> None:
         """Paused: release ``ticks`` more ticks (at the pace, if any), then hold again."""
         with self.changed:
-            if self.paused:
+            if self.steps is not None:
                 self.steps, self.step_started, self.command, self.announced = ticks, False, command, None
                 self.changed.notify_all()
 
@@ -86,13 +84,14 @@ class ReleaseGate:
         with self.changed:
             while True:
                 k = self.parked
-                if k is not None and self.paused and self.steps == 0 and not self.final:
+                if k is not None and self.steps == 0 and not self.final:  # paused, no step under way
                     if self.announced != k:
-                        self.announced, self.held = k, True
+                        self.announced, self.restart = k, True
                         emit({"kind": "paused", "tick": k, "command": self.command})
                 elif k is not None:
-                    paced = self.clock is not None and self.anchored and not self.held
-                    due = self.clock.due(k) if paced else 0.0
+                    if self.clock is None or self.restart:  # unpaced, or the tick the clock starts at: now
+                        return self._release(k, emit)
+                    due = self.clock.due(k)
                     if due <= time.monotonic():
                         return self._release(k, emit)
                     end = min(end, due)
@@ -104,17 +103,17 @@ class ReleaseGate:
     def _release(self, k: int, emit: Callable[[dict], None]) -> int:
         """Tick ``k`` goes out (``changed`` held)."""
         self.parked = None
-        if self.paused and self.steps:  # one tick of a step (not the final tick, which goes out paused or not)
+        if self.steps:  # paused: one tick of a step (not the final tick, which goes out paused or not)
             if not self.step_started:
                 self.step_started = True
                 emit({"kind": "stepping", "tick": k, "ticks": self.steps, "command": self.command})
             self.steps -= 1
-        if self.resuming:
-            self.resuming = False
-            emit({"kind": "resumed", "tick": k, "command": self.command})
-        if self.clock is not None and (self.held or not self.anchored):
+        if self.resuming is not None:
+            emit({"kind": "resumed", "tick": k, "command": self.resuming})
+            self.resuming = None
+        if self.clock is not None and self.restart:
             self.clock.restart(k)  # from the first tick, and after a pause: no catching up
-        self.anchored, self.held = True, False
-        if not self.paused:
+        self.restart = False
+        if self.steps is None:  # not paused
             self.active = self.clock is not None
         return k
