@@ -62,6 +62,27 @@ def sinks_for(spec: RecorderSpec) -> tuple[list, str | None]:
     return sinks, spec.viewer_url
 
 
+def open_recording(spec: RecorderSpec, *, scenario):
+    """The run's Rerun recording with its sinks (:func:`sinks_for`) and its static part written.
+
+    Returns
+    -------
+    (the ``rerun.RecordingStream``, its :class:`recorder.writer.RunWriter`, the live viewer's URL or None)
+    """
+    import rerun as rr
+
+    from recorder.layout import default_blueprint
+    from recorder.writer import RunWriter
+
+    rec = rr.RecordingStream(spec.application_id, recording_id=spec.recording_id,
+                             batcher_config=rr.ChunkBatcherConfig(flush_tick=timedelta(seconds=1.0)))
+    writer = RunWriter(rec=rec, scenario=scenario)
+    sinks, viewer_url = sinks_for(spec)
+    rec.set_sinks(*sinks, default_blueprint=default_blueprint(bounds=writer.world_bounds()))
+    writer.write_static(spec.scenario_toml, name=spec.recording_name or None)
+    return rec, writer, viewer_url
+
+
 def close_recording(rec, *, viewer_url: str | None) -> None:
     """Flush every sink and close them; an unreachable viewer is a warning, the file is complete anyway.
 
@@ -110,11 +131,7 @@ def deliver_report(session, *, keys: Keys, report: RecordingReport, ticks: int, 
 def run_recorder(*, run: str, transport: Transport, stop: threading.Event, seal: Seal,
                  spec_timeout_s: float = 30.0) -> int:
     """Record the run until its summary arrives (or ``stop``); returns 0 if no tick is missing."""
-    import rerun as rr
     import zenoh
-
-    from recorder.layout import default_blueprint
-    from recorder.writer import RunWriter
 
     keys, tag = Keys(run), run_tag(run)
     presence = Presence(keys)
@@ -128,12 +145,6 @@ def run_recorder(*, run: str, transport: Transport, stop: threading.Event, seal:
         spec = fetch_spec(session, key=keys.config("recorder"), presence=presence, parse=RecorderSpec.from_json,
                           seal=seal, timeout_s=spec_timeout_s, stop=stop)
         scenario = spec.model()
-        rec = rr.RecordingStream(spec.application_id, recording_id=spec.recording_id,
-                                 batcher_config=rr.ChunkBatcherConfig(flush_tick=timedelta(seconds=1.0)))
-        writer = RunWriter(rec=rec, scenario=scenario)
-        sinks, viewer_url = sinks_for(spec)
-        rec.set_sinks(*sinks, default_blueprint=default_blueprint(bounds=writer.world_bounds()))
-        writer.write_static(spec.scenario_toml, name=spec.recording_name or None)
         rejects = RejectCounter(log, where="recorder")
 
         def on_frame(sample) -> None:
@@ -179,7 +190,12 @@ def run_recorder(*, run: str, transport: Transport, stop: threading.Event, seal:
                 session.declare_subscriber(keys.eventlog(), on_event),
                 session.declare_subscriber(keys.summary(), on_summary)]
         alive = session.liveliness().declare_token(keys.alive("recorder"))
-        # joined (tick 0 waits for us): from now on off the critical path, let the plant and agents run first
+        # joined: tick 0 waits for this token, not for the recording, which is opened only now (the frames
+        # wait in `frames` meanwhile; drain() writes them after the static part). Importing Rerun and opening
+        # its sinks took about half a second, which every run's tick 0 waited for when it came first
+        # (docs/testing.md, "Suite time"); still at the start's priority, or a busy run's end would wait for it
+        rec, writer, viewer_url = open_recording(spec, scenario=scenario)
+        # from now on off the critical path, let the plant and agents run first
         lower_priority(NICENESS)
 
         def drain() -> None:
