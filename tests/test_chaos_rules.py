@@ -36,3 +36,13 @@ def test_the_window_may_not_be_empty():
 def test_the_window_may_end_with_the_run():
     chaos = with_chaos(start=2.0, end=8.0).chaos
     assert (chaos.start, chaos.end) == (2.0, 8.0) and chaos.window(8.0) == (2.0, 8.0)
+
+
+@pytest.mark.parametrize("start", [8.0, 9.5], ids=["at-the-end", "after-the-end"])
+def test_a_window_starting_at_or_after_the_end_of_the_run_is_refused(start):
+    assert refusal(start=start) == f"scenario: [chaos] start = {start!r}: must be before the end of the run (8.0 s)"
+
+
+def test_both_intervals_are_read_as_given():
+    chaos = with_chaos(stop_s=[0.5, 2.0], restart_after_s=[0.25, 4.0]).chaos
+    assert (chaos.stop_s, chaos.restart_after_s) == ((0.5, 2.0), (0.25, 4.0))

@@ -50,3 +50,17 @@ def test_a_resume_during_a_step_ends_the_pause_at_the_next_tick():
     assert events.kinds() == [("paused", 3), ("stepping", 3), ("resumed", 4)]
     assert events[-1]["command"] == 3
     assert not gate.active and not gate.park(5)  # unpaced and running: back to the direct path
+
+
+def test_a_step_ordered_before_the_pause_held_any_tick_says_stepping_and_keeps_the_pace():
+    gate, events = ReleaseGate(dt=0.01, pace=1.0), Events()  # a tick every 10 ms
+    _release(gate, 0, events)
+    gate.pause(command=1)
+    gate.step(ticks=2, command=2)  # before the barrier parked tick 1: no tick was held, the clock runs on
+    _release(gate, 1, events)
+    _release(gate, 2, events)
+    gate.park(3)
+    assert gate.next_release(timeout_s=0.05, emit=events) is None  # the step is over: held
+    assert events == [{"kind": "stepping", "tick": 1, "ticks": 2, "command": 2},
+                      {"kind": "paused", "tick": 3, "command": 2}]
+    assert gate.clock.due(2) == gate.clock.due(0) + 0.02  # on the schedule of tick 0's release: nothing restarted it
