@@ -223,12 +223,14 @@ def test_a_robot_linked_to_again_is_no_longer_gone_before_it_is_heard():
                                   flags=NEXT_DECOUPLE)) is not None
     core.on_coupled(coupled(1, 1, 0.25))
     assert core.try_control() is not None
+    assert core.gone == {3}  # 4 is linked to again: no longer gone from this agent's view, though not heard yet
     core.events.clear()
     # 3 is back before 4 was ever heard: the link moves to the nearer 3; 2-4 stepped decoupled only
     assert core.on_state(StateMsg(index=2, tick=2, q=(0.5, 0.5), v=(0.0, 0.0), prev=1, next=3,
                                   flags=NEXT_DECOUPLE)) is not None
     assert core.events == [{"kind": "rejoined-link", "robot": 2, "to": 3, "from": 4, "tick": 2,
                             "absorbed": [0.0, 0.0]}]
+    assert core.gone == set()
 
 
 def test_a_realtime_agent_keeps_the_newest_message_it_may_still_use_when_it_prunes():
