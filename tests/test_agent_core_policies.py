@@ -28,13 +28,18 @@ def test_only_rewire_gives_shares_back_when_a_link_ends(policy):
     assert any(rewire.events[0]["absorbed"])  # the same ticks under rewire: shares given back
 
 
-def test_the_shares_given_back_are_the_sum_over_the_links_life():
-    """Robot 2 of 5, own w = 0.5, neighbours 0: eps_2 = 0.5 - 0 and eps_1 = 0 - 0.5 at every tick, so each
-    tick the link to robot 3 carries dt eps_2 = 0.005 and the link to robot 1 -dt eps_1 = 0.005
-    (eq. 7 split by link); three ticks, then both neighbours lost: 0.015 each, taken out."""
+def test_the_shares_given_back_are_the_sum_over_the_links_life_axis_by_axis():
+    """Robot 2 of 5 at q = (0.5, 0.75), q^d = 1, c = 1: own w = (0.5, 0.25), neighbours 0, so each tick
+    eps_2 = w and eps_1 = -w; the link to robot 3 carries dt eps_2 = (0.005, 0.0025), the link to robot 1
+    -dt eps_1 = the same (eq. 7 split by link). Three ticks, then both neighbours lost: (0.015, 0.0075)
+    each, taken out. Tick 3's coupled error, published before the shares go, is
+    E = w + beta I = w + 0.5 x 3 x 0.01 x 2w = 1.03 w."""
     core = rest_agent(robots=5)
     for k in range(3):
-        step(core, k)
-    core.on_state(state(3, prev=5, nxt=4))
-    assert [(e["lost"], e["to"], e["absorbed"]) for e in core.events] == [(1, 5, [-0.015, -0.015]),
-                                                                         (3, 4, [-0.015, -0.015])]
+        step(core, k, q=(0.5, 0.75))
+    published = core.on_state(state(3, prev=5, nxt=4, q=(0.5, 0.75)))
+    assert [(e["lost"], e["to"]) for e in core.events] == [(1, 5), (3, 4)]
+    for event in core.events:
+        assert event["absorbed"] == pytest.approx([-0.015, -0.0075], abs=1e-12)
+    (x, y) = published.values
+    assert (x[0], y[0]) == (0.5, 0.25) and (x[2], y[2]) == pytest.approx((0.515, 0.2575), abs=1e-12)
