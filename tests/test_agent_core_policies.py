@@ -1,4 +1,5 @@
-"""Integral shares given back (agents.core): by ``rewire`` only (docs/faults.md), and the sum over the link's life.
+"""The neighbour policies in the agent core (agents.core, docs/faults.md): integral shares are given back
+by ``rewire`` only, as the sum over the ended link's life, axis by axis; ``hold`` holds the lost side only.
 
 Under ``hold`` and ``decouple`` the plant's ring never closes over a lost robot, so no link ends; an
 agent told of other neighbours all the same keeps its whole state: only ``rewire`` takes shares out.
@@ -9,9 +10,10 @@ from __future__ import annotations
 import pytest
 
 from agents.core import AgentCore
+from swarmcore.ring import PREV_HOLD
 from tests.test_agent_core_rules import SAMPLE, agent, controlled_tick
 from tests.test_cores import agent as rest_agent
-from tests.test_cores import state, step
+from tests.test_cores import coupled, state, step
 
 
 @pytest.mark.parametrize("policy", ["hold", "decouple"])
@@ -43,3 +45,14 @@ def test_the_shares_given_back_are_the_sum_over_the_links_life_axis_by_axis():
         assert event["absorbed"] == pytest.approx([-0.015, -0.0075], abs=1e-12)
     (x, y) = published.values
     assert (x[0], y[0]) == (0.5, 0.25) and (x[2], y[2]) == pytest.approx((0.515, 0.2575), abs=1e-12)
+
+
+def test_a_held_previous_side_leaves_the_next_side_waiting_for_this_ticks_message():
+    """``hold`` on one side (PREV_HOLD: robot 1 lost) holds that side only: the next neighbour's
+    message of the tick is still awaited, its older one is not used instead."""
+    core = rest_agent()
+    step(core, 0)  # robot 3's message of tick 0 is held
+    assert core.on_state(state(1, flags=PREV_HOLD)) is not None
+    assert core.try_control() is None and core.waiting_on() == {3}
+    core.on_coupled(coupled(3, 1, 0.0))
+    assert core.try_control() is not None
