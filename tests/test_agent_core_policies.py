@@ -56,3 +56,15 @@ def test_a_held_previous_side_leaves_the_next_side_waiting_for_this_ticks_messag
     assert core.try_control() is None and core.waiting_on() == {3}
     core.on_coupled(coupled(3, 1, 0.0))
     assert core.try_control() is not None
+
+
+def test_a_robot_left_alone_then_joined_reports_the_new_link_once_with_nothing_given_back():
+    """Every other robot lost: the ring closes on robot 2 alone (both sides itself); then robot 3 joins:
+    one ``rejoined-link`` from robot 2 to 3, and nothing to give back (a link to itself carried nothing)."""
+    core = rest_agent(robots=5)
+    step(core, 0)
+    step(core, 1, prev=2, nxt=2)
+    assert [(e["kind"], e["lost"], e["to"]) for e in core.events] == [("rewired", 1, 2), ("rewired", 3, 2)]
+    core.events.clear()
+    step(core, 2, prev=2, nxt=3)
+    assert core.events == [{"kind": "rejoined-link", "robot": 2, "to": 3, "tick": 2}]
