@@ -90,6 +90,15 @@ def run_bus(scenario: Scenario, *, kills: dict[int, list[int]], returns: dict[in
         for j in sorted(pending):
             if plant.join(j):
                 pending.discard(j)
+        if not plant.live:
+            # every robot lost at this tick (the last of the ring dropped in the previous one, the rest
+            # killed now): the plant publishes the empty ring, then takes back those it may, at this tick
+            # (plant.loops.BarrierWatch.move_on); none to take back is a run that fails
+            assert not plant.states(), "an empty ring has no states"
+            for j in sorted(pending):
+                if plant.join(j):
+                    pending.discard(j)
+            assert plant.live, f"tick {plant.tick}: every robot lost and none back"
         lapsing = [lapse for lapse in (lapses or {}).get(plant.tick, [])
                    if lapse.hearer in agents and lapse.lost in agents]
         for lapse in lapsing:

@@ -230,6 +230,20 @@ def test_random_loss_and_return_schedules_keep_the_invariant_and_converge(fault_
         assert np.array_equal(result.plant.q, plain.plant.q), lapses
 
 
+def test_a_tick_with_every_robot_lost_takes_back_the_one_dropped_before(fault_free_by_size):
+    """A schedule the property test drew (it raised in the bus, and hypothesis shrank it for 5 minutes):
+    robots 1-3 lost to the plant only in the middle of tick 57, robots 1, 2, 4, 5 killed before tick 58.
+    No robot is live at tick 58; the plant publishes the empty ring and takes robot 3 back at that same
+    tick (its agent ran on), which then converges alone."""
+    scenario, plain = fault_free_by_size(5)
+    result = run_bus(scenario, kills={58: [1, 2, 4, 5]}, drops={57: [1, 2, 3]})
+    assert result.plant.alive[57].tolist() == [True] * 5
+    last = scenario.swarm.ticks - 1  # the last tick with a ring (its step makes the final state)
+    assert result.plant.alive[58].tolist() == result.plant.alive[last].tolist() == [False, False, True, False, False]
+    assert np.abs(result.integral_sums).max() <= rounding(result)
+    assert result.survivors_final_error([3]) < plain.survivors_final_error([3])  # alone: no neighbour to pull it
+
+
 def test_ring_distance_counts_steps_in_either_direction():
     assert ring_distance(frm=2, to=5, robots=7, forward=True) == 3
     assert ring_distance(frm=2, to=5, robots=7, forward=False) == 4
