@@ -24,14 +24,19 @@ class ReleaseGate:
     dt : the tick [s].
     pace : ticks go out at ``pace`` x real time (tick k no earlier than k dt / pace after tick 0);
         None: as fast as the barrier goes.
+    catch_up_s : a tick released later than this after it was due [s] restarts the clock at it: after
+        a stall (a lost robot waited for, a fault's hold) the run goes on at the pace, not in a burst
+        of every tick it fell behind by; a tick less late (jitter) is caught up, so the pace holds
+        on average.
 
     The barrier's callback calls :meth:`park` (the plant's lock held); commands (:meth:`pause`,
     :meth:`resume`, :meth:`step`) come from a Zenoh callback; only the main thread releases
     (:meth:`next_release`) and says what happened (``emit``).
     """
 
-    def __init__(self, *, dt: float, pace: float | None) -> None:
+    def __init__(self, *, dt: float, pace: float | None, catch_up_s: float = 1.0) -> None:
         self.clock = WallClock(period_s=dt / pace) if pace is not None else None
+        self.catch_up_s = catch_up_s
         self.changed = threading.Condition()
         self.active = self.clock is not None  # read unlocked on the hot path; a command sets it
         self.parked: int | None = None  # the tick whose states wait for the main thread
@@ -40,7 +45,8 @@ class ReleaseGate:
         self.command = 0  # sequence number of the command being carried out (in the events)
         self.announced: int | None = None  # the tick a "paused" event was sent for
         self.resuming: int | None = None  # a resume's command: the next release ends the pause, "resumed"
-        # the clock (re)starts at the next release: the first one, and one a pause held (no catching up)
+        # the clock (re)starts at the next release: the first one, one a pause held, one after a stall
+        # (no catching up)
         self.restart = True
         self.final = False  # the parked tick is the run's last: it goes out at its pace even while paused
 
@@ -92,7 +98,9 @@ class ReleaseGate:
                     if self.clock is None or self.restart:  # unpaced, or the tick the clock starts at: now
                         return self._release(k, emit)
                     due = self.clock.due(k)
-                    if due <= time.monotonic():
+                    if due <= (now := time.monotonic()):
+                        if now - due > self.catch_up_s:  # a stall: on at the pace from here
+                            self.restart = True
                         return self._release(k, emit)
                     end = min(end, due)
                 left = end - time.monotonic()

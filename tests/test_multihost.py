@@ -147,7 +147,13 @@ def percent(line: str) -> int:
 @needs_netns
 @pytest.mark.integration
 def test_multihost_partition_rewire_and_rejoin(lab, tmp_path):
-    """Cut h2 (robots 4-6) off mid-run, restore it: the rest rewires, the robots come back, all converge."""
+    """Cut h2 (robots 4-6) off mid-run, restore it: the rest rewires, the robots come back, all converge.
+
+    Paced at real time: the robots come back a wall-clock delay after the restore (0.2-1.0 s measured,
+    the kernel's next SYN and Zenoh's handshake), and unpaced, the three robots left ran 550-1200 ticks
+    (up to 6 of the run's 10 simulated seconds) in that delay: they rejoined with as little as 0.7 s
+    left and ended up to 1.7e-2 m off (about 1 run in 10 failed the bound below; once, under the
+    suite's load, they were not back at all by the end)."""
     from recorder.inspect import inspect_recording
 
     scenario = tmp_path / "s.toml"
@@ -157,7 +163,7 @@ def test_multihost_partition_rewire_and_rejoin(lab, tmp_path):
     out = tmp_path / "run"
     proc = subprocess.Popen([*lab.exec_argv("h0"), sys.executable, "-m", "orchestrator", "run", str(scenario),
                              "--hosts", str(hosts), "--out", str(out), "--startup-timeout", "60",
-                             "--tick-deadline", "30"], cwd=ROOT, stderr=subprocess.PIPE, text=True)
+                             "--tick-deadline", "30", "--pace", "2"], cwd=ROOT, stderr=subprocess.PIPE, text=True)
     stage, lost, log = "running", set(), []
     try:
         for line in proc.stderr:  # the orchestrator's progress and event lines drive the cut and the restore
@@ -208,7 +214,7 @@ def test_multihost_reverse_split_a_link_lapsed_between_agents_only_changes_nothi
     hosts.write_text(lab.host_file(plant="h0", robots={"h1": "1-2,4-5", "h2": "3"}))
     out = tmp_path / "run"
     proc = subprocess.Popen([*lab.exec_argv("h0"), sys.executable, "-m", "orchestrator", "run", str(scenario),
-                             "--hosts", str(hosts), "--out", str(out), "--startup-timeout", "60", "--pace", "1"],
+                             "--hosts", str(hosts), "--out", str(out), "--startup-timeout", "60", "--pace", "2"],
                             cwd=ROOT, stderr=subprocess.PIPE, text=True)
     heard = "robot 3's agent is gone from this agent's view"
     stage, log = "running", []
@@ -263,7 +269,7 @@ def test_multihost_split_view_a_robot_lost_to_the_plant_only_is_closed_over_and_
     hosts.write_text(lab.host_file(plant="h0", robots={"h1": "1-2,4-5", "h2": "3"}, lease_ms=3000))
     out = tmp_path / "run"
     proc = subprocess.Popen([*lab.exec_argv("h0"), sys.executable, "-m", "orchestrator", "run", str(scenario),
-                             "--hosts", str(hosts), "--out", str(out), "--startup-timeout", "60", "--pace", "1"],
+                             "--hosts", str(hosts), "--out", str(out), "--startup-timeout", "60", "--pace", "2"],
                             cwd=ROOT, stderr=subprocess.PIPE, text=True)
 
     def ctl(command: str) -> None:

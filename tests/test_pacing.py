@@ -112,6 +112,33 @@ def test_resume_and_step_while_running_change_nothing():
     assert not gate.active and events == []
 
 
+def test_a_paced_gate_goes_on_at_its_pace_after_a_stall_and_catches_up_jitter():
+    """A tick due longer than ``catch_up_s`` ago (the barrier waited on a lost robot) restarts the clock:
+    the next tick is a period after it, not at once. (A partition test's run, paced at 1x, burst 750
+    ticks, 3.75 simulated seconds, in the 0.8 s after the swarm stalled 3.5 s waiting for a cut host.)"""
+    gate, events = ReleaseGate(dt=0.01, pace=1.0, catch_up_s=0.5), Events()
+    gate.park(0)
+    assert gate.next_release(timeout_s=0.1, emit=events) == 0
+    gate.clock.t0 -= 0.2  # tick 1 due 0.2 s ago: jitter, caught up
+    anchor = gate.clock.t0
+    gate.park(1)
+    assert gate.next_release(timeout_s=0.0, emit=events) == 1
+    gate.park(2)
+    assert gate.next_release(timeout_s=0.0, emit=events) == 2  # due already: no wait
+    assert gate.clock.t0 == anchor
+    gate.clock.t0 -= 3.0  # tick 3 due 3 s ago: the swarm stalled
+    before = time.monotonic()
+    gate.park(3)
+    assert gate.next_release(timeout_s=0.0, emit=events) == 3
+    assert gate.clock.due(3) >= before  # restarted at tick 3's release
+    gate.park(4)
+    if time.monotonic() < gate.clock.due(4):  # (a starved machine may have passed it already)
+        assert gate.next_release(timeout_s=0.0, emit=events) is None  # not at once: a period after tick 3
+    assert gate.next_release(timeout_s=1.0, emit=events) == 4
+    assert gate.clock.due(4) == pytest.approx(gate.clock.due(3) + 0.01)
+    assert events == []
+
+
 def test_a_paced_gate_does_not_catch_up_after_a_pause():
     gate, events = ReleaseGate(dt=0.01, pace=1.0), Events()
     gate.park(0)
