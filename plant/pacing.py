@@ -120,7 +120,7 @@ class ReleaseGate:
             emit({"kind": "resumed", "tick": k, "command": self.resuming})
             self.resuming = None
         if self.clock is not None and self.restart:
-            self.clock.restart(k)  # from the first tick, and after a pause: no catching up
+            self.clock.restart(k)  # from the first tick, after a pause or a stall: no catching up
         self.restart = False
         if self.steps is None:  # not paused
             self.active = self.clock is not None

@@ -35,6 +35,14 @@ class Events(list):
         return [(e["kind"], e["tick"]) for e in self]
 
 
+def release(gate: ReleaseGate, k: int, events: Events) -> float:
+    """Park tick ``k`` and let the gate release it (within a second: it is due within a period);
+    when it went [monotonic s]."""
+    gate.park(k)
+    assert gate.next_release(timeout_s=1.0, emit=events) == k
+    return time.monotonic()
+
+
 def test_wall_clock_restart_makes_a_tick_due_now():
     clock = WallClock(period_s=0.5)
     assert clock.due(4) - clock.due(2) == pytest.approx(1.0)

@@ -5,12 +5,7 @@ went out says no "resumed" (nothing was let go)."""
 from __future__ import annotations
 
 from plant.pacing import ReleaseGate
-from tests.test_pacing import Events
-
-
-def _release(gate: ReleaseGate, k: int, events: Events) -> None:
-    gate.park(k)
-    assert gate.next_release(timeout_s=1.0, emit=events) == k
+from tests.test_pacing import Events, release
 
 
 def test_a_resume_or_a_step_on_a_running_paced_gate_says_nothing_and_holds_nothing():
@@ -18,7 +13,7 @@ def test_a_resume_or_a_step_on_a_running_paced_gate_says_nothing_and_holds_nothi
     gate.resume(command=1)
     gate.step(ticks=1, command=2)
     for k in (0, 1, 2):
-        _release(gate, k, events)
+        release(gate, k, events)
     assert events == [] and gate.active  # paced: every tick still goes through the main thread
 
 
@@ -54,11 +49,11 @@ def test_a_resume_during_a_step_ends_the_pause_at_the_next_tick():
 
 def test_a_step_ordered_before_the_pause_held_any_tick_says_stepping_and_keeps_the_pace():
     gate, events = ReleaseGate(dt=0.01, pace=1.0), Events()  # a tick every 10 ms
-    _release(gate, 0, events)
+    release(gate, 0, events)
     gate.pause(command=1)
     gate.step(ticks=2, command=2)  # before the barrier parked tick 1: no tick was held, the clock runs on
-    _release(gate, 1, events)
-    _release(gate, 2, events)
+    release(gate, 1, events)
+    release(gate, 2, events)
     gate.park(3)
     assert gate.next_release(timeout_s=0.05, emit=events) is None  # the step is over: held
     assert events == [{"kind": "stepping", "tick": 1, "ticks": 2, "command": 2},

@@ -7,16 +7,9 @@ from __future__ import annotations
 import time
 
 from plant.pacing import ReleaseGate
-from tests.test_pacing import Events
+from tests.test_pacing import Events, release
 
 SLOW_S = 0.25  # [s] a barrier slower than the pace (a simulated slow tick, not a synchronization)
-
-
-def _release(gate: ReleaseGate, k: int, events: Events) -> float:
-    gate.park(k)
-    while gate.next_release(timeout_s=1.0, emit=events) != k:
-        pass
-    return time.monotonic()
 
 
 def test_the_events_of_a_pause_a_step_and_a_resume_are_exactly_these():
@@ -38,14 +31,14 @@ def test_the_events_of_a_pause_a_step_and_a_resume_are_exactly_these():
 
 def test_a_resume_is_said_once_and_the_ticks_after_it_go_silently():
     gate, events = ReleaseGate(dt=0.001, pace=1.0), Events()
-    _release(gate, 0, events)
+    release(gate, 0, events)
     gate.pause(command=1)
     gate.park(1)
     assert gate.next_release(timeout_s=0.01, emit=events) is None
     gate.resume(command=2)
     assert gate.next_release(timeout_s=1.0, emit=events) == 1
     for k in (2, 3, 4):
-        _release(gate, k, events)
+        release(gate, k, events)
     assert events.kinds() == [("paused", 1), ("resumed", 1)]
 
 
@@ -53,15 +46,15 @@ def test_the_pace_starts_at_the_first_release_not_when_the_gate_was_made():
     gate, events = ReleaseGate(dt=0.1, pace=1.0), Events()  # a tick every 100 ms
     time.sleep(SLOW_S)  # the swarm takes a while to start
     before = time.monotonic()
-    _release(gate, 0, events)
+    release(gate, 0, events)
     assert gate.clock.due(0) >= before  # tick 0 is due when it went, so tick 1 a period after it
 
 
 def test_a_late_tick_does_not_push_back_the_ones_after_it():
     gate, events = ReleaseGate(dt=0.1, pace=1.0), Events()  # a tick every 100 ms
-    _release(gate, 0, events)
+    release(gate, 0, events)
     time.sleep(SLOW_S)  # tick 1's barrier took 2.5 periods
-    late = _release(gate, 1, events)
+    late = release(gate, 1, events)
     assert gate.clock.due(2) < late  # due at 200 ms after tick 0: it goes at once
     assert events == []
 
@@ -72,6 +65,6 @@ def test_no_pause_holds_the_final_tick_and_it_keeps_the_pace():
     gate.park(9, final=True)
     assert gate.next_release(timeout_s=0.05, emit=events) == 9 and events == []  # nothing after it to hold for
     paced = ReleaseGate(dt=0.1, pace=1.0)
-    _release(paced, 0, events)
+    release(paced, 0, events)
     paced.park(1, final=True)
     assert paced.next_release(timeout_s=1.0, emit=events) == 1 and time.monotonic() >= paced.clock.due(1)
