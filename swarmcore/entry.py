@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import logging
 import os
-import sys
 import threading
 from collections.abc import Callable
 from pathlib import Path
@@ -38,8 +37,7 @@ def serve(args: argparse.Namespace, name: str, body: Callable[[Transport, thread
     ``check`` validates the process's own flags (a ConfigError) before anything else is read;
     ``body`` gets the transport, the stop event and the seal of the run's control plane
     (:mod:`swarmcore.seal`: its secret from ``--secret-file`` or the environment)."""
-    logging.basicConfig(level=logging.INFO, format=f"%(asctime)s {name} %(levelname)s %(name)s: %(message)s",
-                        stream=sys.stderr)
+    logging.basicConfig(level=logging.INFO, format=f"%(asctime)s {name} %(levelname)s %(name)s: %(message)s")
     try:
         check_run_id(args.run, flag="--run")
         check_flag("--spec-timeout", args.spec_timeout, TIMEOUT_RANGE)
@@ -54,7 +52,7 @@ def serve(args: argparse.Namespace, name: str, body: Callable[[Transport, thread
         received = stop_on_signals(stop)
         status = body(transport, stop, seal)
         if "signal" in received:
-            return EXIT_SIGNAL.get(received["signal"], 1)
+            return EXIT_SIGNAL[received["signal"]]  # stop_on_signals handles these two only
         return status
     except SwarmError as exc:
         return report(exc, program=name)

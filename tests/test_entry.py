@@ -42,6 +42,18 @@ def test_the_flags_and_their_defaults():
     assert args.secret_file == Path("run/run.key")
 
 
+def test_the_flags_help_is_what_docs_multi_host_md_shows(monkeypatch):
+    """The words a user reads for these flags (``bin/swarm agent --help``) are the docs' block, verbatim."""
+    monkeypatch.setenv("COLUMNS", "100")  # argparse wraps at the terminal's width
+    parser = argparse.ArgumentParser(prog="proc")
+    add_process_args(parser)
+    options = parser.format_help().split("show this help message and exit\n", 1)[1].split("\n\n", 1)[0]
+    docs = (ROOT / "docs" / "multi-host.md").read_text()
+    block = docs.split("### The flags of a process started by hand", 1)[1].split("```\n", 2)[1]
+    assert block == options + "\n"
+    assert "usage: proc [-h] --run RUN [--spec-timeout S] [--secret-file FILE] " in parser.format_usage()
+
+
 def test_the_run_id_is_required(capsys):
     with pytest.raises(SystemExit) as exc:
         parsed()
