@@ -11,7 +11,6 @@ from __future__ import annotations
 import json
 import sys
 import threading
-import time
 
 SLOW_CALLBACK_S = 0.05  # [s] the slow reader's sleep per sample: 20 samples/s against thousands sent
 PASSIVE_CHANNEL = 16  # samples the passive reader's channel holds before Zenoh must wait for it
@@ -27,10 +26,11 @@ def main(argv: list[str]) -> int:
     conf.insert_json5("connect/endpoints", json.dumps(endpoints))
     conf.insert_json5("listen/endpoints", "[]")
     received = [0]
+    closing = threading.Event()  # set when stdin closes: the run is over, and the reader drains at once
 
     def slowly(_sample) -> None:
         received[0] += 1
-        time.sleep(SLOW_CALLBACK_S)
+        closing.wait(SLOW_CALLBACK_S)  # slow while the run goes on (the samples it holds back then)
 
     session = zenoh.open(conf)
     if kind == "passive":
@@ -40,6 +40,7 @@ def main(argv: list[str]) -> int:
         session.declare_subscriber("**", slowly)
     print("subscribed", flush=True)
     sys.stdin.read()  # until the test closes our stdin
+    closing.set()  # a session whose callback is still sleeping on its backlog cannot close sooner
     if channel is not None:  # read again: a session whose handler is blocked cannot close
         threading.Thread(target=lambda: [received.__setitem__(0, received[0] + 1) for _ in channel],
                          daemon=True).start()
