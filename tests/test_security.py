@@ -89,7 +89,7 @@ class Rogue:
         self.session.close()
 
 
-def attack(tmp_path: Path, one_host, *, secure: bool, rogues) -> tuple:
+def attack(tmp_path: Path, one_host, *, secure: bool, rogues, tick_deadline_s: float | None = None) -> tuple:
     run_id = f"rogue-{'secure' if secure else 'open'}"
     scenario, hosts, ports = setup_run(tmp_path, run_id, one_host)
     box: dict = {}
@@ -98,7 +98,7 @@ def attack(tmp_path: Path, one_host, *, secure: bool, rogues) -> tuple:
     def target():
         try:
             box["result"] = run(scenario, out=tmp_path / "run", progress=False, record=False, hosts=hosts,
-                                secure=secure, run_id=run_id)
+                                secure=secure, run_id=run_id, tick_deadline_s=tick_deadline_s)
         except BaseException as exc:  # noqa: BLE001  (re-raised below, in the test's thread)
             box["error"] = exc
         finally:
@@ -184,7 +184,8 @@ def test_open_run_lets_the_same_rogue_in(tmp_path, one_host):
     def plain(run_id, ports):
         return Rogue(run_id=run_id, endpoints=endpoints(ports, "tcp"), tls=None)
 
-    outcome, (rogue,), scenario = attack(tmp_path, one_host, secure=False, rogues=[plain])
+    # a run the forgeries stall ends at its tick deadline: 2 s, not the host file's default 11 s
+    outcome, (rogue,), scenario = attack(tmp_path, one_host, secure=False, rogues=[plain], tick_deadline_s=2.0)
     # it got in (no credentials needed); whether it also overheard a state depends on how soon its
     # blind forgeries stalled the run, so only the links are asserted
     assert rogue.most_peers >= 1 and rogue.forged > 0, (rogue.heard, rogue.forged, rogue.most_peers)
