@@ -30,7 +30,7 @@ from experiments.table import write_tables
 from orchestrator.interrupt import RunInterrupted
 from orchestrator.results import write_json
 from swarmcore.errors import ConfigError, RunError, SwarmError
-from swarmcore.metrics import error_series, settling_time, time_integral
+from swarmcore.metrics import DEFAULT_SETTLE_M, error_series, settling_time, time_integral
 from swarmcore.overrides import aliases_of, load_scenario_with, schema_types, typed_value
 from swarmcore.scenario import Scenario, scenario_to_toml
 from swarmcore.simulation import Trajectory, controller_references, formation_references
@@ -41,7 +41,6 @@ ROW_FILE = "row.json"  # in a cell's directory once it has finished
 PLAN_FILE = "sweep.json"  # in the sweep's directory: what it sweeps, to refuse resuming a different sweep
 FAILED = ("invalid", "failed", "error")  # statuses of cells that produced no result (run again on resume)
 # the others: "completed", "diverged" (non-finite states or errors), or a run summary's own status
-DEFAULT_SETTLE_M = 1e-3  # [m] settling: every robot's position error below this to the end
 
 
 @dataclass(frozen=True, slots=True)

@@ -10,10 +10,10 @@ from pathlib import Path
 from swarmcore.errors import ConfigError, SwarmError, report
 from swarmcore.catalog import description, shipped_scenarios
 from swarmcore.overrides import load_scenario_with, parse_override
+from swarmcore.metrics import DEFAULT_SETTLE_M
 from swarmcore.scenario import Scenario
 from orchestrator.capacity import check_capacity
 from orchestrator.provenance import invoked_command
-from experiments.sweep import DEFAULT_SETTLE_M
 from orchestrator.outdir import default_out_dir, prepare_out_dir
 from agents.__main__ import add_agent_args
 from plant.__main__ import add_plant_args

@@ -72,6 +72,9 @@ def time_integral(*, series: np.ndarray, dt: float) -> np.ndarray:
     return np.trapezoid(series, dx=dt, axis=0)
 
 
+DEFAULT_SETTLE_M = 1e-3  # [m] the settling threshold of sweeps and compare: every robot's position error below it
+
+
 def settling_time(*, series: np.ndarray, dt: float, threshold: float) -> float | None:
     """The first t_k from which ``series`` (shape (K+1,)) stays below ``threshold`` to the end [s].
 
