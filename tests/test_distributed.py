@@ -134,7 +134,8 @@ def test_orchestrator_killed_takes_children_with_it(tmp_path):
 def test_two_concurrent_runs_do_not_interfere(tmp_path):
     a = write(tmp_path, "a", small_scenario_text(robots=4, duration=0.4, mode="sync"))
     b = write(tmp_path, "b", small_scenario_text(robots=5, duration=0.4, mode="nonsync"))
-    pa, pb = start_cli(tmp_path, a, tmp_path / "ra"), start_cli(tmp_path, b, tmp_path / "rb")
+    pa, pb = (start_cli(tmp_path, a, tmp_path / "ra", "--no-record"),
+              start_cli(tmp_path, b, tmp_path / "rb", "--no-record"))
     for proc in (pa, pb):
         _, err = wait_exit(proc, timeout=60)
         assert proc.returncode == 0, err

@@ -201,6 +201,8 @@ def test_multihost_partition_rewire_and_rejoin(lab, tmp_path):
     assert any("lost" in t and "4" in t for t in recorded) and any("rejoined" in t for t in recorded)
 
 
+@needs_netns
+@pytest.mark.integration
 def test_multihost_reverse_split_a_link_lapsed_between_agents_only_changes_nothing(lab, tmp_path):
     """The reverse split, as a lease lapse between two agents on a starved machine makes one: robot 3
     (alone on h2) loses its links to robots 1, 2, 4 and 5 (h1) for a moment, and to nobody else; the plant
@@ -214,8 +216,8 @@ def test_multihost_reverse_split_a_link_lapsed_between_agents_only_changes_nothi
     hosts.write_text(lab.host_file(plant="h0", robots={"h1": "1-2,4-5", "h2": "3"}))
     out = tmp_path / "run"
     proc = subprocess.Popen([*lab.exec_argv("h0"), sys.executable, "-m", "orchestrator", "run", str(scenario),
-                             "--hosts", str(hosts), "--out", str(out), "--startup-timeout", "60", "--pace", "2"],
-                            cwd=ROOT, stderr=subprocess.PIPE, text=True)
+                             "--hosts", str(hosts), "--out", str(out), "--startup-timeout", "60", "--pace", "2",
+                             "--no-record"], cwd=ROOT, stderr=subprocess.PIPE, text=True)
     heard = "robot 3's agent is gone from this agent's view"
     stage, log = "running", []
     try:

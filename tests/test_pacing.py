@@ -385,7 +385,7 @@ def test_a_step_to_the_last_tick_ends_the_run_with_every_final_state_out(tmp_pat
     while the run finished: no agent got its final state, and the last row said every robot was gone)."""
     path = _scenario(tmp_path, duration=3.0)  # 300 ticks
     out = tmp_path / "run"
-    proc = start_cli(tmp_path, path, out, "--pace", "1")
+    proc = start_cli(tmp_path, path, out, "--pace", "1", "--no-record")
     try:
         k = pause_once_started(out, proc)
         ctl(out, "step", 300 - k)  # its reply may come from the plant or from a run that has ended
@@ -456,7 +456,7 @@ def test_space_in_the_terminal_pauses_and_resumes(tmp_path):
         fcntl.ioctl(0, termios.TIOCSCTTY, 0)
 
     proc = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "run", str(path), "--out", str(out),
-                             "--pace", "1"], cwd=ROOT, stdin=slave, stdout=slave, stderr=slave,
+                             "--pace", "1", "--no-record"], cwd=ROOT, stdin=slave, stdout=slave, stderr=slave,
                             preexec_fn=own_terminal)
     seen = bytearray()
     try:

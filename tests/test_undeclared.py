@@ -63,7 +63,7 @@ def test_an_undeclared_stall_is_survived_and_the_robot_readmitted(swarm):
     scenario = swarm.scenario(SEVEN)
     out = swarm.directory / "stall"
     helper = from_outside(out, "stall3", 3, [(0.3, signal.SIGSTOP), (2.0, signal.SIGCONT)])
-    result = swarm.run(scenario, name="stall", run_id="stall3")
+    result = swarm.run(scenario, name="stall", run_id="stall3", record=False)
     helper.join(5)
     lost = [e for e in result.events_of("lost") if e["robot"] == 3]
     assert lost and lost[0]["detected_by"] == "plant" and lost[0]["how"] == "liveliness token gone"
@@ -77,7 +77,7 @@ def test_an_undeclared_kill_is_survived_and_reported(swarm):
     scenario = swarm.scenario(SEVEN, swarm={"duration": 6.0})
     out = swarm.directory / "kill"
     helper = from_outside(out, "kill3", 3, [(0.3, signal.SIGKILL)])
-    result = swarm.run(scenario, name="kill", run_id="kill3")
+    result = swarm.run(scenario, name="kill", run_id="kill3", record=False)
     helper.join(5)
     exited = result.events_of("exited")
     assert [(e["robot"], e["how"]) for e in exited] == [(3, "signal SIGKILL")]
