@@ -24,7 +24,7 @@ def add_process_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--run", required=True, help="run id (printed by the orchestrator)")
     parser.add_argument("--spec-timeout", type=float, default=30.0, metavar="S",
                         help="how long to wait for the orchestrator and the peers [s] (default 30)")
-    parser.add_argument("--secret-file", type=Path, default=None, metavar="FILE",
+    parser.add_argument("--secret-file", type=Path, metavar="FILE",
                         help=f"the run's secret (RUN/{SECRET_FILE}), for a process started by hand; "
                              f"default: the environment's {SECRET_ENV}, which the orchestrator sets")
     add_transport_args(parser)
