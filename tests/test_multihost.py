@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from experiments.reference import run_reference
 from orchestrator import run
 from orchestrator.deploy.hosts import parse_hosts
 from orchestrator.deploy.layout import Layout
@@ -122,11 +123,12 @@ def run_in_lab(lab, tmp_path, scenario, hosts_text, *extra):
 @needs_netns
 @pytest.mark.integration
 def test_multihost_namespaces_equal_single_host(lab, tmp_path):
-    """Plant on h0, robots on h1 and h2: the same trajectory as the single-host run, to 1e-9."""
+    """Plant on h0, robots on h1 and h2: the same trajectory as the single-host run, to 1e-9 (the in-process
+    reference stands in for it: a single-host run equals it bit for bit, tests/test_distributed.py)."""
     scenario = tmp_path / "s.toml"
     scenario.write_text(small_scenario_text(robots=6, duration=0.5))
     out = run_in_lab(lab, tmp_path, scenario, lab.host_file(plant="h0", robots={"h1": "1-3", "h2": "4-6"}))
-    single = run(scenario, out=tmp_path / "single", progress=False, record=False)
+    single = run_reference(load_scenario(scenario))
     with np.load(out / "trace.npz") as trace:
         assert np.allclose(trace["q"], single.trajectory.q, rtol=0, atol=1e-9)
         assert np.allclose(trace["v"], single.trajectory.v, rtol=0, atol=1e-9)

@@ -15,12 +15,14 @@ import time
 import numpy as np
 import pytest
 
+from experiments.reference import run_reference
 from orchestrator import run
 from plant.loops import WallClock
 from plant.pacing import ReleaseGate
 from recorder.inspect import inspect_recording
 from swarmcore.codec import DecodeError, Steer, SteerReply, decode_steer, decode_steer_reply, encode_steer
 from swarmcore.codec import encode_steer_reply
+from swarmcore.scenario import load_scenario
 from swarmcore.seal import RunSecret, Seal
 from tests.conftest import ROOT, small_scenario_text
 from tests.procs import start_cli, wait_exit, wait_until
@@ -371,8 +373,10 @@ def test_pause_step_resume_through_swarm_ctl_is_bit_identical_and_recorded(tmp_p
     assert summary["rejected_by_kind"].get("ctl", 0) >= 2  # the forged request and the replay
     assert summary["rejected_by_reason"].get("tag") and summary["rejected_by_reason"].get("replay")
     assert not [e for e in summary["events"] if e["kind"] in ("nudge", "lost", "no-robots")]
-    unpaced = run(path, out=tmp_path / "unpaced", progress=False, record=False)
-    assert summary["per_robot"] == unpaced.summary["per_robot"]  # exactly
+    # exactly the unpaced run's: the in-process reference, which an unpaced lock-step run equals bit for bit
+    # (tests/test_distributed.py), every robot alive
+    unpaced = run_reference(load_scenario(path)).summary["per_robot"]
+    assert summary["per_robot"] == [{**row, "alive": True} for row in unpaced]
     recorded = [(e.tick, e.text.split()[0]) for e in inspect_recording(out / "recording.rrd").events
                 if e.text.split()[0] in ("paused", "resumed")]
     assert recorded == [(k, "paused"), (k + 5, "paused"), (k + 6, "paused"), (k + 8, "paused"), (k + 8, "resumed")]
