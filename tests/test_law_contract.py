@@ -78,6 +78,20 @@ class Parameters(Law):
     gamma: float = 0.5
 
 
+@dataclass(frozen=True, slots=True)
+class Picky(Echo):
+    """Checks its parameters together, beyond each one's range, and says why with a LawError."""
+
+    name = "picky"
+
+    @classmethod
+    def from_table(cls, table):
+        law = super(Picky, cls).from_table(table)
+        if law.gain > 5.0:
+            raise LawError(f"gain = {law.gain}: picky laws take at most 5")
+        return law
+
+
 def broken(name: str, **returns):
     """A copy of Echo whose publish/control return what ``returns`` says (a contract broken one way)."""
 
@@ -171,6 +185,14 @@ def test_the_default_table_reader_takes_init_fields_with_their_ranges():
         with pytest.raises(ConfigError) as err:
             law_from_parameters(f"{HERE}:Parameters", params)
         assert needle in str(err.value) and "\n" not in str(err.value), (params, str(err.value))
+
+
+def test_a_law_s_own_parameter_error_names_the_file_and_the_table():
+    with pytest.raises(ConfigError) as err:
+        parse_scenario({"swarm": {"robots": 3, "dt": 0.01, "duration": 0.05},
+                        "control": {"law": f"{HERE}:Picky", "gain": 6.0}}, source="s.toml")
+    assert str(err.value) == "s.toml: [control] gain = 6.0: picky laws take at most 5"
+    assert small(f"{HERE}:Picky", gain=5.0).control.model == Picky(gain=5.0)
 
 
 # ---------------------------------------------------------------- the dry call before a run
