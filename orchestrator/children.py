@@ -17,6 +17,46 @@ from swarmcore.process import SUPERVISOR_ENV
 ONE_BLAS_THREAD = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
+#: the states of a thread that can run no more code: stopped, traced, zombie, dead (proc(5), "state")
+HALTED_STATES = frozenset("TtZX")
+
+
+def thread_states(pid: int) -> list[str]:
+    """The state letter of every thread of ``pid`` (/proc/PID/task/*/stat); [] once the process is gone."""
+    states = []
+    try:
+        tids = os.listdir(f"/proc/{pid}/task")
+    except OSError:
+        return []
+    for tid in tids:
+        try:
+            with open(f"/proc/{pid}/task/{tid}/stat", encoding="ascii", errors="replace") as f:
+                states.append(f.read().rsplit(")", 1)[1].split()[0])
+        except (OSError, IndexError):
+            continue  # the thread ended meanwhile
+    return states
+
+
+def stop_process(pid: int, *, timeout_s: float) -> bool:
+    """SIGSTOP ``pid`` and return once every one of its threads has stopped (or it is gone).
+
+    ``kill`` only queues the signal: the kernel stops a process's threads one by one as each next
+    runs, and on a busy machine a thread already woken (a Zenoh thread with a message to handle) can
+    run on for a while before its turn. A fault that must act at an exact tick waits for the stop
+    itself. False if some thread still runs after ``timeout_s`` [s].
+    """
+    try:
+        os.kill(pid, signal.SIGSTOP)
+    except ProcessLookupError:
+        return True  # gone: it runs no more code either
+    deadline = time.monotonic() + timeout_s
+    while any(state not in HALTED_STATES for state in thread_states(pid)):
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.001)  # polling the kernel's state of the threads: no event tells a stop
+    return True
+
+
 @dataclass
 class Child:
     name: str

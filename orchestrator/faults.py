@@ -10,6 +10,7 @@ from collections import defaultdict
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+from orchestrator.children import stop_process
 from swarmcore.codec import Go, encode_go
 from swarmcore.faults import Act, Fault
 from swarmcore.keys import Keys
@@ -17,6 +18,7 @@ from swarmcore.scenario import Scenario
 from swarmcore.seal import Seal
 
 log = logging.getLogger(__name__)
+STOP_TIMEOUT_S = 5.0  # [s] longest wait for a frozen agent's threads to stop (a starved machine's scheduler)
 
 
 @dataclass(frozen=True, slots=True)
@@ -82,7 +84,10 @@ class FaultExecutor:
                 os.kill(pid, signal.SIGKILL)
                 gone.append(f.robot)
             elif action.kind is Act.STOP and pid is not None:
-                os.kill(pid, signal.SIGSTOP)
+                # stopped before the go: a thread still running could take this tick's state and answer it
+                if not stop_process(pid, timeout_s=STOP_TIMEOUT_S):
+                    log.warning("robot %d (pid %d): not every thread stopped within %g s of SIGSTOP; tick %d "
+                                "may still see its messages", f.robot, pid, STOP_TIMEOUT_S, tick)
             elif action.kind is Act.CONT and pid is not None:
                 os.kill(pid, signal.SIGCONT)
                 ready.append(f.robot)
