@@ -57,3 +57,27 @@ def test_a_process_gone_or_dead_counts_as_stopped():
         assert stop_process(zombie.pid, timeout_s=1.0)
     finally:
         zombie.wait(timeout=30)
+
+
+def test_a_freeze_s_go_goes_out_only_once_the_agent_is_stopped(busy):
+    """The fault executor at a freeze's hold tick: when it puts the plant's go, no thread of the agent runs."""
+    import threading
+
+    from orchestrator.faults import FaultExecutor
+    from swarmcore.faults import Freeze
+    from swarmcore.keys import Keys
+    from swarmcore.scenario import parse_scenario
+    from swarmcore.seal import RunSecret, Seal
+
+    scenario = parse_scenario({"swarm": {"robots": 3, "dt": 0.01, "duration": 1.0}}).with_faults(
+        [Freeze(robot=2, at=0.2, duration=0.3)])
+    at_go: list[list[str]] = []
+    executor = FaultExecutor(scenario=scenario, keys=Keys("stop-test"), pid_of={2: busy.pid}.get,
+                             respawn=lambda robot: None, put=lambda key, payload: at_go.append(thread_states(busy.pid)),
+                             record_event=lambda *args, **kw: None, current_tick=lambda: 20,
+                             stop=threading.Event(), seal=Seal(RunSecret.generate()))
+    assert executor.hold_ticks == [20, 50]
+    executor.on_hold(20)
+    assert at_go == [["T"] * 4]
+    executor.on_hold(50)  # the SIGCONT: running again
+    assert len(at_go) == 2 and not set(thread_states(busy.pid)) <= HALTED_STATES
