@@ -11,12 +11,12 @@ from pathlib import Path
 
 from swarmcore.errors import SwarmError, report
 from swarmcore.keys import check_run_id
-from swarmcore.process import exit_with_parent, stop_on_signals
+from swarmcore.process import STOP_SIGNALS, exit_with_parent, stop_on_signals
 from swarmcore.seal import SECRET_ENV, SECRET_FILE, Seal, secret_from
 from swarmcore.tomltable import Range, check_flag
 from swarmcore.transport import Transport, add_transport_args, transport_from_args, use_lean_runtime, zenoh_logs_to_process_log
 
-EXIT_SIGNAL = {2: 130, 15: 143}  # SIGINT, SIGTERM
+EXIT_SIGNAL = {int(s): 128 + int(s) for s in STOP_SIGNALS}  # the shell's status for a process a signal ended
 TIMEOUT_RANGE = Range(low=0.0, high=3600.0, low_open=True, unit="s")  # every timeout or deadline flag
 
 
@@ -52,7 +52,7 @@ def serve(args: argparse.Namespace, name: str, body: Callable[[Transport, thread
         received = stop_on_signals(stop)
         status = body(transport, stop, seal)
         if "signal" in received:
-            return EXIT_SIGNAL[received["signal"]]  # stop_on_signals handles these two only
+            return EXIT_SIGNAL[received["signal"]]
         return status
     except SwarmError as exc:
         return report(exc, program=name)

@@ -20,6 +20,7 @@ from swarmcore.seal import Seal
 log = logging.getLogger(__name__)
 T = TypeVar("T")
 SUPERVISOR_ENV = "SWARM_SUPERVISOR_PID"
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)  # what stop_on_signals turns into a clean stop
 _PR_SET_PDEATHSIG = 1
 
 
@@ -76,7 +77,7 @@ def exit_with_parent() -> None:
 
 
 def stop_on_signals(stop: threading.Event) -> dict[int, int]:
-    """SIGINT/SIGTERM set ``stop``; returns a dict that records which signal arrived."""
+    """SIGINT/SIGTERM (STOP_SIGNALS) set ``stop``; returns a dict that records which signal arrived."""
     received: dict[str, int] = {}
 
     def handler(signum, _frame):
@@ -87,7 +88,7 @@ def stop_on_signals(stop: threading.Event) -> dict[int, int]:
         if received.setdefault("handled", mine) is mine:  # one atomic call: only the first handler gets in
             stop.set()
 
-    for s in (signal.SIGINT, signal.SIGTERM):
+    for s in STOP_SIGNALS:
         signal.signal(s, handler)
     return received
 

@@ -45,6 +45,8 @@ def test_the_flags_and_their_defaults():
 def test_the_flags_help_is_what_docs_multi_host_md_shows(monkeypatch):
     """The words a user reads for these flags (``bin/swarm agent --help``) are the docs' block, verbatim."""
     monkeypatch.setenv("COLUMNS", "100")  # argparse wraps at the terminal's width
+    monkeypatch.setenv("NO_COLOR", "1")  # and may colour its help (Python 3.14) where FORCE_COLOR is set
+    monkeypatch.delenv("FORCE_COLOR", raising=False)
     parser = argparse.ArgumentParser(prog="proc")
     add_process_args(parser)
     options = parser.format_help().split("show this help message and exit\n", 1)[1].split("\n\n", 1)[0]

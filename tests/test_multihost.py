@@ -124,7 +124,8 @@ def run_in_lab(lab, tmp_path, scenario, hosts_text, *extra):
 @pytest.mark.integration
 def test_multihost_namespaces_equal_single_host(lab, tmp_path):
     """Plant on h0, robots on h1 and h2: the same trajectory as the single-host run, to 1e-9 (the in-process
-    reference stands in for it: a single-host run equals it bit for bit, tests/test_distributed.py)."""
+    reference stands in for it: a single-host run equals it bit for bit, tests/test_stuck_links.py and the
+    floods of tests/test_faults.py)."""
     scenario = tmp_path / "s.toml"
     scenario.write_text(small_scenario_text(robots=6, duration=0.5))
     out = run_in_lab(lab, tmp_path, scenario, lab.host_file(plant="h0", robots={"h1": "1-3", "h2": "4-6"}))

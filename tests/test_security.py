@@ -11,6 +11,7 @@ that the same attack does get through without ``--secure``.
 from __future__ import annotations
 
 import json
+import re
 import threading
 from pathlib import Path
 
@@ -189,8 +190,9 @@ def test_open_run_lets_the_same_rogue_in(tmp_path, one_host):
     # it got in (no credentials needed); whether it also overheard a state depends on how soon its
     # blind forgeries stalled the run, so only the links are asserted
     assert rogue.most_peers >= 1 and rogue.forged > 0, (rogue.heard, rogue.forged, rogue.most_peers)
-    if "error" in outcome:
-        assert "plant" in str(outcome["error"])
+    if "error" in outcome:  # stalled: robot 4's neighbours took the forged coupled errors and sent no control
+        stalled = re.search(r"plant: tick \d+: no control from robots \[([\d, ]+)\] within", str(outcome["error"]))
+        assert stalled and set(map(int, stalled.group(1).split(", "))) <= {3, 5}, outcome["error"]
         return
     ref = run_reference(scenario)
     assert not np.allclose(outcome["result"].trajectory.q, ref.trajectory.q, rtol=0, atol=1e-6)

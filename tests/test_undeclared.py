@@ -63,7 +63,10 @@ def test_an_undeclared_stall_is_survived_and_the_robot_readmitted(swarm):
     scenario = swarm.scenario(SEVEN)
     out = swarm.directory / "stall"
     helper = from_outside(out, "stall3", 3, [(0.3, signal.SIGSTOP), (2.0, signal.SIGCONT)])
-    result = swarm.run(scenario, name="stall", run_id="stall3", record=False)
+    # the stall is timed in wall seconds: paced at 3x, robot 3 is back by about 4 of the run's 12 simulated
+    # seconds however fast the machine steps (unpaced, a quiet machine ran 550-715 ticks/s without the
+    # recorder and the rejoin came at ticks 1376-1581 of 2400: a machine 1.5 times faster would end first)
+    result = swarm.run(scenario, name="stall", run_id="stall3", record=False, pace=3.0)
     helper.join(5)
     lost = [e for e in result.events_of("lost") if e["robot"] == 3]
     assert lost and lost[0]["detected_by"] == "plant" and lost[0]["how"] == "liveliness token gone"
