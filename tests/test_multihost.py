@@ -273,8 +273,11 @@ def test_multihost_split_view_a_robot_lost_to_the_plant_only_is_closed_over_and_
     # a lease longer than the cut takes to set up (two `swarm ctl` calls), so that only the closing ends it
     hosts.write_text(lab.host_file(plant="h0", robots={"h1": "1-2,4-5", "h2": "3"}, lease_ms=3000))
     out = tmp_path / "run"
+    # paced at 1x: the `swarm ctl pause` below (a process of its own, seconds to start on a loaded machine) must
+    # land while the run goes on; at 2x, beside two busy loops, it once came after the last tick ("the run
+    # has ended (tick 1000)")
     proc = subprocess.Popen([*lab.exec_argv("h0"), sys.executable, "-m", "orchestrator", "run", str(scenario),
-                             "--hosts", str(hosts), "--out", str(out), "--startup-timeout", "60", "--pace", "2"],
+                             "--hosts", str(hosts), "--out", str(out), "--startup-timeout", "60", "--pace", "1"],
                             cwd=ROOT, stderr=subprocess.PIPE, text=True)
 
     def ctl(command: str) -> None:
