@@ -21,20 +21,24 @@ ONE_BLAS_THREAD = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM
 HALTED_STATES = frozenset("TtZX")
 
 
+def stat_state(path: str) -> str | None:
+    """The state letter of a /proc ``stat`` file (after the command name, which may hold spaces and
+    parentheses); None if it cannot be read (the process or thread is gone)."""
+    try:
+        with open(path, encoding="ascii", errors="replace") as f:
+            return f.read().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return None
+
+
 def thread_states(pid: int) -> list[str]:
     """The state letter of every thread of ``pid`` (/proc/PID/task/*/stat); [] once the process is gone."""
-    states = []
     try:
         tids = os.listdir(f"/proc/{pid}/task")
     except OSError:
         return []
-    for tid in tids:
-        try:
-            with open(f"/proc/{pid}/task/{tid}/stat", encoding="ascii", errors="replace") as f:
-                states.append(f.read().rsplit(")", 1)[1].split()[0])
-        except (OSError, IndexError):
-            continue  # the thread ended meanwhile
-    return states
+    states = (stat_state(f"/proc/{pid}/task/{tid}/stat") for tid in tids)
+    return [state for state in states if state is not None]  # (a thread that ended meanwhile: none)
 
 
 def stop_process(pid: int, *, timeout_s: float) -> bool:

@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from orchestrator.children import stat_state
 from orchestrator.runner import RunResult, run
 from orchestrator.results import survivor_metrics
 from swarmcore.faults import Fault, Policy
@@ -97,11 +98,7 @@ class SwarmHarness:
 
 def process_running(pid: int) -> bool:
     """True if ``pid`` exists and is not a zombie (from /proc)."""
-    try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-    except OSError:
-        return False
-    return stat.rsplit(")", 1)[1].split()[0] != "Z"
+    return stat_state(f"/proc/{pid}/stat") not in (None, "Z")
 
 
 @pytest.fixture

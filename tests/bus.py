@@ -51,6 +51,11 @@ class BusRun:
         return float(np.linalg.norm(self.formation.q_d[-1, rows] - self.plant.q[-1, rows], axis=-1).max())
 
 
+def take_back(plant, pending: set[int]) -> None:
+    """Every robot of ``pending`` the plant lets back at this tick joins it, and leaves ``pending``."""
+    pending.difference_update([j for j in sorted(pending) if plant.join(j)])
+
+
 def run_bus(scenario: Scenario, *, kills: dict[int, list[int]], returns: dict[int, list[int]] | None = None,
             lapses: dict[int, list[Lapse]] | None = None, drops: dict[int, list[int]] | None = None,
             absorb: bool = True, policy: str = "rewire") -> BusRun:
@@ -87,17 +92,13 @@ def run_bus(scenario: Scenario, *, kills: dict[int, list[int]], returns: dict[in
         for j in (returns or {}).get(plant.tick, []):
             agents[j], filters[j] = new_agent(j), ReceiveFilter(index=j)
             assert plant.join(j), f"robot {j} back at tick {plant.tick}: lost at this very boundary"
-        for j in sorted(pending):
-            if plant.join(j):
-                pending.discard(j)
+        take_back(plant, pending)
         if not plant.live:
             # every robot lost at this tick (the last of the ring dropped in the previous one, the rest
             # killed now): the plant publishes the empty ring, then takes back those it may, at this tick
             # (plant.loops.BarrierWatch.move_on); none to take back is a run that fails
             assert not plant.states(), "an empty ring has no states"
-            for j in sorted(pending):
-                if plant.join(j):
-                    pending.discard(j)
+            take_back(plant, pending)
             assert plant.live, f"tick {plant.tick}: every robot lost and none back"
         lapsing = [lapse for lapse in (lapses or {}).get(plant.tick, [])
                    if lapse.hearer in agents and lapse.lost in agents]

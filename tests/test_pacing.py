@@ -374,7 +374,7 @@ def test_pause_step_resume_through_swarm_ctl_is_bit_identical_and_recorded(tmp_p
     assert summary["rejected_by_reason"].get("tag") and summary["rejected_by_reason"].get("replay")
     assert not [e for e in summary["events"] if e["kind"] in ("nudge", "lost", "no-robots")]
     # exactly the unpaced run's: the in-process reference, which an unpaced lock-step run equals bit for bit
-    # (tests/test_distributed.py), every robot alive
+    # (tests/test_stuck_links.py and the floods of tests/test_faults.py), every robot alive
     unpaced = run_reference(load_scenario(path)).summary["per_robot"]
     assert summary["per_robot"] == [{**row, "alive": True} for row in unpaced]
     recorded = [(e.tick, e.text.split()[0]) for e in inspect_recording(out / "recording.rrd").events

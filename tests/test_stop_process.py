@@ -3,6 +3,7 @@ real process, busy ones included, is in the stopped state when it returns."""
 
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 import sys
@@ -52,8 +53,8 @@ def test_a_process_gone_or_dead_counts_as_stopped():
     assert thread_states(proc.pid) == [] and stop_process(proc.pid, timeout_s=1.0)
     zombie = subprocess.Popen([sys.executable, "-c", "pass"])
     try:
-        while thread_states(zombie.pid) not in ([], ["Z"]):  # exited, not reaped yet
-            pass
+        os.waitid(os.P_PID, zombie.pid, os.WEXITED | os.WNOWAIT)  # exited, left unreaped
+        assert thread_states(zombie.pid) in ([], ["Z"])
         assert stop_process(zombie.pid, timeout_s=1.0)
     finally:
         zombie.wait(timeout=30)
