@@ -16,7 +16,9 @@ from functools import partial
 
 from agents.core import AgentCore
 from agents.receive import ReceiveFaults, ReceiveFilter
-from swarmcore.codec import DecodeError, decode_coupled, decode_state, decode_tick, encode, encode_event, run_tag
+from swarmcore.codec import (DecodeError, decode_coupled, decode_event_ack, decode_state, decode_tick, encode,
+                             encode_event, run_tag)
+from swarmcore.delivery import FLUSH_TIMEOUT_S, EventDelivery
 from swarmcore.keys import Keys, ring_neighbours
 from swarmcore.laws.base import LawError
 from swarmcore.liveliness import Member, Presence
@@ -51,7 +53,7 @@ def run_agent(*, index: int, run: str, transport: Transport, stop: threading.Eve
         agent = AgentShell(session=session, spec=spec, index=index, keys=keys, presence=presence, stop=stop,
                            seal=seal)
         lost_supervisor = agent.serve(spec_timeout_s=spec_timeout_s, rejoin=rejoin)
-        agent.close(watcher=watcher)
+        agent.close(watcher=watcher, flush=not lost_supervisor)  # no orchestrator to confirm anything
     agent.rejects.flush()
     if agent.law_failure is not None:  # the law broke its contract: the run fails, naming it
         raise agent.law_failure
@@ -98,7 +100,11 @@ class AgentShell:
         drop = zenoh.CongestionControl.DROP
         self.coupled_pub = session.declare_publisher(keys.coupled(index), congestion_control=drop, express=True)
         self.control_pub = session.declare_publisher(keys.control(index), congestion_control=drop, express=True)
-        self.event_pub = session.declare_publisher(keys.event(f"agent/{index}"))
+        self.source = f"agent/{index}"  # its events' sender name
+        self.event_pub = session.declare_publisher(keys.event(self.source))
+        self.delivery = EventDelivery(put=self.put_event)  # events re-sent until the orchestrator has them
+        self.delivery_sub = session.declare_subscriber(keys.event_ack(self.source), self.on_event_ack)
+        self.delivery.start()
         self.last_coupled: bytes | None = None  # what a nudge or a new listener gets again
         self.last_control: bytes | None = None
         self.subs: dict[int, object] = {}  # neighbour -> subscriber of its coupled key
@@ -112,7 +118,16 @@ class AgentShell:
     # ------------------------------------------------------------ puts
 
     def emit(self, event: dict) -> None:
-        self.event_pub.put(encode_event(event, seal=self.seal, key=self.keys.event(f"agent/{self.index}")))
+        self.delivery.post(event)
+
+    def put_event(self, event: dict) -> None:
+        self.event_pub.put(encode_event(event, seal=self.seal, key=self.keys.event(self.source)))
+
+    def on_event_ack(self, sample) -> None:
+        ack = self.rejects.decoded(decode_event_ack, sample.payload.to_bytes(), seal=self.seal,
+                                   key=self.keys.event_ack(self.source))
+        if ack is not None:
+            self.delivery.confirm(boot=ack.boot, upto=ack.upto)
 
     def outbox(self, coupled, control) -> list:
         """What to put for these results (lock held); the caller puts them after releasing the lock.
@@ -345,8 +360,11 @@ class AgentShell:
             self.sender.send(items)
         return False
 
-    def close(self, *, watcher) -> None:
-        undeclare_all(listeners=[*self.listeners, *self.subs.values(), watcher],
+    def close(self, *, watcher, flush: bool = True) -> None:
+        """Once every event is confirmed (if ``flush``; bounded: :meth:`EventDelivery.flush`), undeclare
+        everything."""
+        self.delivery.flush(stop=self.stop, timeout_s=FLUSH_TIMEOUT_S if flush else 0.0)
+        undeclare_all(listeners=[*self.listeners, *self.subs.values(), watcher, self.delivery_sub],
                       tokens=[self.ready, self.alive, *self.link_tokens.values()],
                       publishers=[self.coupled_pub, self.control_pub, self.event_pub], lock=self.lock,
                       sender=self.sender)

@@ -36,7 +36,9 @@ from orchestrator.spec_server import SpecServer, process_specs
 from orchestrator.steering import CTL_FILE, Steering, write_ctl_file
 from orchestrator.terminal import TerminalKeys
 from swarmcore.atomic import write_text_atomic
-from swarmcore.codec import DecodeError, decode_progress, decode_recording, decode_tick, encode_summary, parse_event
+from swarmcore.codec import (DecodeError, EventAck, decode_progress, decode_recording, decode_tick, encode_event_ack,
+                             encode_summary, parse_event)
+from swarmcore.delivery import Receipts
 from swarmcore.errors import OutputError, RunError
 from swarmcore.faults import fault_to_dict
 from swarmcore.keys import Keys
@@ -95,6 +97,9 @@ class Supervisor:
         self.hold_lock = threading.Lock()
         self.event_sources = {"plant", "recorder", *(f"agent/{i}" for i in range(1, self.scenario.swarm.robots + 1))}
         self.event_rate = RateLimit(rate_per_s=EVENTS_PER_S, burst=EVENT_BURST)  # per sender
+        self.receipts = Receipts()  # which numbered events each process has had logged
+        self.confirm_lock = threading.Lock()  # held by a confirmation's put: see stop_confirming
+        self.confirming = True
         self.held: set[int] = set()  # hold ticks acted on (each once)
         self.session = None
         self.recording_report: dict[str, Any] | None = None  # the recorder's last word: the ticks it lacks
@@ -219,11 +224,33 @@ class Supervisor:
             return
         event = self.rejects.decoded(parse_event, data, what="event", sender="event/" + source, source=source,
                                      robots=self.scenario.swarm.robots, ticks=self.scenario.swarm.ticks)
-        if event is not None:
+        if event is None:
+            return
+        boot, seq = event.pop("boot", None), event.pop("seq", None)  # its number (swarmcore.delivery), if any
+        if seq is None or self.receipts.take(source, boot=boot, seq=seq):  # new (a copy re-sent is dropped)
             self.events.record({**event, "source": source})
             if source == "plant":
                 self.early_departures.reported(event)
                 self.steering.on_plant_event(event)
+        if seq is not None:  # logged: tell the sender, which puts it again until told
+            self._confirm(source, boot=boot)
+
+    def _confirm(self, source: str, *, boot: int) -> None:
+        """Tell ``source`` up to which number its events of ``boot`` are all logged (if any are)."""
+        upto = self.receipts.upto(source, boot=boot)
+        if upto < 0:
+            return
+        key = self.keys.event_ack(source)
+        data = encode_event_ack(EventAck(boot=boot, upto=upto), seal=self.seal, key=key)
+        with self.confirm_lock:  # a put of Zenoh's callback thread: dropped rather than wait (the sender asks again)
+            if self.confirming:
+                self.session.put(key, data)
+
+    def stop_confirming(self) -> None:
+        """No more confirmations; once this returns none is in flight, so the session can close (a session
+        closed during a put raises ``RuntimeError: Already borrowed``, as the event log's publisher did)."""
+        with self.confirm_lock:
+            self.confirming = False
 
     def on_progress(self, sample) -> None:
         progress = self.rejects.decoded(decode_progress, sample.payload.to_bytes(), what="progress",
@@ -328,6 +355,7 @@ class Supervisor:
                 keyboard.close()
                 ctl_file.unlink(missing_ok=True)
                 self.events.stop_publishing()  # before event_pub is undeclared below
+                self.stop_confirming()  # and before the session closes
                 for child in self.children.all():
                     child.signal(signal.SIGCONT)  # a frozen agent must be able to hear SIGTERM
                 self.children.stop_all(first=("plant",))  # no steps after the agents go: the trace ends clean

@@ -22,8 +22,9 @@ from plant.loops import NUDGE_AFTER_S, BarrierWatch, realtime_loop
 from plant.pacing import ReleaseGate
 from swarmcore.atomic import write_atomic
 from swarmcore.batchcodec import StateBatch, encode_frame
-from swarmcore.codec import (DecodeError, Go, decode_control, decode_go, decode_steer, encode, encode_event,
-                             encode_progress, encode_tick, run_tag)
+from swarmcore.codec import (DecodeError, Go, decode_control, decode_event_ack, decode_go, decode_steer, encode,
+                             encode_event, encode_progress, encode_tick, run_tag)
+from swarmcore.delivery import EventDelivery
 from swarmcore.errors import RunError
 from swarmcore.keys import Keys
 from swarmcore.liveliness import Member, Presence
@@ -111,6 +112,9 @@ class PlantShell:
         # than wait there, where it holds the lock every put on that link needs (a stuck peer's link)
         self.nudge_pub = session.declare_publisher(keys.nudge(), congestion_control=drop)
         self.event_pub = session.declare_publisher(keys.event("plant"))
+        self.delivery = EventDelivery(put=self.put_event)  # events re-sent until the orchestrator has them
+        self.delivery_sub = session.declare_subscriber(keys.event_ack("plant"), self.on_event_ack)
+        self.delivery.start()
         self.frame_pub = (session.declare_publisher(keys.frame(), congestion_control=block, priority=courier_priority)
                           if spec.record else None)
         self.listeners: list = []
@@ -120,6 +124,9 @@ class PlantShell:
     # ------------------------------------------------------------ puts
 
     def emit(self, event: dict) -> None:
+        self.delivery.post(event)
+
+    def put_event(self, event: dict) -> None:
         self.event_pub.put(encode_event(event, seal=self.seal, key=self.keys.event("plant")))
 
     def send(self, items: list) -> None:
@@ -280,6 +287,12 @@ class PlantShell:
         for data in payloads:
             query.reply(self.keys.resend(), data)
 
+    def on_event_ack(self, sample) -> None:
+        ack = self.rejects.decoded(decode_event_ack, sample.payload.to_bytes(), seal=self.seal,
+                                   key=self.keys.event_ack("plant"))
+        if ack is not None:
+            self.delivery.confirm(boot=ack.boot, upto=ack.upto)
+
     def on_recorded(self, sample) -> None:
         import zenoh
 
@@ -392,7 +405,10 @@ class PlantShell:
             log.warning("plant: agents %s did not finish within %g s of the last tick", self.agents_here(), timeout_s)
 
     def close(self, *, watchers: list) -> None:
-        undeclare_all(listeners=[*self.listeners, *watchers], tokens=[self.alive], courier=self.courier,
+        """Once every event is confirmed (bounded: :meth:`EventDelivery.flush`), undeclare everything."""
+        self.delivery.flush(stop=self.stop)
+        undeclare_all(listeners=[*self.listeners, *watchers, self.delivery_sub], tokens=[self.alive],
+                      courier=self.courier,
                       publishers=[self.progress_pub, self.hold_pub, self.nudge_pub, self.event_pub,
                                   *self.state_pubs.values(), self.frame_pub],
                       lock=self.lock, sender=self.sender)

@@ -227,6 +227,9 @@ def decode_control(data: bytes, *, index: int, tag: int) -> ControlMsg:
 
 PROGRESS = struct.Struct("<Id")  # plant -> orchestrator: tick, wall time of that tick [s since epoch]
 TICK = struct.Struct("<I")  # hold (plant -> orchestrator: held at tick), nudge (plant -> agents: overdue tick)
+EVENT_ACK = struct.Struct("<QI")  # orchestrator -> a process: its boot, and the seq up to which its events are held
+MAX_SEQ = 2**32 - 1  # an event's number (swarmcore.delivery)
+MAX_BOOT = 2**64 - 1  # a process's start [ns since epoch]
 MAX_GO_BYTES = 65_536  # a go names at most every robot twice
 MAX_EVENT_BYTES = 4096
 MAX_EVENT_KIND = 64  # characters
@@ -287,6 +290,28 @@ def decode_tick(data: bytes, *, ticks: int, seal: Seal, key: str) -> int:
     if tick > ticks:
         raise DecodeError("tick", f"{tick} > {ticks}")
     return tick
+
+
+@dataclass(frozen=True, slots=True)
+class EventAck:
+    """Orchestrator -> a process: every event of process start ``boot`` numbered up to ``upto`` is logged
+    (:mod:`swarmcore.delivery`)."""
+
+    boot: int
+    upto: int
+
+
+def encode_event_ack(ack: EventAck, *, seal: Seal, key: str) -> bytes:
+    return seal.seal(EVENT_ACK.pack(ack.boot, ack.upto), key=key)
+
+
+def decode_event_ack(data: bytes, *, seal: Seal, key: str) -> EventAck:
+    """A confirmation of events: a boot and a seq (any u64 and u32: whose boot it is, the receiver knows)."""
+    data = _opened(data, seal=seal, key=key, limit=EVENT_ACK.size)
+    if len(data) != EVENT_ACK.size:
+        raise DecodeError("size", f"{len(data)} bytes, expected {EVENT_ACK.size}")
+    boot, upto = EVENT_ACK.unpack(data)
+    return EventAck(boot=boot, upto=upto)
 
 
 def _json_object(data: bytes, *, limit: int) -> dict:
@@ -386,6 +411,11 @@ def _check_event(doc: dict, *, robots: int, ticks: int, source: str | None) -> N
     tick = doc.get("tick")
     if tick is not None and not (_is_int(tick) and 0 <= tick <= ticks):
         raise DecodeError("tick", f"{tick!r} outside 0..{ticks}")
+    for name, top in (("boot", MAX_BOOT), ("seq", MAX_SEQ)):  # its number (swarmcore.delivery), if any
+        if name in doc and not (_is_int(doc[name]) and 0 <= doc[name] <= top):
+            raise DecodeError("schema", f"{name} must be an integer in 0..{top}")
+    if ("boot" in doc) != ("seq" in doc):
+        raise DecodeError("schema", "boot and seq come together")
     if "robot" in doc:
         robot = doc["robot"]
         if not (_is_int(robot) and 1 <= robot <= robots):

@@ -9,6 +9,7 @@
 ``swarm/<run>/progress``            plant -> orchestrator: tick progress
 ``swarm/<run>/frame``               plant -> recorder: every robot at one tick (:class:`~swarmcore.batchcodec.Frame`)
 ``swarm/<run>/event/<source>``      plant, agents -> orchestrator: one event (JSON)
+``swarm/<run>/event-ack/<source>`` orchestrator -> plant, agents: its events up to a number are logged
 ``swarm/<run>/eventlog``            orchestrator -> recorder: every event of the run (JSON)
 ``swarm/<run>/hold`` / ``go``       plant <-> orchestrator: hold the barrier at a fault tick
 ``swarm/<run>/link/<j>/<i>``        liveliness: agent i listens to agent j's coupled key
@@ -91,6 +92,10 @@ class Keys:
 
     def event(self, source: str) -> str:
         return f"{self.root}/event/{source}"
+
+    def event_ack(self, source: str) -> str:
+        """Where the orchestrator confirms ``source``'s events (:mod:`swarmcore.delivery`)."""
+        return f"{self.root}/event-ack/{source}"
 
     def all_events(self) -> str:
         return f"{self.root}/event/**"

@@ -15,12 +15,14 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 from swarmcore.codec import (
     MAX_EVENT_BYTES,
     DecodeError,
+    EventAck,
     Go,
     Progress,
     RecordingReport,
     Steer,
     SteerReply,
     decode_event,
+    decode_event_ack,
     decode_go,
     decode_progress,
     decode_recording,
@@ -29,6 +31,7 @@ from swarmcore.codec import (
     decode_summary,
     decode_tick,
     encode_event,
+    encode_event_ack,
     encode_go,
     encode_progress,
     encode_recording,
@@ -42,7 +45,7 @@ from swarmcore.seal import RunSecret, Seal
 ROBOTS, TICKS = 6, 1200
 SECRET = RunSecret(bytes(range(32)))
 KEYS = ["swarm/r/progress", "swarm/r/hold", "swarm/r/go", "swarm/r/event/agent/3", "swarm/r/event/plant",
-        "swarm/r/summary", "swarm/r/recording"]  # the key each decoder below listens on
+        "swarm/r/summary", "swarm/r/recording", "swarm/r/event-ack/plant"]  # the key each decoder below listens on
 
 
 def decoders(receiver: Seal | None = None):
@@ -56,6 +59,7 @@ def decoders(receiver: Seal | None = None):
         lambda b: decode_event(b, robots=ROBOTS, ticks=TICKS, source="plant", seal=seal, key=KEYS[4]),
         lambda b: decode_summary(b, robots=ROBOTS, ticks=TICKS, seal=seal, key=KEYS[5]),
         lambda b: decode_recording(b, ticks=TICKS, seal=seal, key=KEYS[6]),
+        lambda b: decode_event_ack(b, seal=seal, key=KEYS[7]),
     ]
 
 
@@ -82,11 +86,17 @@ def test_golden_bytes():
     assert encode_tick(116, seal=seal, key=KEYS[1])[:-24] == b"\x74\x00\x00\x00"
     assert encode_go(Go(tick=3, gone=(2,), ready=()), seal=seal, key=KEYS[2])[:-24] == (
         b'{"tick": 3, "gone": [2], "ready": []}')
+    assert encode_event_ack(EventAck(boot=0x0102030405060708, upto=9), seal=seal, key=KEYS[7])[:-24] == (
+        b"\x08\x07\x06\x05\x04\x03\x02\x01\x09\x00\x00\x00")  # boot u64, then upto u32, little-endian
     assert pinned_tag(b"", key="k", sequence=41).hex() == "f55c7e02ce4b8eb2807e12f6773f9768"  # pinned once
 
 
 def test_round_trips():
-    progress, tick, go, agent_event, _, summary_of, recording = decoders()
+    progress, tick, go, agent_event, _, summary_of, recording, ack = decoders()
+    assert ack(encode_event_ack(EventAck(boot=2**64 - 1, upto=2**32 - 1), seal=SENDER, key=KEYS[7])) == EventAck(
+        boot=2**64 - 1, upto=2**32 - 1)
+    numbered = {"kind": "lost", "robot": 3, "tick": 10, "boot": 2**64 - 1, "seq": 2**32 - 1, "resent": True}
+    assert agent_event(encode_event(numbered, seal=SENDER, key=KEYS[3])) == numbered
     assert progress(encode_progress(tick=TICKS, wall=2.0, seal=SENDER, key=KEYS[0])) == Progress(tick=TICKS, wall=2.0)
     assert tick(encode_tick(0, seal=SENDER, key=KEYS[1])) == 0
     g = Go(tick=116, gone=(6,), ready=(1, 2))
@@ -107,8 +117,9 @@ def test_round_trips():
 
 def test_unsealed_altered_moved_or_replayed_messages_are_refused():
     """The issue's messages without a seal; a seen message altered, put on another key, or again."""
-    progress, tick, go, agent_event, plant_event, summary_of, recording = decoders()
+    progress, tick, go, agent_event, plant_event, summary_of, recording, ack = decoders()
     for decoder, data in [(recording, b'{"missing": []}'), (summary_of, b"1"), (go, b'{"tick": 3, "gone": []}'),
+                          (ack, struct.pack("<QI", 1, 2)),
                           (tick, struct.pack("<I", 3)), (progress, struct.pack("<Id", 3, 1.0)),
                           (agent_event, b'{"kind": "lost", "robot": 3}'), (plant_event, b"")]:
         assert outcome(decoder, data) == "tag"
@@ -153,6 +164,22 @@ WRONG = [  # (decoder index, bytes, reason): the issue's messages first
     (5, b'{"events": [1]}', "schema"),
     (5, b'{"events": [{"kind": "x", "wall_s": {}}]}', "schema"),
     (5, b'{"events": {}}', "schema"),
+]
+
+
+WRONG += [  # an event's delivery numbers (swarmcore.delivery), and their confirmation
+    (3, b'{"kind": "x", "boot": 1, "seq": -1}', "schema"),
+    (3, b'{"kind": "x", "boot": 1, "seq": 4294967296}', "schema"),
+    (3, b'{"kind": "x", "boot": 1, "seq": 2.0}', "schema"),
+    (3, b'{"kind": "x", "boot": 1, "seq": true}', "schema"),
+    (3, b'{"kind": "x", "boot": -1, "seq": 0}', "schema"),
+    (3, b'{"kind": "x", "boot": 18446744073709551616, "seq": 0}', "schema"),
+    (3, b'{"kind": "x", "boot": "1", "seq": 0}', "schema"),
+    (3, b'{"kind": "x", "seq": 0}', "schema"),  # one without the other
+    (4, b'{"kind": "x", "boot": 1}', "schema"),
+    (7, b"\x00" * 11, "size"),
+    (7, b"\x00" * 13, "size"),
+    (7, b"", "size"),
 ]
 
 
@@ -229,6 +256,8 @@ def test_golden_bytes_of_the_json_kinds():
     seal = Seal(SECRET)
     event = encode_event({"kind": "lost", "robot": 3, "tick": 10, "wall_s": 0.5}, seal=seal, key=KEYS[3])
     assert event[:-24] == b'{"kind": "lost", "robot": 3, "tick": 10, "wall_s": 0.5}'
+    numbered = encode_event({"kind": "lost", "robot": 3, "boot": 7, "seq": 2}, seal=seal, key=KEYS[3])
+    assert numbered[:-24] == b'{"kind": "lost", "robot": 3, "boot": 7, "seq": 2}'
     summary = encode_summary({"status": "completed", "events": []}, seal=seal, key=KEYS[5])
     assert summary[:-24] == b'{"status": "completed", "events": []}'
     report = encode_recording(RecordingReport(missing=(4, 7), path="r.rrd"), ticks=9, seal=seal, key=KEYS[6])
@@ -250,6 +279,7 @@ NUMERIC_FIELDS = [  # (decoder index or steering kind, a document with a number 
     (2, '{"tick": @}'), (2, '{"tick": 3, "gone": [@]}'), (2, '{"tick": 3, "ready": [@]}'),
     (3, '{"kind": "lost", "robot": @}'), (3, '{"kind": "x", "tick": @}'), (3, '{"kind": "x", "wall_s": @}'),
     (3, '{"kind": "x", "absorbed": [0.5, @]}'), (4, '{"kind": "x", "value": @}'),
+    (4, '{"kind": "x", "boot": 1, "seq": @}'), (4, '{"kind": "x", "boot": @, "seq": 1}'),
     (5, '{"events": [], "errors": {"final": @}}'), (5, '{"events": [{"kind": "x", "wall_s": @}]}'),
     (6, '{"missing": [@], "path": ""}'),
     ("request", '{"command": "step", "ticks": @, "nonce": "' + NONCE + '"}'),

@@ -6,6 +6,7 @@ import contextlib
 import json
 import os
 import signal
+import time
 
 import numpy as np
 import pytest
@@ -63,14 +64,14 @@ def test_no_orphans_after_a_normal_run(tmp_path):
 
 
 @contextlib.contextmanager
-def long_run(tmp_path, robots: int, duration_s: float = 60.0):
+def long_run(tmp_path, robots: int, duration_s: float = 60.0, *extra: str):
     """A run longer than the test (``duration_s`` simulated), started through the CLI; yields (process,
     children) at tick 0.
 
     Always cleans up: whatever the test did, no process of the run survives it.
     """
     path = write(tmp_path, "long", small_scenario_text(robots=robots, duration=duration_s))
-    proc = start_cli(tmp_path, path, tmp_path / "run")
+    proc = start_cli(tmp_path, path, tmp_path / "run", *extra)
     try:
         wait_until(lambda: started(tmp_path / "run"), 30, "tick 0")
         yield proc, children_of(proc.pid)
@@ -85,6 +86,33 @@ def all_stopped(kids, timeout_s: float, what: str) -> None:
         wait_until(lambda: not [k for k in kids if is_running(k)], timeout_s, what)
     except AssertionError as exc:
         raise AssertionError(f"{exc}: still running {[cmdline(k) for k in kids if is_running(k)]}") from None
+
+
+def test_events_put_while_the_orchestrator_is_out_of_reach_reach_the_summary(tmp_path):
+    """The orchestrator frozen (SIGSTOP) past the 1 s lease: every link to it lapses. Robot 3's agent is
+    killed then, so the plant's ``lost`` and its neighbours' ``rewired`` are put with nobody to hear
+    them; after the SIGCONT the links come back and the senders put them again until confirmed
+    (swarmcore.delivery). Before, they were missing from the summary: a starved run could say nothing
+    of the robots it lost."""
+    with long_run(tmp_path, 4, 8.0, "--pace", "1", "--no-record") as (proc, kids):
+        victim = next(k for k in kids if "--index 3" in cmdline(k))
+        os.kill(proc.pid, signal.SIGSTOP)
+        try:
+            time.sleep(1.3)  # the fault's own timing: past the lease, so the links have lapsed
+            os.kill(victim, signal.SIGKILL)
+            time.sleep(0.5)  # the plant and robots 2 and 4 see the loss and put their events meanwhile
+        finally:
+            os.kill(proc.pid, signal.SIGCONT)  # within the agents' 3 s grace for an orchestrator out of sight
+        out, err = wait_exit(proc, timeout=600)
+        assert proc.returncode == 3, err  # degraded: robot 3 lost
+    summary = load_strict_json(tmp_path / "run" / "summary.json")
+    events = summary["events"]
+    lost = [e for e in events if e["kind"] == "lost"]
+    assert [(e["robot"], e["source"]) for e in lost] == [(3, "plant")], events
+    rewired = [e for e in events if e["kind"] == "rewired"]
+    assert sorted((e["robot"], e["lost"]) for e in rewired) == [(2, 3), (4, 3)], events
+    assert all("seq" not in e and "boot" not in e for e in events)  # the delivery's numbers stay off the log
+    assert any(e.get("resent") for e in lost + rewired), "the links never lapsed: the test proved nothing"
 
 
 def test_child_crash_is_a_lost_robot_and_the_run_ends_degraded(tmp_path):

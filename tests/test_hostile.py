@@ -263,7 +263,8 @@ def forged_control_plane():
     import json
     import struct
 
-    from swarmcore.codec import decode_event, decode_go, decode_progress, decode_recording, decode_summary, decode_tick
+    from swarmcore.codec import (decode_event, decode_event_ack, decode_go, decode_progress, decode_recording,
+                                 decode_summary, decode_tick)
 
     n, k = 5, 400
     return [
@@ -282,6 +283,8 @@ def forged_control_plane():
          json.dumps({"status": "completed", "events": []}).encode()),
         ("recording", "swarm/r/recording", lambda d, s, key: decode_recording(d, ticks=k, seal=s, key=key),
          b'{"missing": [], "ticks": 400, "path": "x"}'),
+        ("event-ack", "swarm/r/event-ack/plant", lambda d, s, key: decode_event_ack(d, seal=s, key=key),
+         struct.pack("<QI", 1, 2)),
     ]
 
 

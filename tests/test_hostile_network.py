@@ -24,7 +24,7 @@ import pytest
 
 from experiments.reference import run_reference
 from orchestrator import run
-from swarmcore.codec import TICK, encode_event, encode_tick
+from swarmcore.codec import EVENT_ACK, TICK, EventAck, encode_event, encode_event_ack, encode_tick
 from swarmcore.keys import Keys
 from swarmcore.seal import SECRET_FILE, RunSecret, Seal, secret_from
 from swarmcore.scenario import load_scenario
@@ -56,6 +56,9 @@ def poison(keys: Keys) -> list[tuple[str, bytes]]:
         (keys.summary(), b"\xff" * 100),
         (keys.hold(), encode_tick(116, seal=GUESS, key=keys.hold())),
         (keys.event("agent/2"), encode_event({"kind": "lost", "robot": 2}, seal=GUESS, key=keys.event("agent/2"))),
+        (keys.event_ack("agent/2"), EVENT_ACK.pack(0, 2**32 - 1)),  # "all your events are logged": unsealed
+        (keys.event_ack("plant"), encode_event_ack(EventAck(boot=0, upto=2**32 - 1), seal=GUESS,
+                                                   key=keys.event_ack("plant"))),
     ]
 
 
@@ -103,8 +106,9 @@ class Hostile:
     def flood_until(self, done: threading.Event) -> None:
         rng = random.Random(15)
         keys = [self.keys.eventlog(), self.keys.go(), self.keys.hold(), self.keys.progress(), self.keys.nudge(),
-                self.keys.summary(), self.keys.event("plant"), *(self.keys.event(f"agent/{i}")
-                                                                  for i in range(1, ROBOTS + 1))]
+                self.keys.summary(), self.keys.event("plant"), self.keys.event_ack("plant"),
+                *(key for i in range(1, ROBOTS + 1) for key in (self.keys.event(f"agent/{i}"),
+                                                                 self.keys.event_ack(f"agent/{i}")))]
         while not done.is_set():
             for key, payload in poison(self.keys):
                 self.session.put(key, payload)
