@@ -102,7 +102,7 @@ def test_events_put_while_the_orchestrator_is_out_of_reach_reach_the_summary(tmp
             os.kill(victim, signal.SIGKILL)
             time.sleep(0.5)  # the plant and robots 2 and 4 see the loss and put their events meanwhile
         finally:
-            os.kill(proc.pid, signal.SIGCONT)  # within the agents' 3 s grace for an orchestrator out of sight
+            os.kill(proc.pid, signal.SIGCONT)  # well within the agents' 10 s grace for an orchestrator out of sight
         out, err = wait_exit(proc, timeout=600)
         assert proc.returncode == 3, err  # degraded: robot 3 lost
     summary = load_strict_json(tmp_path / "run" / "summary.json")

@@ -337,7 +337,7 @@ def test_pause_step_resume_through_swarm_ctl_is_bit_identical_and_recorded(tmp_p
     try:
         k = pause_once_started(out, proc)
         assert set(json.loads((out / "ctl.json").read_text())) == {"run_id", "connect", "secure"}  # no secret
-        time.sleep(3.5)  # paused longer than the tick deadline (1 s), the nudge, the lease and the grace (3 s)
+        time.sleep(3.5)  # paused longer than the tick deadline (1 s), the nudge, and the lease
         assert ctl(out, "pause").stdout.strip().startswith(f"already paused at tick {k} ")
         got = ctl(out, "step", 5)
         assert got.returncode == 0 and got.stdout.startswith(f"paused at tick {k + 5} "), got

@@ -59,7 +59,10 @@ class Layout:
     agents: tuple[Place, ...]  # agent i at [i-1]
     viewer: int  # gRPC port for a spawned viewer or the web viewer's data server (recorder's host)
     web: int  # HTTP port of the web viewer
-    supervisor_grace_s: float = 3.0  # [s] how long a process may lose sight of the orchestrator
+    # [s] how long a process may lose sight of the orchestrator: as long as a host file's default. On one
+    # host it only matters while the orchestrator is frozen (a dead one takes its children with it: they
+    # exit with their parent), and 3 s was too short on a starved machine (an agent gave up, the run failed)
+    supervisor_grace_s: float = 10.0
     lease_ms: int = LEASE_MS  # [ms] Zenoh lease of every session
 
     @staticmethod
