@@ -26,6 +26,7 @@ RESEND_PERIOD_S = 0.5  # [s] how often events not yet confirmed are put again
 RESEND_MAX = 32  # events re-sent per period, oldest first (the orchestrator takes 50 a second per sender)
 FLUSH_TIMEOUT_S = 10.0  # [s] at the close, longest wait for the orchestrator to confirm every event
 STOPPING_FLUSH_S = 0.5  # [s] the same once the process is told to stop (the orchestrator SIGKILLs after 1.5 s)
+STOP_POLL_S = 0.05  # [s] how soon a flush notices that the process is told to stop
 
 
 def boot_stamp() -> int:
@@ -96,18 +97,22 @@ class EventDelivery:
         ``stopping_s`` once ``stop`` is set: a stopped process must still write its output before it is
         killed). Returns the events left unconfirmed (logged as a warning)."""
         self.close()  # from here on the re-sends are this loop's
-        deadline = time.monotonic() + timeout_s
+        now = time.monotonic()
+        deadline, resend_at = now + timeout_s, now + self.period_s
         stopping = False
-        while (left := deadline - time.monotonic()) > 0:
+        while (left := deadline - (now := time.monotonic())) > 0:
             if stop.is_set() and not stopping:
-                stopping, deadline = True, min(deadline, time.monotonic() + stopping_s)
+                stopping, deadline = True, min(deadline, now + stopping_s)
                 continue
+            if now >= resend_at:
+                self.resend()
+                resend_at = now + self.period_s
             with self.lock:
-                if self.pending:
-                    self.confirmed_all.wait(min(self.period_s, left))  # notified on the last confirmation
+                if self.pending:  # notified on the last confirmation; ``stop`` cannot wake it, so it is looked
+                    # at every STOP_POLL_S (a stop that waited out the period could leave no time to write)
+                    self.confirmed_all.wait(min(resend_at - now, left, STOP_POLL_S))
                 if not self.pending:
                     break
-            self.resend()
         left = self.unconfirmed()
         if left:
             log.warning("%d event(s) not confirmed by the orchestrator at the close (seq %s); the summary may "

@@ -128,6 +128,25 @@ def test_a_stopping_process_flushes_for_a_short_while_only():
     assert time.monotonic() - started < 30.0 and len(left) == 1
 
 
+def test_a_stop_that_comes_during_the_flush_ends_it_within_the_stopping_time():
+    """The SIGTERM comes while the flush waits for a confirmation (the plant's close, its orchestrator
+    stopping it): the flush must end ``stopping_s`` after it, not once the period's wait has run out
+    too. Before, it waited the rest of the period first: up to 1.0 s of the 1.5 s before the SIGKILL,
+    not the 0.5 s it is allowed (here: the 5 s period, then the 0.1 s)."""
+    delivery = EventDelivery(put=Wire().put, boot=BOOT, period_s=5.0)
+    delivery.post({"kind": "lost", "robot": 2, "tick": 5})
+    stop = threading.Event()
+    timer = threading.Timer(0.2, stop.set)
+    started = time.monotonic()
+    timer.start()
+    try:
+        left = delivery.flush(stop=stop, timeout_s=60.0, stopping_s=0.1)
+    finally:
+        timer.cancel()
+    assert len(left) == 1
+    assert time.monotonic() - started < 3.0  # 0.3 s and a little; before: 5.1 s
+
+
 def test_receipts_take_each_number_once_and_confirm_up_to_the_first_gap():
     receipts = Receipts()
     assert receipts.upto("plant", boot=BOOT) == -1
@@ -204,3 +223,4 @@ def test_events_put_while_nobody_listens_reach_the_log_once_confirmed(job):
         events.undeclare()
         acks.undeclare()
         publisher.undeclare()
+
