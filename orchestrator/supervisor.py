@@ -355,10 +355,12 @@ class Supervisor:
                 keyboard.close()
                 ctl_file.unlink(missing_ok=True)
                 self.events.stop_publishing()  # before event_pub is undeclared below
-                self.stop_confirming()  # and before the session closes
                 for child in self.children.all():
                     child.signal(signal.SIGCONT)  # a frozen agent must be able to hear SIGTERM
                 self.children.stop_all(first=("plant",))  # no steps after the agents go: the trace ends clean
+                # only now, and before the session closes: a child told to stop still puts its last events
+                # (an agent's receive-stats) and waits for their confirmation before it writes and exits
+                self.stop_confirming()
                 view.close()
                 for h in handles:
                     h.undeclare()

@@ -22,11 +22,11 @@ pytestmark = pytest.mark.integration
 
 
 @contextlib.contextmanager
-def long_run(tmp_path, *, robots: int = 4, duration: float = 60.0, extra: tuple[str, ...] = ()):
+def long_run(tmp_path, *, robots: int = 4, duration: float = 60.0, extra: tuple[str, ...] = (), faults: str = ""):
     """A run far longer than the test through the CLI; yields (process, children) once the plant has
     checkpointed its trace (about a second after tick 0). Nothing of the run survives the test."""
     scenario = tmp_path / "long.toml"
-    scenario.write_text(small_scenario_text(robots=robots, duration=duration))
+    scenario.write_text(small_scenario_text(robots=robots, duration=duration, extra=faults))
     out = tmp_path / "run"
     proc = start_cli(tmp_path, scenario, out, *extra)
     try:
@@ -74,6 +74,24 @@ def test_a_signal_to_the_orchestrator_ends_interrupted_with_a_summary(tmp_path, 
         assert summary["reason"] == f"interrupted by {signal.Signals(signum).name}"
         assert_trace_is_the_reference(tmp_path, summary)
         wait_until(lambda: not [k for k in kids if is_running(k)], 3, "every child to stop")
+
+
+def test_a_stopped_run_confirms_the_events_its_agents_put_as_they_stop(tmp_path):
+    """SIGINT: an agent told to stop puts its last event (robot 2's receive-stats: it counted the messages
+    its loss fault dropped) and waits for the orchestrator to confirm it (swarmcore.delivery). The
+    orchestrator confirms until its children are gone; before, it stopped confirming before it stopped
+    them, and every agent with a last word waited out its 0.5 s, unanswered, of the 1.5 s before the
+    SIGKILL."""
+    loss = '[[faults]]\nkind = "loss"\nrobot = 2\nat = 0.05\nprobability = 0.5\nduration = 50.0\n'
+    with long_run(tmp_path, faults=loss) as (proc, kids):
+        proc.send_signal(signal.SIGINT)
+        out, err = wait_exit(proc, timeout=60)
+        summary = summary_of(tmp_path, proc, err)
+    assert summary["status"] == "interrupted"
+    assert [e["source"] for e in summary["events"] if e["kind"] == "receive-stats"].count("agent/2") == 1
+    log = (tmp_path / "run" / "logs" / "agent-2.log").read_text()
+    assert "agent 2: closing its Zenoh session" in log, log  # not SIGKILLed on the way
+    assert "not confirmed by the orchestrator" not in log, log
 
 
 def test_the_plant_killed_ends_failed_with_the_ticks_it_checkpointed(tmp_path):
