@@ -224,3 +224,38 @@ def test_events_put_while_nobody_listens_reach_the_log_once_confirmed(job):
         acks.undeclare()
         publisher.undeclare()
 
+
+@pytest.mark.open_bug
+def test_an_event_the_orchestrator_refuses_does_not_hold_up_the_confirmation_of_the_next(job):
+    """Open (docs/testing.md, "Open bugs"). A numbered event its own sender put, sealed, that the
+    orchestrator refuses: here a ``ring-revised`` of a 1000-robot ring (the scenario's limit), whose list
+    of live robots is over MAX_EVENT_BYTES (from 820 robots on). It is never logged, so the
+    confirmation of its sender's events stops below it for good: the next one is logged but never
+    confirmed, and the sender puts the refused one and the 31 after it again every 0.5 s for the rest
+    of the run (64 a second, over the 50 the orchestrator takes from one sender: later events' first
+    puts are refused as ``rate``, and one beyond the oldest 32 is never put again), then waits the
+    whole 10 s of its flush at the close."""
+    session, keys = job.session, job.keys
+    publisher = session.declare_publisher(keys.event("plant"))
+    delivery = EventDelivery(put=lambda event: publisher.put(encode_event(event, seal=job.seal,
+                                                                          key=keys.event("plant"))),
+                             period_s=0.05)
+
+    def on_ack(sample) -> None:
+        ack = decode_event_ack(sample.payload.to_bytes(), seal=job.seal, key=keys.event_ack("plant"))
+        delivery.confirm(boot=ack.boot, upto=ack.upto)
+
+    acks = session.declare_subscriber(keys.event_ack("plant"), on_ack)
+    events = session.declare_subscriber(keys.all_events(), job.on_event)
+    try:
+        delivery.post({"kind": "ring-revised", "tick": 10, "robots": [4, 6],
+                       "live": [i for i in range(1, 1001) if i != 5]})
+        delivery.post({"kind": "rejoined", "robot": 5, "tick": 40})
+        assert delivery.flush(stop=threading.Event(), timeout_s=5.0) == []
+        assert [e["kind"] for e in job.events.items].count("rejoined") == 1
+    finally:
+        delivery.close()
+        job.stop_confirming()
+        events.undeclare()
+        acks.undeclare()
+        publisher.undeclare()
