@@ -37,7 +37,7 @@ from orchestrator.steering import CTL_FILE, Steering, write_ctl_file
 from orchestrator.terminal import TerminalKeys
 from swarmcore.atomic import write_text_atomic
 from swarmcore.codec import (DecodeError, EventAck, decode_progress, decode_recording, decode_tick, encode_event_ack,
-                             encode_summary, parse_event)
+                             encode_summary, event_number, parse_event)
 from swarmcore.delivery import Receipts
 from swarmcore.errors import OutputError, RunError
 from swarmcore.faults import fault_to_dict
@@ -224,7 +224,10 @@ class Supervisor:
             return
         event = self.rejects.decoded(parse_event, data, what="event", sender="event/" + source, source=source,
                                      robots=self.scenario.swarm.robots, ticks=self.scenario.swarm.ticks)
-        if event is None:
+        if event is None:  # refused (and counted); its sender is still told it need not put it again
+            if (number := event_number(data)) is not None:
+                self.receipts.take(source, boot=number[0], seq=number[1])
+                self._confirm(source, boot=number[0])
             return
         boot, seq = event.pop("boot", None), event.pop("seq", None)  # its number (swarmcore.delivery), if any
         if seq is None or self.receipts.take(source, boot=boot, seq=seq):  # new (a copy re-sent is dropped)

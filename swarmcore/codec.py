@@ -231,7 +231,10 @@ EVENT_ACK = struct.Struct("<QI")  # orchestrator -> a process: its boot, and the
 MAX_SEQ = 2**32 - 1  # an event's number (swarmcore.delivery)
 MAX_BOOT = 2**64 - 1  # a process's start [ns since epoch]
 MAX_GO_BYTES = 65_536  # a go names at most every robot twice
-MAX_EVENT_BYTES = 4096
+# the biggest event of the biggest ring fits: a ring-revised of 1000 robots names about 1000 (5.9 KB with
+# its number), a nudge waiting for all of them as much (4096 refused both from about 820 robots)
+MAX_EVENT_BYTES = 16384
+MAX_REFUSED_EVENT_BYTES = 4 * MAX_EVENT_BYTES  # a refused event's number is still read up to this size
 MAX_EVENT_KIND = 64  # characters
 MAX_SUMMARY_BYTES = 64 * 2**20
 MAX_RECORDING_BYTES = 16 * 2**20  # the recorder's report names every tick it lacks
@@ -387,6 +390,20 @@ def parse_event(payload: bytes, *, robots: int, ticks: int, source: str | None =
     doc = _json_object(payload, limit=MAX_EVENT_BYTES)
     _check_event(doc, robots=robots, ticks=ticks, source=source)
     return doc
+
+
+def event_number(payload: bytes) -> tuple[int, int] | None:
+    """The (boot, seq) of a sealed event refused for what it holds (too big, a wrong field), if it can
+    be read: the orchestrator confirms it all the same, or its sender would put it again for the rest of
+    the run and nothing after it could be confirmed (the confirmation says "every event up to seq")."""
+    try:
+        doc = _json_object(payload, limit=MAX_REFUSED_EVENT_BYTES)
+    except DecodeError:
+        return None
+    boot, seq = doc.get("boot"), doc.get("seq")
+    if _is_int(boot) and _is_int(seq) and 0 <= boot <= MAX_BOOT and 0 <= seq <= MAX_SEQ:
+        return boot, seq
+    return None
 
 
 _SCALARS = (str, int, float, bool, type(None))

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 
 log = logging.getLogger(__name__)
 RESEND_PERIOD_S = 0.5  # [s] how often events not yet confirmed are put again
-RESEND_MAX = 32  # events re-sent per period, oldest first (the orchestrator takes 50 a second per sender)
+RESEND_MAX = 20  # events re-sent per period, oldest first: 40 a second, under the 50 the orchestrator takes per sender
 FLUSH_TIMEOUT_S = 10.0  # [s] at the close, longest wait for the orchestrator to confirm every event
 STOPPING_FLUSH_S = 0.5  # [s] the same once the process is told to stop (the orchestrator SIGKILLs after 1.5 s)
 STOP_POLL_S = 0.05  # [s] how soon a flush notices that the process is told to stop
@@ -113,6 +113,8 @@ class EventDelivery:
                     self.confirmed_all.wait(min(resend_at - now, left, STOP_POLL_S))
                 if not self.pending:
                     break
+        if self.resent:
+            log.info("%d event put(s) made again before the orchestrator confirmed them", self.resent)
         left = self.unconfirmed()
         if left:
             log.warning("%d event(s) not confirmed by the orchestrator at the close (seq %s); the summary may "

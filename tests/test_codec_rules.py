@@ -138,7 +138,7 @@ def test_json_objects_only_and_the_event_size_limit_on_both_sides():
     assert parse_event(payload, robots=ROBOTS, ticks=TICKS) == base
     with pytest.raises(DecodeError) as err:
         parse_event(payload[:-2] + b'a"}', robots=ROBOTS, ticks=TICKS)
-    assert (err.value.reason, str(err.value)) == ("size", "size: 4097 bytes, at most 4096")
+    assert (err.value.reason, str(err.value)) == ("size", "size: 16385 bytes, at most 16384")
 
 
 def test_go_rules():

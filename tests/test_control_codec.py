@@ -39,6 +39,7 @@ from swarmcore.codec import (
     encode_steer_reply,
     encode_summary,
     encode_tick,
+    event_number,
 )
 from swarmcore.seal import RunSecret, Seal
 
@@ -157,7 +158,7 @@ WRONG = [  # (decoder index, bytes, reason): the issue's messages first
     (3, b'{"kind": "x", "nested": {"a": 1}}', "schema"),
     (3, b'{"kind": "x", "v": NaN}', "json"),
     (3, b'{"kind": "x", "v": Infinity}', "json"),
-    (3, b"[" * 5000, "size"),
+    (3, b"[" * 17000, "size"),
     (3, b"[" * 4000, "json"),
     (3, b'{"kind": "' + b"x" * MAX_EVENT_BYTES + b'"}', "size"),
     (3, b"\xff\xfe", "json"),
@@ -311,3 +312,17 @@ def test_a_non_finite_number_in_any_field_of_a_json_kind_is_refused(which, templ
     for bad in ("NaN", "Infinity", "-Infinity", "1e999", "-1e999"):
         assert decode(template.replace("@", bad).encode()) == "json", bad
     assert decode(template.replace("@", "1").encode()) != "json"
+
+
+def test_the_number_of_a_refused_event_is_read_when_it_can_be():
+    """The orchestrator confirms a sealed event it refuses (too big, a wrong field) by its number, so
+    that its sender stops putting it (swarmcore.delivery); what has no readable number gives None."""
+    big = json.dumps({"kind": "x", "pad": "a" * 20000, "boot": 7, "seq": 3}).encode()
+    assert outcome(decoders()[4], sealed(big, 4)) == "size"
+    assert event_number(big) == (7, 3)
+    assert event_number(b'{"kind": "lost", "robot": 99, "boot": 2, "seq": 0}') == (2, 0)  # refused as "robot"
+    for payload in (b"", b"[1]", b"{", b'{"boot": 1}', b'{"seq": 1}', b'{"boot": 1, "seq": -1}',
+                    b'{"boot": -1, "seq": 1}', b'{"boot": 1, "seq": 4294967296}', b'{"boot": true, "seq": 1}',
+                    b'{"boot": 1, "seq": 1.0}', b'{"boot": 1, "seq": NaN}', b'{"boot": 18446744073709551616, "seq": 1}',
+                    json.dumps({"pad": "a" * 70000, "boot": 1, "seq": 1}).encode()):  # past MAX_REFUSED_EVENT_BYTES
+        assert event_number(payload) is None, payload[:40]

@@ -7,6 +7,7 @@ the last ones put through real Zenoh into the orchestrator's own ``on_event``.
 
 from __future__ import annotations
 
+import json
 import threading
 import time
 import tomllib
@@ -15,7 +16,7 @@ import pytest
 
 from orchestrator.deploy.layout import Layout
 from orchestrator.supervisor import Supervisor
-from swarmcore.codec import decode_event_ack, encode_event
+from swarmcore.codec import MAX_EVENT_BYTES, decode_event_ack, encode_event, parse_event
 from swarmcore.delivery import EventDelivery, Receipts
 from swarmcore.scenario import parse_scenario
 from tests.conftest import small_scenario_text
@@ -225,16 +226,12 @@ def test_events_put_while_nobody_listens_reach_the_log_once_confirmed(job):
         publisher.undeclare()
 
 
-@pytest.mark.open_bug
 def test_an_event_the_orchestrator_refuses_does_not_hold_up_the_confirmation_of_the_next(job):
-    """Open (docs/testing.md, "Open bugs"). A numbered event its own sender put, sealed, that the
-    orchestrator refuses: here a ``ring-revised`` of a 1000-robot ring (the scenario's limit), whose list
-    of live robots is over MAX_EVENT_BYTES (from 820 robots on). It is never logged, so the
-    confirmation of its sender's events stops below it for good: the next one is logged but never
-    confirmed, and the sender puts the refused one and the 31 after it again every 0.5 s for the rest
-    of the run (64 a second, over the 50 the orchestrator takes from one sender: later events' first
-    puts are refused as ``rate``, and one beyond the oldest 32 is never put again), then waits the
-    whole 10 s of its flush at the close."""
+    """A numbered event its own sender put, sealed, that the orchestrator refuses (here a pad over
+    MAX_EVENT_BYTES) is counted as refused and confirmed all the same: else the confirmation of its
+    sender's events stopped below it for good (it says "every event up to seq"), and the sender put it
+    and the ones after it again for the rest of the run, then waited its whole flush (review of
+    ff17696: 435 ``rate`` refusals and 7 of 386 later events lost in 20 s)."""
     session, keys = job.session, job.keys
     publisher = session.declare_publisher(keys.event("plant"))
     delivery = EventDelivery(put=lambda event: publisher.put(encode_event(event, seal=job.seal,
@@ -248,14 +245,26 @@ def test_an_event_the_orchestrator_refuses_does_not_hold_up_the_confirmation_of_
     acks = session.declare_subscriber(keys.event_ack("plant"), on_ack)
     events = session.declare_subscriber(keys.all_events(), job.on_event)
     try:
-        delivery.post({"kind": "ring-revised", "tick": 10, "robots": [4, 6],
-                       "live": [i for i in range(1, 1001) if i != 5]})
+        delivery.post({"kind": "x", "tick": 10, "pad": "a" * MAX_EVENT_BYTES})
         delivery.post({"kind": "rejoined", "robot": 5, "tick": 40})
-        assert delivery.flush(stop=threading.Event(), timeout_s=5.0) == []
-        assert [e["kind"] for e in job.events.items].count("rejoined") == 1
+        assert delivery.flush(stop=threading.Event(), timeout_s=30.0) == []
+        assert [e["kind"] for e in job.events.items] == ["rejoined"]
+        assert job.rejects.counts["size"] >= 1
     finally:
         delivery.close()
         job.stop_confirming()
         events.undeclare()
         acks.undeclare()
         publisher.undeclare()
+
+
+def test_the_biggest_ring_s_ring_revision_and_nudge_fit_in_an_event():
+    """1000 robots (the scenario's limit): a ring-revised naming all but one as live, and a nudge waiting
+    for all of them, numbered and marked re-sent, are events the orchestrator takes (4096 bytes, the
+    limit before, refused them from about 820 robots: review of ff17696)."""
+    numbers = {"boot": 2**64 - 1, "seq": 2**32 - 1, "resent": True}
+    for event in ({"kind": "ring-revised", "tick": 2**32 - 1, "robots": [999, 1000], "live": list(range(1, 1000))},
+                  {"kind": "nudge", "tick": 2**32 - 1, "waiting_for": list(range(1, 1001))}):
+        payload = json.dumps({**event, **numbers}).encode()
+        assert len(payload) <= MAX_EVENT_BYTES
+        assert parse_event(payload, robots=1000, ticks=2**32 - 1) == {**event, **numbers}
