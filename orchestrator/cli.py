@@ -279,8 +279,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
           flush=True)
     degraded = _degraded(result.summary) or EXIT_STATUS[result.summary["status"]]  # degraded: warnings logged
     if result.viewer is not None and result.viewer.mode == "web":
-        print(f"web viewer: {result.viewer.web_url} (serving until Ctrl-C)", flush=True)
-        result.viewer.serve_until_interrupted()
+        result.viewer.serve_until_interrupted(announce=f"web viewer: {result.viewer.web_url} (serving until Ctrl-C)")
     return degraded
 
 

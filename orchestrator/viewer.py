@@ -98,11 +98,15 @@ class ViewerProcess:
                 self.popen.kill()
                 self.popen.wait()
 
-    def serve_until_interrupted(self) -> None:
-        """Block until SIGINT/SIGTERM (or the server exits), then stop it (the web viewer after a run)."""
+    def serve_until_interrupted(self, *, announce: str) -> None:
+        """Print ``announce`` (it tells the user to press Ctrl-C), block until SIGINT/SIGTERM (or the server
+        exits), then stop it (the web viewer after a run). The handlers are in place before the line is
+        printed: a Ctrl-C right after it is the normal end, not an interruption (status 130: once, on a
+        loaded machine, a test's SIGINT came between the line and the handlers)."""
         stop = threading.Event()
         previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
         try:
+            print(announce, flush=True)
             while not stop.is_set() and self.running():
                 stop.wait(0.2)
         finally:
@@ -230,8 +234,7 @@ def view_recordings(recordings: list[Path], *, options: ViewerOptions) -> int:
             grpc_port, web_port = reserved.ports
             viewer = start_viewer(options, grpc_port=grpc_port, web_port=web_port, log_dir=Path(tmp),
                                   recordings=tuple(recordings))
-            print(f"web viewer: {viewer.web_url} (Ctrl-C to stop)", flush=True)
-            viewer.serve_until_interrupted()
+            viewer.serve_until_interrupted(announce=f"web viewer: {viewer.web_url} (Ctrl-C to stop)")
         return 0
     if not _has_display():
         raise ConfigError("swarm view: no display (DISPLAY is not set); use --web to serve a web viewer instead")
