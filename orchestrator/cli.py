@@ -270,16 +270,21 @@ def _cmd_run(args: argparse.Namespace) -> int:
     except RunInterrupted as exc:
         print(f"swarm: {exc}; wrote {exc.result.summary_path}" if exc.result else f"swarm: {exc}", file=sys.stderr)
         return EXIT_STATUS[INTERRUPTED]
-    t = result.summary["timing"]
-    worst = max(m.final_position_error for m in result.metrics)
-    print(f"run {result.run_id}: {result.scenario.swarm.robots} robots, {result.scenario.swarm.ticks} ticks, "
-          f"{t['ticks_per_s']:.0f} ticks/s (RTF {t['real_time_factor']:.2f}), launch to tick 0 "
-          f"{t['launch_to_tick0_s']:.2f} s; max final position error {worst:.3e} m")
-    print(f"wrote {result.summary_path}" + (f" and {result.recording_path}" if result.recording_path else ""),
-          flush=True)
-    degraded = _degraded(result.summary) or EXIT_STATUS[result.summary["status"]]  # degraded: warnings logged
-    if result.viewer is not None and result.viewer.mode == "web":
-        result.viewer.serve_until_interrupted(announce=f"web viewer: {result.viewer.web_url} (serving until Ctrl-C)")
+    web = result.viewer if result.viewer is not None and result.viewer.mode == "web" else None
+    try:
+        t = result.summary["timing"]
+        worst = max(m.final_position_error for m in result.metrics)
+        print(f"run {result.run_id}: {result.scenario.swarm.robots} robots, {result.scenario.swarm.ticks} ticks, "
+              f"{t['ticks_per_s']:.0f} ticks/s (RTF {t['real_time_factor']:.2f}), launch to tick 0 "
+              f"{t['launch_to_tick0_s']:.2f} s; max final position error {worst:.3e} m")
+        print(f"wrote {result.summary_path}" + (f" and {result.recording_path}" if result.recording_path else ""),
+              flush=True)
+        degraded = _degraded(result.summary) or EXIT_STATUS[result.summary["status"]]  # degraded: warnings logged
+        if web is not None:
+            web.serve_until_interrupted(announce=f"web viewer: {web.web_url} (serving until Ctrl-C)")
+    finally:  # a Ctrl-C before the serving's handlers: the web viewer is in a session of its own
+        if web is not None:
+            web.stop()
     return degraded
 
 

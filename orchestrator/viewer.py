@@ -182,14 +182,18 @@ def start_viewer(options: ViewerOptions, *, grpc_port: int, web_port: int, log_d
         public = _public_host(options.bind)
         web_url = f"http://{public}:{web_port}/?url=" + quote(f"rerun+http://{public}:{grpc_port}/proxy", safe="")
     viewer = ViewerProcess(mode=options.mode, popen=popen, grpc_url=grpc_url, web_url=web_url, log_path=log_path)
-    deadline = time.monotonic() + LISTEN_TIMEOUT_S
-    while viewer.running() and not _listening(host, grpc_port) and time.monotonic() < deadline:
-        time.sleep(0.05)  # polling a socket the viewer opens, no message to wait on
-    if options.mode == "spawn" and viewer.running():
-        try:
-            popen.wait(timeout=SETTLE_S)  # a viewer without a usable display exits right after listening
-        except subprocess.TimeoutExpired:
-            pass
+    try:
+        deadline = time.monotonic() + LISTEN_TIMEOUT_S
+        while viewer.running() and not _listening(host, grpc_port) and time.monotonic() < deadline:
+            time.sleep(0.05)  # polling a socket the viewer opens, no message to wait on
+        if options.mode == "spawn" and viewer.running():
+            try:
+                popen.wait(timeout=SETTLE_S)  # a viewer without a usable display exits right after listening
+            except subprocess.TimeoutExpired:
+                pass
+    except BaseException:  # a Ctrl-C meanwhile: the viewer is in a session of its own, and would outlive us
+        viewer.stop()
+        raise
     if viewer.running() and _listening(host, grpc_port):
         return viewer
     viewer.stop()
@@ -234,7 +238,10 @@ def view_recordings(recordings: list[Path], *, options: ViewerOptions) -> int:
             grpc_port, web_port = reserved.ports
             viewer = start_viewer(options, grpc_port=grpc_port, web_port=web_port, log_dir=Path(tmp),
                                   recordings=tuple(recordings))
-            viewer.serve_until_interrupted(announce=f"web viewer: {viewer.web_url} (Ctrl-C to stop)")
+            try:
+                viewer.serve_until_interrupted(announce=f"web viewer: {viewer.web_url} (Ctrl-C to stop)")
+            finally:  # stopped by the serving's end too; here also if a Ctrl-C came before its handlers
+                viewer.stop()
         return 0
     if not _has_display():
         raise ConfigError("swarm view: no display (DISPLAY is not set); use --web to serve a web viewer instead")
