@@ -7,6 +7,7 @@ the last ones put through real Zenoh into the orchestrator's own ``on_event``.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import threading
 import time
@@ -183,47 +184,68 @@ def job(tmp_path):
         yield job
 
 
+class PlantSide:
+    """The plant's end of the delivery on the job's session: its event publisher, an EventDelivery
+    putting through it, and the subscriber of its confirmations (``confirmed`` notified on each)."""
+
+    def __init__(self, job: Supervisor, *, period_s: float) -> None:
+        self.job, self.keys = job, job.keys
+        self.confirmed = threading.Condition()
+        self.publisher = job.session.declare_publisher(self.keys.event("plant"))
+        self.delivery = EventDelivery(put=self.put, period_s=period_s)
+        self.acks = job.session.declare_subscriber(self.keys.event_ack("plant"), self.on_ack)
+
+    def put(self, event: dict) -> None:
+        self.publisher.put(encode_event(event, seal=self.job.seal, key=self.keys.event("plant")))
+
+    def on_ack(self, sample) -> None:
+        ack = decode_event_ack(sample.payload.to_bytes(), seal=self.job.seal, key=self.keys.event_ack("plant"))
+        self.delivery.confirm(boot=ack.boot, upto=ack.upto)
+        with self.confirmed:
+            self.confirmed.notify_all()
+
+    def close(self) -> None:
+        self.delivery.close()
+        self.job.stop_confirming()  # as the orchestrator does before its session closes
+        self.acks.undeclare()
+        self.publisher.undeclare()
+
+
+@contextlib.contextmanager
+def listening(job: Supervisor):
+    """The orchestrator's own ``on_event`` subscribed to every event key, for the block."""
+    events = job.session.declare_subscriber(job.keys.all_events(), job.on_event)
+    try:
+        yield
+    finally:
+        job.stop_confirming()  # before the subscriber goes: no confirmation in flight
+        events.undeclare()
+
+
 def test_events_put_while_nobody_listens_reach_the_log_once_confirmed(job):
     """The plant's side and the orchestrator's on one real Zenoh session. Two events put before the
     orchestrator subscribes are lost, as they are while a link is down; the re-sends bring them, each
     is logged once however often it comes, the confirmations come back, and the flush ends at once."""
-    session, keys = job.session, job.keys
-    publisher = session.declare_publisher(keys.event("plant"))
-    confirmed = threading.Condition()
-
-    def put(event: dict) -> None:
-        publisher.put(encode_event(event, seal=job.seal, key=keys.event("plant")))
-
-    delivery = EventDelivery(put=put, period_s=0.02)
-
-    def on_ack(sample) -> None:
-        ack = decode_event_ack(sample.payload.to_bytes(), seal=job.seal, key=keys.event_ack("plant"))
-        delivery.confirm(boot=ack.boot, upto=ack.upto)
-        with confirmed:
-            confirmed.notify_all()
-
-    acks = session.declare_subscriber(keys.event_ack("plant"), on_ack)
-    delivery.post({"kind": "lost", "robot": 3, "tick": 10, "detected_by": "plant", "how": "liveliness token gone"})
-    delivery.post({"kind": "rejoined", "robot": 3, "tick": 40})
-    assert job.events.items == []  # nobody heard them
-    events = session.declare_subscriber(keys.all_events(), job.on_event)
-    delivery.start()
+    plant = PlantSide(job, period_s=0.02)
+    delivery = plant.delivery
     try:
-        with confirmed:
-            assert confirmed.wait_for(lambda: not delivery.unconfirmed(), timeout=30.0)
-        assert [(e["kind"], e["tick"], e["source"], e["resent"]) for e in job.events.items] == [
-            ("lost", 10, "plant", True), ("rejoined", 40, "plant", True)]
-        assert all("seq" not in e and "boot" not in e for e in job.events.items)
-        delivery.post({"kind": "finished", "robot": 1, "tick": 100})
-        assert delivery.flush(stop=threading.Event(), timeout_s=30.0) == []
-        assert [e["kind"] for e in job.events.items] == ["lost", "rejoined", "finished"]
-        assert "resent" not in job.events.items[-1]  # heard the first time
+        delivery.post({"kind": "lost", "robot": 3, "tick": 10, "detected_by": "plant",
+                       "how": "liveliness token gone"})
+        delivery.post({"kind": "rejoined", "robot": 3, "tick": 40})
+        assert job.events.items == []  # nobody heard them
+        with listening(job):
+            delivery.start()
+            with plant.confirmed:
+                assert plant.confirmed.wait_for(lambda: not delivery.unconfirmed(), timeout=30.0)
+            assert [(e["kind"], e["tick"], e["source"], e["resent"]) for e in job.events.items] == [
+                ("lost", 10, "plant", True), ("rejoined", 40, "plant", True)]
+            assert all("seq" not in e and "boot" not in e for e in job.events.items)
+            delivery.post({"kind": "finished", "robot": 1, "tick": 100})
+            assert delivery.flush(stop=threading.Event(), timeout_s=30.0) == []
+            assert [e["kind"] for e in job.events.items] == ["lost", "rejoined", "finished"]
+            assert "resent" not in job.events.items[-1]  # heard the first time
     finally:
-        delivery.close()
-        job.stop_confirming()  # as the orchestrator does before its session closes
-        events.undeclare()
-        acks.undeclare()
-        publisher.undeclare()
+        plant.close()
 
 
 def test_an_event_the_orchestrator_refuses_does_not_hold_up_the_confirmation_of_the_next(job):
@@ -232,30 +254,16 @@ def test_an_event_the_orchestrator_refuses_does_not_hold_up_the_confirmation_of_
     sender's events stopped below it for good (it says "every event up to seq"), and the sender put it
     and the ones after it again for the rest of the run, then waited its whole flush (review of
     ff17696: 435 ``rate`` refusals and 7 of 386 later events lost in 20 s)."""
-    session, keys = job.session, job.keys
-    publisher = session.declare_publisher(keys.event("plant"))
-    delivery = EventDelivery(put=lambda event: publisher.put(encode_event(event, seal=job.seal,
-                                                                          key=keys.event("plant"))),
-                             period_s=0.05)
-
-    def on_ack(sample) -> None:
-        ack = decode_event_ack(sample.payload.to_bytes(), seal=job.seal, key=keys.event_ack("plant"))
-        delivery.confirm(boot=ack.boot, upto=ack.upto)
-
-    acks = session.declare_subscriber(keys.event_ack("plant"), on_ack)
-    events = session.declare_subscriber(keys.all_events(), job.on_event)
+    plant = PlantSide(job, period_s=0.05)
     try:
-        delivery.post({"kind": "x", "tick": 10, "pad": "a" * MAX_EVENT_BYTES})
-        delivery.post({"kind": "rejoined", "robot": 5, "tick": 40})
-        assert delivery.flush(stop=threading.Event(), timeout_s=30.0) == []
-        assert [e["kind"] for e in job.events.items] == ["rejoined"]
-        assert job.rejects.counts["size"] >= 1
+        with listening(job):
+            plant.delivery.post({"kind": "x", "tick": 10, "pad": "a" * MAX_EVENT_BYTES})
+            plant.delivery.post({"kind": "rejoined", "robot": 5, "tick": 40})
+            assert plant.delivery.flush(stop=threading.Event(), timeout_s=30.0) == []
+            assert [e["kind"] for e in job.events.items] == ["rejoined"]
+            assert job.rejects.counts["size"] >= 1
     finally:
-        delivery.close()
-        job.stop_confirming()
-        events.undeclare()
-        acks.undeclare()
-        publisher.undeclare()
+        plant.close()
 
 
 def test_the_biggest_ring_s_ring_revision_and_nudge_fit_in_an_event():
