@@ -30,7 +30,7 @@ from experiments.table import write_tables
 from orchestrator.interrupt import RunInterrupted
 from orchestrator.results import write_json
 from swarmcore.errors import ConfigError, RunError, SwarmError
-from swarmcore.metrics import DEFAULT_SETTLE_M, error_series, settling_time, time_integral
+from swarmcore.metrics import DEFAULT_SETTLE_M, error_series, settling_time, time_integral, worst_robot
 from swarmcore.overrides import aliases_of, load_scenario_with, schema_types, typed_value
 from swarmcore.scenario import Scenario, scenario_to_toml
 from swarmcore.simulation import Trajectory, controller_references, formation_references
@@ -111,7 +111,7 @@ def integrated(*, scenario: Scenario, trajectory: Trajectory, settle_m: float) -
                  for i in range(scenario.swarm.robots)]
     swarm = {"integrated_formation_error": float(form.sum()), "integrated_position_error": float(pos.sum()),
              "settling_time_s": settling_time(series=s.position.max(axis=1), dt=dt, threshold=settle_m),
-             "settling_threshold_m": settle_m, "worst_robot": int(np.argmax(form)) + 1}
+             "settling_threshold_m": settle_m, "worst_robot": worst_robot(form)}
     return {"swarm": swarm, "per_robot": per_robot}
 
 

@@ -86,3 +86,22 @@ def settling_time(*, series: np.ndarray, dt: float, threshold: float) -> float |
     if above[-1] == len(series) - 1:
         return None
     return round(float((above[-1] + 1) * dt), 9)  # t_k, without the float noise of k * dt
+
+
+TIE_RTOL = 1e-9  # values this close to the largest (relative) are a tie: round-off, not a difference
+
+
+def worst_robot(values: np.ndarray, *, rtol: float = TIE_RTOL) -> int:
+    """The robot (1-based) with the largest value; ties within ``rtol`` of the largest go to the lowest index.
+
+    A symmetric formation gives several robots the same integrated error up to round-off (1e-12
+    relative in the paper scenario), which differs from one CPU's floating-point paths to another's;
+    a plain argmax would name a different robot on each. A diverged robot (a value not finite) is the
+    worst, the first such one.
+
+    .. math:: \\min \\{ i : x_i \\ge (1 - \\mathrm{rtol}) \\max_j x_j \\}
+    """
+    x = np.asarray(values, dtype=float)
+    if not np.isfinite(x).all():
+        return int(np.flatnonzero(~np.isfinite(x))[0]) + 1
+    return int(np.flatnonzero(x >= x.max() * (1.0 - rtol))[0]) + 1

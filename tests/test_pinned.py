@@ -22,7 +22,7 @@ from swarmcore.control import ReferenceSample
 from swarmcore.faults import Delay, Freeze, Garbage, Kill, Loss, Restart
 from swarmcore.formation import Reference
 from swarmcore.laws.sync import SyncLaw
-from swarmcore.metrics import error_series, robot_metrics
+from swarmcore.metrics import error_series, robot_metrics, worst_robot
 from swarmcore.ring import FRESH
 from swarmcore.scenario import Disturbance, parse_scenario
 from swarmcore.simulation import disturbance_acceleration, formation_references
@@ -241,6 +241,17 @@ def test_metrics_definitions():
     s = error_series(q=q, controller=controller, formation=formation)
     assert s.position.shape == (K + 1, n) and s.sync[K].tolist() == [0.0, 1.0, 1.0]
     assert s.formation[K - 1].tolist() == [1.0, 1.0, 0.0]
+
+
+def test_the_worst_robot_is_the_lowest_index_among_ties_of_round_off():
+    """The paper scenario's four-way tie of integrated errors, 1e-12 apart (relative), names one robot."""
+    assert worst_robot(np.array([1.0, 3.0, 2.0])) == 2  # 1-based
+    tied = np.array([6.6e-5, 6.638592447318886e-05, 4.4e-5, 6.638592447326322e-05, 6.638592447323417e-05])
+    assert worst_robot(tied) == 2  # not 4, the plain argmax
+    assert worst_robot(np.array([1.0, 1.0 - 2e-9, 1.0 + 2e-9])) == 3  # 2e-9 apart is a difference
+    assert worst_robot(np.array([1.0 - 5e-10, 1.0])) == 1  # 5e-10 apart is a tie
+    assert worst_robot(np.array([1.0, np.nan, np.inf])) == 2  # a diverged robot is the worst, the first
+    assert worst_robot(np.zeros(3)) == 1
 
 
 # ------------------------------------------------------------------ the tick at which each fault acts

@@ -101,7 +101,9 @@ def test_sweep_rows_hold_the_keys_and_metrics_computed_independently(tmp_path):
     first = [r for r in robots if r["cell"] == result.rows[0]["cell"]]
     assert sum(r["integrated_formation_error"] for r in first) == pytest.approx(
         result.rows[0]["integrated_formation_error"], rel=1e-12)
-    assert max(first, key=lambda r: r["integrated_formation_error"])["robot"] == result.rows[0]["worst_robot"]
+    largest = max(r["integrated_formation_error"] for r in first)  # the lowest-numbered of round-off ties
+    assert result.rows[0]["worst_robot"] == min(r["robot"] for r in first
+                                                if r["integrated_formation_error"] >= largest * (1 - 1e-9))
     assert (tmp_path / "s" / "sweep.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
