@@ -91,17 +91,25 @@ def settling_time(*, series: np.ndarray, dt: float, threshold: float) -> float |
 TIE_RTOL = 1e-9  # values this close to the largest (relative) are a tie: round-off, not a difference
 
 
-def worst_robot(values: np.ndarray, *, rtol: float = TIE_RTOL) -> int:
-    """The robot (1-based) with the largest value; ties within ``rtol`` of the largest go to the lowest index.
+def first_largest(values: np.ndarray, *, rtol: float = TIE_RTOL) -> int:
+    """The flat (row-major) index of the first value within ``rtol`` of the largest.
 
-    A symmetric formation gives several robots the same integrated error up to round-off (1e-12
-    relative in the paper scenario), which differs from one CPU's floating-point paths to another's;
-    a plain argmax would name a different robot on each. A diverged robot (a value not finite) is the
-    worst, the first such one.
+    Values a symmetric formation makes equal come out equal only up to round-off (1e-12 relative in
+    the paper scenario), which differs from one CPU's floating-point paths to another's: a plain
+    argmax would pick a different one on each. A value not finite (diverged) is the largest, the
+    first such one.
 
-    .. math:: \\min \\{ i : x_i \\ge (1 - \\mathrm{rtol}) \\max_j x_j \\}
+    .. math:: \\min \\{ j : x_j \\ge m - \\mathrm{rtol} |m| \\}, \\quad m = \\max_l x_l
     """
-    x = np.asarray(values, dtype=float)
+    x = np.asarray(values, dtype=float).ravel()
     if not np.isfinite(x).all():
-        return int(np.flatnonzero(~np.isfinite(x))[0]) + 1
-    return int(np.flatnonzero(x >= x.max() * (1.0 - rtol))[0]) + 1
+        return int(np.flatnonzero(~np.isfinite(x))[0])
+    top = x.max()
+    return int(np.flatnonzero(x >= top - rtol * abs(top))[0])
+
+
+def worst_robot(values: np.ndarray, *, rtol: float = TIE_RTOL) -> int:
+    """The robot (1-based) with the largest value (shape (n,)); ties of round-off go to the lowest
+    index (:func:`first_largest`): the paper scenario's robots 1, 9, 11 and 19 have the same
+    integrated formation error to 1e-12."""
+    return first_largest(values, rtol=rtol) + 1

@@ -265,6 +265,15 @@ def test_theorem_1_names_the_worst_robot_and_time():
     assert law_class("nonsync")(k_r=0.001).stability_warning(reference=ref, times=times) is None
 
 
+def test_theorem_1_names_the_first_of_a_tie_of_round_off():
+    """Robots 1 and 3 reach the same bound (4 /s) to round-off at the second sample: robot 1 is named."""
+    c, dc = np.ones((3, 3, 2)), np.zeros((3, 3, 2))
+    dc[1, 0, 0], dc[1, 2, 1] = -4.0, -4.0 * (1 + 1e-13)  # a plain argmax names robot 3
+    ref, times = coupling(c, dc), np.array([0.0, 0.1, 0.2])
+    assert SyncLaw(k_r=3.0).stability_warning(reference=ref, times=times) == (
+        "Theorem 1 gain condition violated: K_r = 3 < 4 for robot 1 at t = 0.100 s (convergence is not guaranteed)")
+
+
 def mode_radius(a: float, b: float, dt: float) -> float:
     """The spectral radius of the zero-order-hold step of x'' = -a x - b x', from numpy's eigenvalues."""
     A = np.array([[1 - a * dt**2 / 2, dt - b * dt**2 / 2], [-a * dt, 1 - b * dt]])

@@ -22,7 +22,7 @@ from swarmcore.control import ReferenceSample
 from swarmcore.faults import Delay, Freeze, Garbage, Kill, Loss, Restart
 from swarmcore.formation import Reference
 from swarmcore.laws.sync import SyncLaw
-from swarmcore.metrics import error_series, robot_metrics, worst_robot
+from swarmcore.metrics import error_series, first_largest, robot_metrics, worst_robot
 from swarmcore.ring import FRESH
 from swarmcore.scenario import Disturbance, parse_scenario
 from swarmcore.simulation import disturbance_acceleration, formation_references
@@ -252,6 +252,8 @@ def test_the_worst_robot_is_the_lowest_index_among_ties_of_round_off():
     assert worst_robot(np.array([1.0 - 5e-10, 1.0])) == 1  # 5e-10 apart is a tie
     assert worst_robot(np.array([1.0, np.nan, np.inf])) == 2  # a diverged robot is the worst, the first
     assert worst_robot(np.zeros(3)) == 1
+    assert first_largest(np.array([-3.0, -1.0 - 5e-10, -1.0])) == 1  # negative values: within 1e-9 of |max|
+    assert first_largest(np.array([[0.0, 2.0], [2.0 + 1e-12, 1.0]])) == 1  # row-major: (0, 1) before (1, 0)
 
 
 # ------------------------------------------------------------------ the tick at which each fault acts

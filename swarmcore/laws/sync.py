@@ -70,9 +70,10 @@ class SyncLaw(Law):
         import numpy as np
 
         from swarmcore.formation import gain_condition_margin
+        from swarmcore.metrics import first_largest
 
-        margin = gain_condition_margin(reference)
-        k, i = np.unravel_index(np.argmax(margin), margin.shape)
+        margin = gain_condition_margin(reference)  # (K+1, n): the first tick, then the lowest robot, of a tie
+        k, i = np.unravel_index(first_largest(margin), margin.shape)
         worst = float(margin[k, i])
         if worst <= self.k_r:
             return None
