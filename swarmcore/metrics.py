@@ -96,20 +96,23 @@ def first_largest(values: np.ndarray, *, rtol: float = TIE_RTOL) -> int:
 
     Values a symmetric formation makes equal come out equal only up to round-off (1e-12 relative in
     the paper scenario), which differs from one CPU's floating-point paths to another's: a plain
-    argmax would pick a different one on each. A value not finite (diverged) is the largest, the
-    first such one.
+    argmax would pick a different one on each. A NaN or +inf (diverged) is the largest, the first
+    such one; -inf is the smallest, as for argmax.
 
     .. math:: \\min \\{ j : x_j \\ge m - \\mathrm{rtol} |m| \\}, \\quad m = \\max_l x_l
     """
     x = np.asarray(values, dtype=float).ravel()
-    if not np.isfinite(x).all():
-        return int(np.flatnonzero(~np.isfinite(x))[0])
+    diverged = np.isnan(x) | (x == np.inf)
+    if diverged.any():
+        return int(np.flatnonzero(diverged)[0])
     top = x.max()
+    if top == -np.inf:
+        return 0
     return int(np.flatnonzero(x >= top - rtol * abs(top))[0])
 
 
 def worst_robot(values: np.ndarray, *, rtol: float = TIE_RTOL) -> int:
     """The robot (1-based) with the largest value (shape (n,)); ties of round-off go to the lowest
-    index (:func:`first_largest`): the paper scenario's robots 1, 9, 11 and 19 have the same
-    integrated formation error to 1e-12."""
+    index (:func:`first_largest`): four robots of the paper scenario (1, 9, 11 and 19 at beta = 0.5)
+    have the same integrated formation error to 1e-12."""
     return first_largest(values, rtol=rtol) + 1

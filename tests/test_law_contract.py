@@ -272,6 +272,9 @@ def test_theorem_1_names_the_first_of_a_tie_of_round_off():
     ref, times = coupling(c, dc), np.array([0.0, 0.1, 0.2])
     assert SyncLaw(k_r=3.0).stability_warning(reference=ref, times=times) == (
         "Theorem 1 gain condition violated: K_r = 3 < 4 for robot 1 at t = 0.100 s (convergence is not guaranteed)")
+    # K_r equal to the named robot's bound, below the tie's largest by round-off: still a violation
+    assert SyncLaw(k_r=4.0).stability_warning(reference=ref, times=times) is not None
+    assert SyncLaw(k_r=4.0 * (1 + 1e-13)).stability_warning(reference=ref, times=times) is None
 
 
 def mode_radius(a: float, b: float, dt: float) -> float:

@@ -251,6 +251,8 @@ def test_the_worst_robot_is_the_lowest_index_among_ties_of_round_off():
     assert worst_robot(np.array([1.0, 1.0 - 2e-9, 1.0 + 2e-9])) == 3  # 2e-9 apart is a difference
     assert worst_robot(np.array([1.0 - 5e-10, 1.0])) == 1  # 5e-10 apart is a tie
     assert worst_robot(np.array([1.0, np.nan, np.inf])) == 2  # a diverged robot is the worst, the first
+    assert worst_robot(np.array([1.0, -np.inf])) == 1 and worst_robot(np.array([-np.inf, np.inf])) == 2  # -inf least
+    assert worst_robot(np.array([-np.inf, -np.inf])) == 1
     assert worst_robot(np.zeros(3)) == 1
     assert first_largest(np.array([-3.0, -1.0 - 5e-10, -1.0])) == 1  # negative values: within 1e-9 of |max|
     assert first_largest(np.array([[0.0, 2.0], [2.0 + 1e-12, 1.0]])) == 1  # row-major: (0, 1) before (1, 0)

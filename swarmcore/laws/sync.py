@@ -72,9 +72,9 @@ class SyncLaw(Law):
         from swarmcore.formation import gain_condition_margin
         from swarmcore.metrics import first_largest
 
-        margin = gain_condition_margin(reference)  # (K+1, n): the first tick, then the lowest robot, of a tie
+        margin = gain_condition_margin(reference)  # (K+1, n)
+        worst = float(np.max(margin))  # the bound itself; of a tie of round-off, the first tick, then the lowest robot
         k, i = np.unravel_index(first_largest(margin), margin.shape)
-        worst = float(margin[k, i])
         if worst <= self.k_r:
             return None
         return (f"Theorem 1 gain condition violated: K_r = {self.k_r:g} < {worst:.4g} "
