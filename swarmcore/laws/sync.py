@@ -73,8 +73,8 @@ class SyncLaw(Law):
         from swarmcore.metrics import first_largest
 
         margin = gain_condition_margin(reference)  # (K+1, n)
-        worst = float(np.max(margin))  # the bound itself; of a tie of round-off, the first tick, then the lowest robot
-        k, i = np.unravel_index(first_largest(margin), margin.shape)
+        worst = float(np.max(margin))  # the bound K_r must reach
+        k, i = np.unravel_index(first_largest(margin), margin.shape)  # a tie of round-off: first tick, lowest robot
         if worst <= self.k_r:
             return None
         return (f"Theorem 1 gain condition violated: K_r = {self.k_r:g} < {worst:.4g} "
