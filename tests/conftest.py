@@ -155,25 +155,26 @@ def pytest_configure(config) -> None:
         signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
-#: The test files that take longest, slowest first (their serial wall times on the shared 2-core machine,
-#: loaded: sweep 130 s, hostile_secure 119, viewer 92, faults 63, ring 58, pacing 54, undeclared 52,
-#: stuck_links 51, inspect_report 46, misuse 43, chaos 43, recorder_loss 37, multihost 29, endings 29,
-#: security 24; the rest under 20 s each). `bin/test`'s two workers take whole files in collection order,
+#: The test files that take longest, slowest first (the default suite's wall time of each, on one of the two
+#: workers of a 2-core machine: sweep 62 s, endings 36, faults 33, ring 30, pacing 30, distributed 28,
+#: inspect_report 27, laws_distributed 15, recorder_loss 15, undeclared 14, viewer 12, hostile_secure 12,
+#: security 10; the rest under 8 s each). `bin/test`'s two workers take whole files in collection order,
 #: so these go first and the short files fill the end: no long file is left running alone while the
 #: other worker idles (docs/testing.md, "Suite time"). Only the order changes, never what runs.
 #:
 #: One exception comes first of all: the file holding the ``loads_machine`` test (it runs first in its
-#: file), followed by the slowest files of tests that start no processes (BESIDE_THE_LOAD). While that
-#: test holds the machine to itself, the other worker's integration tests would wait for it (about a
-#: minute, loaded); these files have none, so that worker runs them meanwhile instead of waiting.
+#: file; a ``heavy`` test, so this matters to ``-m heavy``), followed by the slowest files of tests that
+#: start no processes (BESIDE_THE_LOAD). While that test holds the machine to itself, the other worker's
+#: integration tests would wait for it (about a minute, loaded); these files have none, so that worker
+#: runs them meanwhile instead of waiting.
 LOADS_THE_MACHINE = ("test_recorder_loss.py",)
 BESIDE_THE_LOAD = ("test_ring.py", "test_overrides.py", "test_inprocess.py", "test_laws.py", "test_independent.py",
                    "test_reference.py", "test_cli.py")
 SLOWEST_FIRST = (*LOADS_THE_MACHINE, *BESIDE_THE_LOAD,
-                 "test_sweep.py", "test_hostile_secure.py", "test_viewer.py", "test_faults.py",
-                 "test_pacing.py", "test_undeclared.py", "test_stuck_links.py", "test_inspect_report.py",
-                 "test_misuse.py", "test_chaos.py", "test_multihost.py", "test_endings.py",
-                 "test_security.py", "test_distributed.py", "test_laws_distributed.py", "test_docs_examples.py")
+                 "test_sweep.py", "test_endings.py", "test_faults.py", "test_pacing.py", "test_distributed.py",
+                 "test_inspect_report.py", "test_laws_distributed.py", "test_undeclared.py", "test_viewer.py",
+                 "test_hostile_secure.py", "test_security.py", "test_stuck_links.py", "test_misuse.py",
+                 "test_chaos.py", "test_multihost.py", "test_docs_examples.py", "test_hostile_network.py")
 
 
 def pytest_collection_modifyitems(items: list) -> None:

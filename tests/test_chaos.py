@@ -13,7 +13,7 @@ import pytest
 
 from recorder.inspect import inspect_recording
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.heavy]  # ten runs (docs/testing.md, "Heavy tests")
 
 SEEDS = range(10)
 AT_ONCE = 2  # runs at a time

@@ -16,6 +16,7 @@ def python_blocks(markdown: str) -> list[str]:
     return re.findall(r"```python\n(.*?)```", markdown, flags=re.S)
 
 
+@pytest.mark.heavy  # the paper's 20 robots (docs/testing.md, "Heavy tests")
 def test_readme_python_line_runs_from_a_fresh_directory(tmp_path):
     line = re.search(r"From Python: `([^`]+)`", (ROOT / "README.md").read_text()).group(1)
     done = subprocess.run([sys.executable, "-c", line], cwd=tmp_path, capture_output=True, text=True, timeout=300)
@@ -27,6 +28,7 @@ def test_readme_python_line_runs_from_a_fresh_directory(tmp_path):
     assert not summary["per_robot"][3 - 1]["alive"]
 
 
+@pytest.mark.heavy  # a pytest session of its own, two runs (docs/testing.md, "Heavy tests")
 def test_faults_doc_example_passes_from_a_fresh_directory(tmp_path):
     [example] = [b for b in python_blocks((ROOT / "docs" / "faults.md").read_text()) if "def test_" in b]
     (tmp_path / "test_my_swarm.py").write_text(example)

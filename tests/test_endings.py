@@ -8,6 +8,7 @@ import contextlib
 import json
 import os
 import signal
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -55,7 +56,9 @@ def assert_trace_is_the_reference(tmp_path, summary) -> None:
     """The summary covers ticks 0..ticks_run, and its final positions are the reference's at that tick."""
     k = summary["ticks_run"]
     assert 0 < k < summary["ticks"]
-    reference = simulate(load_scenario(tmp_path / "long.toml"))
+    scenario = load_scenario(tmp_path / "long.toml")  # 60 s: the reference's first k ticks are enough
+    reference = simulate(replace(scenario, swarm=replace(scenario.swarm, duration=k * scenario.swarm.dt)))
+    assert reference.q.shape[0] == k + 1
     final = np.array([row["final_position"] for row in summary["per_robot"]])
     assert np.allclose(final, reference.q[k], rtol=0, atol=1e-9)
     with np.load(tmp_path / "run" / "trace.npz") as trace:

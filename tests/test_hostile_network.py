@@ -153,6 +153,7 @@ class Hostile:
         self.session.close()
 
 
+@pytest.mark.heavy  # three floods for the whole run, in this process (docs/testing.md, "Heavy tests")
 def test_a_hostile_peer_on_the_control_plane_changes_nothing(tmp_path: Path, one_host):
     scenario = tmp_path / "s.toml"
     scenario.write_text(small_scenario_text(robots=ROBOTS, duration=2.0))

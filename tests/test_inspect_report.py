@@ -229,6 +229,7 @@ def test_screenshot_without_xvfb_is_a_clear_error(monkeypatch, tmp_path):
 
 @pytest.mark.skipif(shutil.which("Xvfb") is None,
                     reason="Xvfb is not installed (apt-get install xvfb mesa-vulkan-drivers; .ci/run does this)")
+@pytest.mark.heavy  # the real viewer on an X server with software Vulkan (docs/testing.md, "Heavy tests")
 def test_screenshot_of_the_real_viewer_is_not_blank(runs, tmp_path):
     """`swarm report --screenshot`: the real viewer under xvfb-run; every robot's colour is drawn in the
     world view (left) and in the plots (middle), so the views hold data, not just their frames."""

@@ -28,6 +28,7 @@ from tests.conftest import ROOT, small_scenario_text
 
 NO_NETNS = unavailable()
 needs_netns = pytest.mark.skipif(NO_NETNS is not None, reason=f"multi-host namespace tests skipped: {NO_NETNS}")
+networks = pytest.mark.heavy  # real network namespaces, made as root (docs/testing.md, "Heavy tests")
 
 
 def hosts_doc(**extra_host) -> dict:
@@ -121,6 +122,7 @@ def run_in_lab(lab, tmp_path, scenario, hosts_text, *extra):
 
 
 @needs_netns
+@networks
 @pytest.mark.integration
 def test_multihost_namespaces_equal_single_host(lab, tmp_path):
     """Plant on h0, robots on h1 and h2: the same trajectory as the single-host run, to 1e-9 (the in-process
@@ -148,6 +150,7 @@ def percent(line: str) -> int:
 
 
 @needs_netns
+@networks
 @pytest.mark.integration
 def test_multihost_partition_rewire_and_rejoin(lab, tmp_path):
     """Cut h2 (robots 4-6) off mid-run, restore it: the rest rewires, the robots come back, all converge.
@@ -205,6 +208,7 @@ def test_multihost_partition_rewire_and_rejoin(lab, tmp_path):
 
 
 @needs_netns
+@networks
 @pytest.mark.integration
 def test_multihost_reverse_split_a_link_lapsed_between_agents_only_changes_nothing(lab, tmp_path):
     """The reverse split, as a lease lapse between two agents on a starved machine makes one: robot 3
@@ -256,6 +260,7 @@ def test_multihost_reverse_split_a_link_lapsed_between_agents_only_changes_nothi
 
 
 @needs_netns
+@networks
 @pytest.mark.integration
 def test_multihost_split_view_a_robot_lost_to_the_plant_only_is_closed_over_and_taken_back(lab, tmp_path):
     """A split view, as a lease lapse on a starved machine makes one: robot 3 (alone on h2) loses its

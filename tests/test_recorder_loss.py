@@ -88,6 +88,7 @@ def test_a_recorder_stopped_past_its_lease_gets_the_frames_it_missed_again(swarm
     assert_recording_complete(result)
 
 
+@pytest.mark.heavy  # loads every core (docs/testing.md, "Heavy tests")
 @pytest.mark.loads_machine
 def test_a_starved_machine_slows_the_run_but_every_frame_is_recorded(swarm):
     scenario = swarm.scenario({"swarm": {"robots": 5, "dt": 0.005, "duration": 2.0, "seed": 3},

@@ -213,6 +213,7 @@ def fault_free_by_size():
     return fault_free
 
 
+@pytest.mark.heavy  # 40 random schedules of whole runs (docs/testing.md, "Heavy tests")
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(schedule=schedules())
 def test_random_loss_and_return_schedules_keep_the_invariant_and_converge(fault_free_by_size, schedule):
