@@ -57,6 +57,7 @@ def assert_trace_is_the_reference(tmp_path, summary) -> None:
     k = summary["ticks_run"]
     assert 0 < k < summary["ticks"]
     scenario = load_scenario(tmp_path / "long.toml")  # 60 s: the reference's first k ticks are enough
+    assert not scenario.faults  # (a fault past tick k would not be checked against the shorter duration)
     reference = simulate(replace(scenario, swarm=replace(scenario.swarm, duration=k * scenario.swarm.dt)))
     assert reference.q.shape[0] == k + 1
     final = np.array([row["final_position"] for row in summary["per_robot"]])

@@ -213,10 +213,8 @@ def fault_free_by_size():
     return fault_free
 
 
-@pytest.mark.heavy  # 40 random schedules of whole runs (docs/testing.md, "Heavy tests")
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(schedule=schedules())
-def test_random_loss_and_return_schedules_keep_the_invariant_and_converge(fault_free_by_size, schedule):
+def check_schedule(fault_free_by_size, schedule) -> None:
+    """One random schedule's run: the integrals sum to zero at every tick, and the survivors converge."""
     n, kills, returns, lapses, drops, live = schedule
     scenario, plain = fault_free_by_size(n)
     result = run_bus(scenario, kills=kills, returns=returns, lapses=lapses, drops=drops)
@@ -229,6 +227,20 @@ def test_random_loss_and_return_schedules_keep_the_invariant_and_converge(fault_
         assert result.survivors_final_error(live) < 10 * plain.survivors_final_error(live), (kills, lapses)
     if not kills and not drops:  # lapses only: nothing happened, as far as the plant is concerned
         assert np.array_equal(result.plant.q, plain.plant.q), lapses
+
+
+@settings(max_examples=5, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(schedule=schedules())
+def test_random_loss_and_return_schedules_five_a_run_keep_the_invariant_and_converge(fault_free_by_size, schedule):
+    """The default suite's share of the property below: five new schedules each run."""
+    check_schedule(fault_free_by_size, schedule)
+
+
+@pytest.mark.heavy  # 40 random schedules of whole runs (docs/testing.md, "Heavy tests")
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(schedule=schedules())
+def test_random_loss_and_return_schedules_keep_the_invariant_and_converge(fault_free_by_size, schedule):
+    check_schedule(fault_free_by_size, schedule)
 
 
 def test_a_tick_with_every_robot_lost_takes_back_the_one_dropped_before(fault_free_by_size):
