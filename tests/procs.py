@@ -52,6 +52,12 @@ def kill_all(pids: list[int]) -> None:
             pass
 
 
+def swarm_command(*args, cwd: Path = ROOT, timeout_s: float = 300) -> subprocess.CompletedProcess:
+    """``swarm ARGS...`` (``python -m orchestrator.cli``) run to its end, its output captured (text)."""
+    return subprocess.run([sys.executable, "-m", "orchestrator.cli", *map(str, args)], capture_output=True,
+                          text=True, cwd=cwd, timeout=timeout_s)
+
+
 def start_cli(tmp_path, scenario, out, *extra):
     """``swarm run SCENARIO --out OUT`` as a child process, its output piped (text)."""
     return subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "run", str(scenario), "--out", str(out),

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents.core import NEXT, PREV, AgentCore
+from agents.core import PREV, AgentCore
 from agents.receive import ReceiveFaults, Window
 from plant.core import PlantCore, braking_acceleration
 from swarmcore.codec import ControlMsg, CoupledMsg, StateMsg

@@ -6,7 +6,6 @@ import json
 import os
 import shutil
 import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -17,18 +16,13 @@ from recorder.report import write_report
 from recorder import layout as L
 from swarmcore.errors import ConfigError
 from swarmcore.overrides import parse_override
-from tests.conftest import ROOT, SMALL_MODES, SMALL_ROBOTS
-from tests.procs import children_of, cmdline
+from tests.conftest import SMALL_MODES, SMALL_ROBOTS
+from tests.procs import children_of, cmdline, swarm_command
 
 pytestmark = pytest.mark.integration
 MODES = SMALL_MODES
 ROBOTS = SMALL_ROBOTS
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
-
-
-def swarm(*args):
-    return subprocess.run([sys.executable, "-m", "orchestrator.cli", *map(str, args)],
-                          capture_output=True, text=True, cwd=ROOT, timeout=120)
 
 
 @pytest.fixture(scope="module")
@@ -134,13 +128,13 @@ def test_recording_is_few_large_chunks(runs):
 
 def test_inspect_cli_json_and_text(runs, inspections):
     path = runs["nonsync"].recording_path
-    r = swarm("inspect", path, "--json")
+    r = swarm_command("inspect", path, "--json")
     assert r.returncode == 0, r.stderr
     doc = json.loads(r.stdout)
     assert doc["robots"] == ROBOTS and doc["ticks"] == doc["summary_ticks"] + 1 and doc["missing_ticks"] == {}
     assert [row["max_position_error"] for row in doc["table1"]] == \
         [m["max_position_error"] for m in runs["nonsync"].summary["per_robot"]]
-    r = swarm("inspect", runs["nonsync"].out)  # a run directory works too
+    r = swarm_command("inspect", runs["nonsync"].out)  # a run directory works too
     assert r.returncode == 0, r.stderr
     assert "equal to summary.json" in r.stdout and "| 5 |" in r.stdout and 'law = "nonsync"' in r.stdout
 
@@ -153,7 +147,7 @@ def test_inspect_cli_bad_file_is_one_line_exit_2(tmp_path, name, content, needle
     path = tmp_path / name
     if content is not None:
         path.write_bytes(content)
-    r = swarm("inspect", path)
+    r = swarm_command("inspect", path)
     assert r.returncode == 2
     assert needle in r.stderr and len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
     with pytest.raises(ConfigError, match=needle):
@@ -162,7 +156,7 @@ def test_inspect_cli_bad_file_is_one_line_exit_2(tmp_path, name, content, needle
 
 def test_report_writes_figures_and_table1(runs, tmp_path):
     out = tmp_path / "report"
-    r = swarm("report", runs["sync"].out, runs["nonsync"].out, "--out", out)
+    r = swarm_command("report", runs["sync"].out, runs["nonsync"].out, "--out", out)
     assert r.returncode == 0, r.stderr
     names = {p.name for p in out.iterdir()}
     figures = {f"{label}-{kind}.png" for label in ("sync", "non-sync")
@@ -181,7 +175,7 @@ def test_report_writes_figures_and_table1(runs, tmp_path):
 
 
 def test_report_refuses_missing_run_and_used_out(runs, tmp_path):
-    r = swarm("report", tmp_path / "no-such-run", "--out", tmp_path / "rep")
+    r = swarm_command("report", tmp_path / "no-such-run", "--out", tmp_path / "rep")
     assert r.returncode == 2 and "no such recording" in r.stderr and len(r.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "rep").exists()
     write_report([runs["sync"].out], out=tmp_path / "rep")
@@ -197,7 +191,7 @@ def test_report_set_is_checked_against_the_recording_then_refused(runs, inspecti
 
     out = tmp_path / "rep"
     beta = tomllib.loads(inspections["sync"].scenario_toml)["control"]["beta"]
-    r = swarm("report", runs["sync"].out, "--set", "control.beta=5", "--out", out)
+    r = swarm_command("report", runs["sync"].out, "--set", "control.beta=5", "--out", out)
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
     assert "--set control.beta=5: swarm report draws finished recordings and cannot change them" in r.stderr
     assert f"{runs['sync'].recording_path} ran with control.beta = {beta!r}" in r.stderr
@@ -205,7 +199,7 @@ def test_report_set_is_checked_against_the_recording_then_refused(runs, inspecti
     for bad, needle in (("control.beta=-1", "[control] beta = -1.0"), ("control.colour=1", "colour"),
                         ("swarm.robots=two", "--set swarm.robots=two: must be an integer"),
                         ("beta=5", "must be section.key=value")):
-        r = swarm("report", runs["sync"].out, "--set", bad, "--out", out)
+        r = swarm_command("report", runs["sync"].out, "--set", bad, "--out", out)
         assert r.returncode == 2 and needle in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
         assert "cannot change them" not in r.stderr  # the bad value's own error, as in the file
     assert not out.exists()
@@ -236,7 +230,7 @@ def test_screenshot_of_the_real_viewer_is_not_blank(runs, tmp_path):
     import matplotlib.image
 
     out = tmp_path / "report"
-    r = swarm("report", runs["sync"].out, "--out", out, "--screenshot")
+    r = swarm_command("report", runs["sync"].out, "--out", out, "--screenshot")
     assert r.returncode == 0, r.stderr
     assert not [pid for pid in children_of(os.getpid()) if "Xvfb" in cmdline(pid) or "rerun" in cmdline(pid)]
     pixels = matplotlib.image.imread(out / "sync-viewer.png")[..., :3]

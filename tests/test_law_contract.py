@@ -106,16 +106,13 @@ def broken(name: str, **returns):
                                                                    "control": control, "__module__": HERE}))
 
 
-class XOnly(Echo):
-    """Raises on the x axis only (the ellipse puts robot 1 at x = 4 m, no y reaches 3 m)."""
-
-
 def _x_only_publish(self, *, ref, q, v, state):
     if q > 3.0:
         raise ArithmeticError("x axis")
     return (q,), q
 
 
+# raises on the x axis only (the ellipse puts robot 1 at x = 4 m, no y reaches 3 m)
 XOnly = dataclass(frozen=True, slots=True)(type("XOnly", (Echo,), {"name": "x-only", "publish": _x_only_publish,
                                                                    "__module__": HERE}))
 

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import pytest
 
 from tests.conftest import ROOT, small_scenario_text
+from tests.procs import swarm_command
 
 GOOD = small_scenario_text(robots=4, duration=0.2)
 
@@ -22,11 +23,6 @@ def scenario_with(tmp_path, old: str, new: str) -> str:
     path = tmp_path / "s.toml"
     path.write_text(text)
     return str(path)
-
-
-def swarm(*args, cwd=ROOT, timeout=60):
-    return subprocess.run([sys.executable, "-m", "orchestrator.cli", *map(str, args)], capture_output=True,
-                          text=True, cwd=cwd, timeout=timeout)
 
 
 @dataclass(frozen=True)
@@ -91,7 +87,7 @@ def test_broken_scenario_files(tmp_path, capfd, old, new, needle):
 
 def test_a_broken_scenario_file_exits_2_from_a_process_of_its_own(tmp_path):
     out = tmp_path / "run"
-    r = swarm("run", scenario_with(tmp_path, "[swarm]", "[swarm\n"), "--out", out)
+    r = swarm_command("run", scenario_with(tmp_path, "[swarm]", "[swarm\n"), "--out", out)
     assert_one_line_error(r, "not valid TOML")
     assert not out.exists()
 
@@ -174,7 +170,7 @@ def test_command_lines(tmp_path, capfd, busy_port):
     ]
     assert all(any(needle == real for _, needle in cases) for real in REAL_PROCESS)
     for args, needle in cases:
-        r = swarm(*args) if needle in REAL_PROCESS else swarm_here(capfd, *args)
+        r = swarm_command(*args) if needle in REAL_PROCESS else swarm_here(capfd, *args)
         assert_one_line_error(r, needle)
     assert (not_a_run / "keep.txt").read_text() == "mine"
     assert not any((tmp_path / f"r{k}").exists() for k in range(1, 12))
@@ -201,7 +197,7 @@ def test_agent_index_out_of_range_is_refused_by_the_running_orchestrator(tmp_pat
         child = children_of(run.pid)[0]  # its command line carries the run id
         argv = cmdline(child).split()
         rid = argv[argv.index("--run") + 1]
-        r = swarm("agent", "--index", "9", "--run", rid, "--connect", f"tcp/127.0.0.1:{port}", "--spec-timeout", "10",
+        r = swarm_command("agent", "--index", "9", "--run", rid, "--connect", f"tcp/127.0.0.1:{port}", "--spec-timeout", "10",
                   "--secret-file", tmp_path / "run" / "run.key")
         assert_one_line_error(r, "no such process in run")
         assert "robots are 1..3" in r.stderr

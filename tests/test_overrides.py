@@ -14,11 +14,7 @@ from swarmcore.errors import ConfigError
 from swarmcore.overrides import load_scenario_with, parse_override
 from swarmcore.scenario import load_scenario, parse_scenario
 from tests.conftest import ROOT
-
-
-def swarm(*args, cwd):
-    return subprocess.run([sys.executable, "-m", "orchestrator.cli", *map(str, args)],
-                          capture_output=True, text=True, cwd=cwd, timeout=120)
+from tests.procs import swarm_command
 
 
 def sets(*texts):
@@ -70,7 +66,7 @@ def test_bad_overrides_are_one_line(text, needle):
 
 def test_cli_set_shows_in_the_resolved_scenario_and_provenance(tmp_path):
     out = tmp_path / "ref"
-    r = swarm("reference", "paper", "--set", "control.beta=5", "--set", "swarm.duration=0.5", "--out", out,
+    r = swarm_command("reference", "paper", "--set", "control.beta=5", "--set", "swarm.duration=0.5", "--out", out,
               cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     resolved = (out / "scenario.toml").read_text()
@@ -87,10 +83,10 @@ def test_cli_set_shows_in_the_resolved_scenario_and_provenance(tmp_path):
 
 
 def test_cli_bad_set_is_exit_2_and_nothing_written(tmp_path):
-    r = swarm("reference", "paper", "--set", "control.k_r=-3", "--out", tmp_path / "ref", cwd=tmp_path)
+    r = swarm_command("reference", "paper", "--set", "control.k_r=-3", "--out", tmp_path / "ref", cwd=tmp_path)
     assert r.returncode == 2 and "k_r = -3.0: must be a number in (0, 10000]" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and not (tmp_path / "ref").exists()
-    r = swarm("run", "paper", "--set", "control.beta=1,2", cwd=tmp_path)
+    r = swarm_command("run", "paper", "--set", "control.beta=1,2", cwd=tmp_path)
     assert r.returncode == 2 and "swarm sweep" in r.stderr
 
 
@@ -107,7 +103,7 @@ def test_shipped_scenarios_load_from_any_directory(tmp_path, monkeypatch):
 
 
 def test_swarm_scenarios_lists_one_line_each(tmp_path):
-    r = swarm("scenarios", cwd=tmp_path)
+    r = swarm_command("scenarios", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     lines = r.stdout.strip().splitlines()
     assert [line.split()[0] for line in lines] == sorted(p.stem for p in (ROOT / "scenarios").glob("*.toml"))

@@ -24,7 +24,6 @@ from swarmcore.scenario import (
     Disturbance,
     FormationConfig,
     InitialConfig,
-    Scenario,
     SwarmConfig,
     SwitchConfig,
     _toml_value,
