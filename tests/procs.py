@@ -52,7 +52,7 @@ def kill_all(pids: list[int]) -> None:
             pass
 
 
-def swarm_command(*args, cwd: Path = ROOT, timeout_s: float = 300) -> subprocess.CompletedProcess:
+def swarm_command(*args, cwd: Path = ROOT, timeout_s: float = 120) -> subprocess.CompletedProcess:
     """``swarm ARGS...`` (``python -m orchestrator.cli``) run to its end, its output captured (text)."""
     return subprocess.run([sys.executable, "-m", "orchestrator.cli", *map(str, args)], capture_output=True,
                           text=True, cwd=cwd, timeout=timeout_s)

@@ -42,12 +42,11 @@ def test_readme_python_line_calls_what_exists_with_what_it_takes():
     def value(node):
         return eval(compile(ast.Expression(body=node), "README.md", "eval"), namespace)  # noqa: S307
 
-    calls = [node for node in ast.walk(tree) if isinstance(node, ast.Call)]
-    assert {value(call.func) for call in calls} >= {run}
-    for call in calls:
-        bound = inspect.signature(value(call.func)).bind(*map(value, call.args),
-                                                         **{k.arg: value(k.value) for k in call.keywords})
-        if value(call.func) is run:
+    calls = [(value(node.func), node) for node in ast.walk(tree) if isinstance(node, ast.Call)]
+    assert run in {func for func, _ in calls}
+    for func, call in calls:
+        bound = inspect.signature(func).bind(*map(value, call.args), **{k.arg: value(k.value) for k in call.keywords})
+        if func is run:
             load_scenario(bound.arguments["scenario"]).with_faults(bound.arguments["faults"])
 
 

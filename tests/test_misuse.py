@@ -87,7 +87,7 @@ def test_broken_scenario_files(tmp_path, capfd, old, new, needle):
 
 def test_a_broken_scenario_file_exits_2_from_a_process_of_its_own(tmp_path):
     out = tmp_path / "run"
-    r = swarm_command("run", scenario_with(tmp_path, "[swarm]", "[swarm\n"), "--out", out)
+    r = swarm_command("run", scenario_with(tmp_path, "[swarm]", "[swarm\n"), "--out", out, timeout_s=60)
     assert_one_line_error(r, "not valid TOML")
     assert not out.exists()
 
@@ -170,7 +170,7 @@ def test_command_lines(tmp_path, capfd, busy_port):
     ]
     assert all(any(needle == real for _, needle in cases) for real in REAL_PROCESS)
     for args, needle in cases:
-        r = swarm_command(*args) if needle in REAL_PROCESS else swarm_here(capfd, *args)
+        r = swarm_command(*args, timeout_s=60) if needle in REAL_PROCESS else swarm_here(capfd, *args)
         assert_one_line_error(r, needle)
     assert (not_a_run / "keep.txt").read_text() == "mine"
     assert not any((tmp_path / f"r{k}").exists() for k in range(1, 12))
@@ -198,7 +198,7 @@ def test_agent_index_out_of_range_is_refused_by_the_running_orchestrator(tmp_pat
         argv = cmdline(child).split()
         rid = argv[argv.index("--run") + 1]
         r = swarm_command("agent", "--index", "9", "--run", rid, "--connect", f"tcp/127.0.0.1:{port}", "--spec-timeout", "10",
-                  "--secret-file", tmp_path / "run" / "run.key")
+                  "--secret-file", tmp_path / "run" / "run.key", timeout_s=60)
         assert_one_line_error(r, "no such process in run")
         assert "robots are 1..3" in r.stderr
     finally:

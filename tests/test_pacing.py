@@ -262,7 +262,7 @@ def test_a_paced_run_takes_its_simulated_time_and_equals_the_unpaced_one(tmp_pat
                                           ("1000", "1000.0"), ("0.001", "0.001")])
 def test_pace_out_of_range_is_one_line_and_exit_2(tmp_path, value, shown):
     out = tmp_path / "run"
-    proc = swarm_command("run", _scenario(tmp_path), "--out", out, "--pace", value)
+    proc = swarm_command("run", _scenario(tmp_path), "--out", out, "--pace", value, timeout_s=60)
     assert proc.returncode == 2, proc.stderr
     assert proc.stderr.strip() == f"swarm: error: --pace {shown}: must be a number in [0.01, 100] [x real time]"
     assert not out.exists()
@@ -271,10 +271,10 @@ def test_pace_out_of_range_is_one_line_and_exit_2(tmp_path, value, shown):
 def test_pace_refuses_the_realtime_clock_and_words(tmp_path):
     path = tmp_path / "rt.toml"
     path.write_text(small_scenario_text(robots=3, duration=0.2).replace("seed = 3", 'seed = 3\nclock = "realtime"'))
-    proc = swarm_command("run", path, "--out", tmp_path / "run", "--pace", "1")
+    proc = swarm_command("run", path, "--out", tmp_path / "run", "--pace", "1", timeout_s=60)
     assert proc.returncode == 2 and "--pace paces the lock-step clock" in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1
-    proc = swarm_command("run", path, "--out", tmp_path / "run", "--pace", "fast")
+    proc = swarm_command("run", path, "--out", tmp_path / "run", "--pace", "fast", timeout_s=60)
     assert proc.returncode == 2 and "--pace: invalid float value: 'fast'" in proc.stderr
 
 

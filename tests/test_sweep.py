@@ -122,15 +122,18 @@ def test_sweep_resumes_and_reruns_only_unfinished_cells(tmp_path):
 
 
 def test_sweep_cli_refuses_a_bad_value_before_running(tmp_path):
-    r = swarm_command("sweep", "paper", "--set", "control.beta=0.5,-5", "--out", tmp_path / "s", cwd=tmp_path)
+    r = swarm_command("sweep", "paper", "--set", "control.beta=0.5,-5", "--out", tmp_path / "s", cwd=tmp_path,
+                      timeout_s=300)
     assert r.returncode == 2 and "beta = -5.0: must be a number in (0, 10000]" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and not (tmp_path / "s").exists()
-    r = swarm_command("sweep", "paper", "--set", "control.beta=1", "--jobs", "0", "--out", tmp_path / "s", cwd=tmp_path)
+    r = swarm_command("sweep", "paper", "--set", "control.beta=1", "--jobs", "0", "--out", tmp_path / "s", cwd=tmp_path,
+                      timeout_s=300)
     assert r.returncode == 2 and "--jobs 0: must be >= 1" in r.stderr
 
 
 def test_compare_is_a_two_cell_sweep_with_table1(tmp_path):
-    r = swarm_command("compare", "paper", "--set", "swarm.duration=1.0", "--out", tmp_path / "c", cwd=tmp_path)
+    r = swarm_command("compare", "paper", "--set", "swarm.duration=1.0", "--out", tmp_path / "c", cwd=tmp_path,
+                      timeout_s=300)
     assert r.returncode == 0, r.stderr
     expected = compare(load_scenario_with("paper", [parse_override("swarm.duration=1.0")]))
     assert (tmp_path / "c" / "table1.csv").read_text() == expected.csv()
@@ -165,7 +168,7 @@ def test_the_study_in_docs_experiments_md_is_what_its_commands_print(tmp_path):
     doc = (ROOT / "docs" / "experiments.md").read_text(encoding="utf-8")
     command = next(line for line in re.findall(r"```sh\n(.*?)```", doc, flags=re.S)[0].splitlines()
                    if line.startswith("bin/swarm sweep") and "runs/study" in line)
-    r = swarm_command(*command.split()[1:], "--jobs", "2", "--no-progress", cwd=tmp_path)
+    r = swarm_command(*command.split()[1:], "--jobs", "2", "--no-progress", cwd=tmp_path, timeout_s=300)
     assert r.returncode == 0, r.stderr
     snippet = re.findall(r"```python\n(.*?)```", doc, flags=re.S)[0]
     done = subprocess.run([sys.executable, "-c", snippet], cwd=tmp_path, capture_output=True, text=True, timeout=60)
@@ -191,7 +194,7 @@ def test_an_interrupted_sweep_keeps_its_finished_cells_and_resumes(tmp_path, sig
     with (tmp_path / "s" / "results.csv").open() as f:
         kept = len(list(csv.DictReader(f)))
     assert 2 <= kept < cells
-    again = swarm_command(*args, cwd=tmp_path)
+    again = swarm_command(*args, cwd=tmp_path, timeout_s=300)
     assert again.returncode == 0, again.stderr
     assert f"{cells} cells ({cells - kept} run now): {cells} completed" in again.stdout
 
@@ -206,7 +209,8 @@ def test_a_diverging_cell_is_a_row_that_says_so(tmp_path):
 
 @pytest.mark.integration
 def test_compare_policies_is_a_distributed_three_cell_sweep(tmp_path):
-    r = swarm_command("compare", "kill", "--policies", "--set", "swarm.duration=1.0", "--out", tmp_path / "p", cwd=tmp_path)
+    r = swarm_command("compare", "kill", "--policies", "--set", "swarm.duration=1.0", "--out", tmp_path / "p",
+                      cwd=tmp_path, timeout_s=300)
     assert r.returncode == 0, r.stderr
     rows = pq.read_table(tmp_path / "p" / "results.parquet").to_pylist()
     assert [row["policy.neighbour"] for row in rows] == ["rewire", "hold", "decouple"]
